@@ -16,7 +16,7 @@ from typing import List, Optional  # noqa: E402
 
 import typer  # noqa: E402
 
-from .params import DEFAULT_SAMPLE_INTERVAL, ParameterError, RunParams, finite_number  # noqa: E402
+from .params import DEFAULT_SAMPLE_INTERVAL, QUICK_PROTOCOL, ParameterError, RunParams, finite_number  # noqa: E402
 
 app = typer.Typer(
     add_completion=False,
@@ -26,8 +26,8 @@ app = typer.Typer(
          "analysis (Lutsko, Brey & Dufty, PRE 65, 051304 (2002)). Reduced units throughout.",
 )
 
-#: --quick preset (collisions): finishes in well under a minute on two cores.
-QUICK = {"melt": 50_000, "equilibration": 200_000, "production": 200_000}
+#: --quick preset (collisions): defined once in granular.params.
+QUICK = QUICK_PROTOCOL
 
 
 def _given(ctx, name: str) -> bool:

@@ -17,6 +17,9 @@ DEFAULT_SAMPLE_INTERVAL = math.sqrt(2.0) / (16.0 * math.sqrt(math.pi))
 
 #: Initial temperature of the elastic fluid, T**(0) = 1/2 (Sec. II).
 INITIAL_TEMPERATURE = 0.5
+#: The --quick protocol (collisions), shared by `granular run --quick` and a sweep's
+#: `--quick`: a smoke test of the whole pipeline in seconds, not a measurement.
+QUICK_PROTOCOL = {"melt": 50_000, "equilibration": 200_000, "production": 200_000}
 
 
 class ParameterError(ValueError):

@@ -110,7 +110,7 @@ from typing import Any, Callable, Dict, Iterable, List, Optional
 
 import numpy as np
 
-from .params import ParameterError, RunParams
+from .params import QUICK_PROTOCOL, ParameterError, RunParams
 
 __all__ = [
     "SweepConfigError",
@@ -137,7 +137,7 @@ PROTOCOL_KEYS = ("dimension", "melt", "equilibration", "production", "sample_int
                  "block", "w_star", "tc")
 GRID_AXES = ("n", "density", "restitution", "dimension")
 #: ``--quick`` overrides when the config has no [quick] table.
-DEFAULT_QUICK = {"melt": 20_000, "equilibration": 50_000, "production": 200_000}
+DEFAULT_QUICK = QUICK_PROTOCOL
 
 RUNS, RESULTS, ERRORS, MANIFEST = "runs", "results", "errors.json", "sweep.json"
 
