@@ -11,17 +11,20 @@ variable ``JAX_ENABLE_X64=1`` or with::
 The ``granular`` command line sets it for you before JAX loads.
 This package never imports Numba; the engine never imports JAX.
 """
-import jax as _jax
 
 
 def require_x64() -> None:
-    """Raise if JAX is not in float64 mode (see the module docstring)."""
-    if not _jax.config.jax_enable_x64:
+    """Raise if JAX is not in float64 mode (see the module docstring).
+
+    Every JAX module of this package calls it on import; the package itself
+    imports no JAX, so :mod:`analysis.constants` loads without it.
+    """
+    import jax
+
+    if not jax.config.jax_enable_x64:
         raise RuntimeError(
             "granular's analysis needs float64 JAX: set the environment variable "
             "JAX_ENABLE_X64=1, or call jax.config.update('jax_enable_x64', True) "
             "before importing analysis"
         )
 
-
-require_x64()

@@ -11,12 +11,12 @@ import math
 from dataclasses import dataclass
 from typing import Optional
 
+from analysis.constants import INITIAL_TEMPERATURE  # noqa: F401  (T**(0) = 1/2, Sec. II; re-exported)
+
 #: Paper's sampling interval Delta** = sqrt(2)/(16 sqrt(pi)): a quarter of the
 #: Boltzmann mean free time at T** = 1/2 (Sec. II, below Eq. 13).
 DEFAULT_SAMPLE_INTERVAL = math.sqrt(2.0) / (16.0 * math.sqrt(math.pi))
 
-#: Initial temperature of the elastic fluid, T**(0) = 1/2 (Sec. II).
-INITIAL_TEMPERATURE = 0.5
 #: The --quick protocol (collisions), shared by `granular run --quick` and a sweep's
 #: `--quick`: a smoke test of the whole pipeline in seconds, not a measurement.
 QUICK_PROTOCOL = {"melt": 50_000, "equilibration": 200_000, "production": 200_000}
