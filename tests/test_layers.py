@@ -1,0 +1,126 @@
+"""The layer rules of docs/architecture.md, checked at run time in fresh interpreters.
+
+`lint-imports` checks the same rules on the static import graph (pyproject's
+[tool.importlinter]); these tests hold even where import-linter is not installed,
+and they see imports that a static graph misses (``importlib``, imports inside
+functions that run at import time).
+"""
+import json
+import os
+import pkgutil
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# Loaded modules of a fresh interpreter, as JSON, after the given imports.
+_PROBE = "import json, sys\n{imports}\nprint(json.dumps(sorted(sys.modules)))\n"
+
+
+def loaded_after(*modules):
+    """Names in sys.modules of a fresh interpreter that imported ``modules`` from this tree."""
+    env = dict(os.environ, JAX_ENABLE_X64="1",
+               PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    code = _PROBE.format(imports="\n".join(f"import {m}" for m in modules))
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, check=True,
+                         capture_output=True, text=True, timeout=300)
+    return set(json.loads(out.stdout.splitlines()[-1]))
+
+
+def offending(loaded, forbidden, allowed=()):
+    """Modules of ``loaded`` that are, or lie inside, a ``forbidden`` package and are not ``allowed``."""
+    return sorted(m for m in loaded
+                  if any(m == f or m.startswith(f + ".") for f in forbidden) and m not in allowed)
+
+
+ENGINE_FORBIDDEN = ("jax", "jaxlib", "optax", "analysis", "h5py", "matplotlib", "dask", "typer",
+                    "granular.storage", "granular.run", "granular.streaming", "granular.report", "granular.cli")
+# analysis.constants is plain Python shared by both layers; importing it runs analysis/__init__.py.
+SHARED = ("analysis", "analysis.constants")
+
+
+def analysis_modules():
+    """Every module of the analysis package, found on disk (a new module is checked without editing this file)."""
+    return ["analysis"] + [f"analysis.{m.name}" for m in pkgutil.iter_modules([str(ROOT / "analysis")])]
+
+
+def test_engine_imports_without_jax_or_the_analysis_stack():
+    loaded = loaded_after("granular.engine")
+    assert "granular.engine.kernel" in loaded and "numba" in loaded  # the import really happened
+    assert offending(loaded, ENGINE_FORBIDDEN, allowed=SHARED) == []
+
+
+def test_analysis_imports_neither_numba_nor_granular():
+    modules = analysis_modules()
+    assert {"analysis.theory", "analysis.correlation", "analysis.constants"} <= set(modules)
+    loaded = loaded_after(*modules)
+    assert "jax" in loaded  # every analysis module was imported, JAX with them
+    assert offending(loaded, ("numba", "granular")) == []
+
+
+def test_analysis_constants_import_nothing_heavy():
+    loaded = loaded_after("analysis.constants")
+    assert offending(loaded, ("jax", "jaxlib", "optax", "numba", "numpy", "scipy", "granular")) == []
+
+
+def test_storage_only_stores():
+    loaded = loaded_after("granular.storage")
+    assert "h5py" in loaded
+    assert offending(loaded, ("analysis", "jax", "granular.report", "granular.run", "granular.streaming"),
+                     allowed=SHARED) == []
+
+
+def test_the_probe_sees_a_layer_that_does_import_jax():
+    # The run pipeline joins engine and analysis, so the same check on it must find JAX:
+    # a probe that found nothing anywhere would pass the tests above vacuously.
+    loaded = loaded_after("granular.run")
+    assert "jax" in offending(loaded, ENGINE_FORBIDDEN, allowed=SHARED)
+    assert "granular.run" in offending(loaded, ENGINE_FORBIDDEN)
+
+
+# --- the static contracts (pyproject's [tool.importlinter]), where import-linter is installed ---
+
+def lint_imports(root):
+    """Run import-linter's command on the tree at ``root``; return (exit code, output)."""
+    exe = shutil.which("lint-imports", path=os.pathsep.join([os.path.dirname(sys.executable),
+                                                             os.environ.get("PATH", "")]))
+    if exe is None:
+        pytest.skip("import-linter is not installed (pip install -e '.[lint]')")
+    env = dict(os.environ, PYTHONPATH=str(root))
+    out = subprocess.run([exe, "--no-cache", "--no-logo"], cwd=root, env=env,
+                         capture_output=True, text=True, timeout=300)
+    return out.returncode, out.stdout + out.stderr
+
+
+def test_import_contracts_are_kept():
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+    contracts = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]["contracts"]
+    assert len(contracts) >= 3
+    rc, out = lint_imports(ROOT)
+    assert rc == 0, out
+    assert f"{len(contracts)} kept, 0 broken" in out, out
+
+
+def test_import_contracts_break_on_a_forbidden_import(tmp_path):
+    # A copy of the packages with one forbidden import injected into each layer.
+    for package in ("granular", "analysis"):
+        shutil.copytree(ROOT / package, tmp_path / package, ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy(ROOT / "pyproject.toml", tmp_path / "pyproject.toml")
+    with open(tmp_path / "granular" / "lattice.py", "a") as f:   # the engine reaches it through the driver
+        f.write("\nimport jax  # noqa: E402,F401\n")
+    with open(tmp_path / "analysis" / "plotting.py", "a") as f:
+        f.write("\nimport numba  # noqa: E402,F401\n")
+    with open(tmp_path / "granular" / "storage.py", "a") as f:
+        f.write("\nfrom . import report  # noqa: E402,F401\n")
+    rc, out = lint_imports(tmp_path)
+    assert rc != 0, out
+    assert "granular.engine is not allowed to import jax" in out, out
+    assert "analysis is not allowed to import numba" in out, out
+    assert "granular.storage is not allowed to import granular.report" in out, out
