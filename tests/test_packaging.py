@@ -103,3 +103,16 @@ def test_changelog_has_this_version_and_an_unreleased_section():
     assert granular.__version__ in headings
     # Keep a Changelog: each release heading carries an ISO date
     assert re.search(rf"^## \[{re.escape(granular.__version__)}\] - \d{{4}}-\d{{2}}-\d{{2}}$", text, flags=re.M)
+
+
+def test_ci_runs_the_readme_commands_then_lint_and_the_wheel():
+    ci = (ROOT / ".ci" / "run").read_text()
+    readme = (ROOT / "README.md").read_text()
+    # the README promises that CI runs exactly its test command, in a fresh venv with the test extra
+    assert "python -m pytest -q" in readme and "pip install -e \".[test]\"" in readme
+    steps = ["python3 -m venv .venv-ci", 'pip install --quiet -e ".[test,lint]"', "\npython -m pytest -q 2>&1",
+             "ruff check .", "lint-imports", "python -m build", "granular run --quick", "granular info"]
+    where = [ci.find(step) for step in steps]
+    assert -1 not in where, [s for s, i in zip(steps, where, strict=True) if i < 0]
+    assert where == sorted(where), "CI must install, test, lint, then ship, in that order"
+    assert "5) " in ci and "set -euo pipefail" in ci  # pytest's 'no tests collected' fails CI
