@@ -38,7 +38,8 @@ def offending(loaded, forbidden, allowed=()):
 
 
 ENGINE_FORBIDDEN = ("jax", "jaxlib", "optax", "analysis", "h5py", "matplotlib", "dask", "typer",
-                    "granular.storage", "granular.run", "granular.streaming", "granular.report", "granular.cli")
+                    "granular.storage", "granular.run", "granular.streaming", "granular.report", "granular.cli",
+                    "granular.sweep", "granular.figures")
 # analysis.constants is plain Python shared by both layers; importing it runs analysis/__init__.py.
 SHARED = ("analysis", "analysis.constants")
 
