@@ -9,7 +9,6 @@ Standalone (before/without granular.cli): ``python -m granular.cli_sweep --help`
 from __future__ import annotations
 
 import os
-import sys
 from pathlib import Path
 from typing import List, Optional
 
@@ -41,40 +40,72 @@ def sweep_command(
     retry_failed: bool = typer.Option(True, "--retry-failed/--no-retry-failed",
                                       help="Run points recorded in errors.json again."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Print the points and their state; run nothing."),
+    force: bool = typer.Option(False, "--force", help="Recompute every point; the old run files and records "
+                               "are moved to SWEEP_DIR/runs/superseded/ (never deleted)."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="tqdm progress bar on stderr."),
 ):
     """Run a sweep: a grid of state points, one H5MD run file each.
 
-    Finished points are skipped, interrupted ones resume from their checkpoints, failing ones
-    are recorded in SWEEP_DIR/errors.json without stopping the others (exit code 1 if any failed).
+    Finished points are skipped, interrupted ones resume from their checkpoints (or start again
+    when they were killed before the first), failing ones are recorded in SWEEP_DIR/errors.json
+    without stopping the others (exit code 1 if any failed). One sweep at a time per directory
+    (SWEEP_DIR/sweep.lock): a second one stops with exit code 2.
     """
-    from .sweep import SweepConfigError, format_table, load_config, plan_sweep, results_table, run_sweep
+    from .sweep import (
+        SweepConfigError,
+        SweepDirectoryError,
+        SweepLock,
+        check_sweep_dir,
+        format_table,
+        load_config,
+        plan_sweep,
+        results_table,
+        run_sweep,
+    )
 
     try:
         cfg = load_config(config, quick=quick)
     except SweepConfigError as exc:
         _fail(str(exc))
     sweep_dir = out or Path(cfg.directory)
+    try:
+        check_sweep_dir(sweep_dir)
+    except SweepDirectoryError as exc:
+        _fail(str(exc))
     if dry_run:
-        plan = plan_sweep(cfg, sweep_dir, retry_failed=retry_failed)
+        plan = plan_sweep(cfg, sweep_dir, retry_failed=retry_failed, force=force)
         state = {p.key: s for s, pts in plan.items() for p in pts}
         typer.echo(f"sweep {cfg.name} -> {sweep_dir}: {len(cfg.points)} points "
                    + ", ".join(f"{len(v)} {k}" for k, v in plan.items()))
+        holder = SweepLock(sweep_dir).holder() if sweep_dir.is_dir() else None
+        if holder:
+            typer.echo(f"  another sweep ({holder}) is running in this directory now")
         for p in cfg.points:
             q = p.params
             desc = (f"N={q.n} n*={q.density:g} alpha={q.restitution:g} d={q.dimension} seed={q.seed} "
                     f"melt={q.melt} eq={q.equilibration} prod={q.production}") if q else p.error
             typer.echo(f"  {state[p.key]:8s} {p.key:32s} {desc}")
         return
-    summary = run_sweep(cfg, sweep_dir, scheduler=scheduler, workers=workers, serial=serial,
-                        retry_failed=retry_failed, progress=progress)
+    try:
+        summary = run_sweep(cfg, sweep_dir, scheduler=scheduler, workers=workers, serial=serial,
+                            retry_failed=retry_failed, progress=progress, force=force)
+    except SweepDirectoryError as exc:  # includes SweepLockedError: another sweep holds the directory
+        _fail(str(exc))
     typer.echo(str(summary))
     rows = results_table(sweep_dir)
     if rows:
         typer.echo(format_table(rows, columns=("N", "density", "restitution", "temperature", "D_green_kubo",
-                                               "D_green_kubo_error", "D_over_D_enskog", "flag")))
+                                               "D_green_kubo_error", "D_over_D_enskog", "flag", "n_warnings")))
+        _echo_warnings(rows)
     if summary.failed:
         raise typer.Exit(1)
+
+
+def _echo_warnings(rows) -> None:
+    """One line per point whose results carry warnings."""
+    for r in rows:
+        if r.get("warnings"):
+            typer.echo(f"WARNING {r['key']}: {r['warnings']}")
 
 
 def table_command(
@@ -83,7 +114,13 @@ def table_command(
     columns: Optional[str] = typer.Option(None, "--columns", help="Comma-separated subset of the columns."),
 ):
     """Print the results table of a sweep and write it as CSV."""
-    from .sweep import TABLE_COLUMNS, format_table, load_errors, results_table, write_table_csv
+    from .sweep import (
+        TABLE_COLUMNS,
+        format_table,
+        load_errors,
+        results_table,
+        write_table_csv,
+    )
 
     if not sweep_dir.is_dir():
         _fail(f"{sweep_dir} is not a directory")
@@ -99,6 +136,7 @@ def table_command(
         typer.echo(f"{sweep_dir}: no finished points yet")
     else:
         typer.echo(format_table(rows, columns=cols))
+        _echo_warnings(rows)
     path = write_table_csv(sweep_dir, csv)
     typer.echo(f"wrote {path}")
     errors = load_errors(sweep_dir)

@@ -1,0 +1,358 @@
+"""Sweep bookkeeping: the state of every point on disk.
+
+The directory layout (:mod:`granular.sweep`), JSON I/O (``null`` for NaN/inf),
+the directory lock, which points are done / to do / failed, the manifest, and the
+client-side records written as points finish. Nothing here runs a simulation.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import errno
+import json
+import os
+import socket
+from pathlib import Path
+from typing import Dict, List, Optional
+
+import numpy as np
+
+from .. import storage
+from .config import KEY_RULE, SEED_RULE, SweepConfig, SweepPoint
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX: no directory lock
+    fcntl = None
+
+__all__ = [
+    "SweepDirectoryError", "SweepLockedError", "SweepLock", "check_sweep_dir",
+    "load_records", "load_errors", "plan_sweep", "utc_now", "utc_stamp", "to_jsonable", "write_json", "read_json",
+    "RUNS", "RESULTS", "ERRORS", "MANIFEST", "LOCK", "SUPERSEDED",
+]
+
+RUNS, RESULTS, ERRORS, MANIFEST, LOCK = "runs", "results", "errors.json", "sweep.json", "sweep.lock"
+SUPERSEDED = f"{RUNS}/superseded"
+
+
+class SweepDirectoryError(ValueError):
+    """A sweep directory that cannot be used (not a directory, cannot be created)."""
+
+
+class SweepLockedError(SweepDirectoryError):
+    """Another ``granular sweep`` holds the directory's lock."""
+
+
+# ------------------------------------------------------------------------ JSON
+def utc_now() -> str:
+    """The time now, UTC, ISO 8601 to the second (``2026-01-02T03:04:05+00:00``)."""
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+def utc_stamp() -> str:
+    """The time now, UTC, as a file-name suffix (``20260102T030405Z``)."""
+    return _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+
+
+def to_jsonable(x):
+    """Analysis dicts -> plain JSON values.
+
+    NumPy/JAX scalars and arrays become numbers and lists, NamedTuples dicts, paths
+    strings, and every float goes through :func:`granular.storage.finite_or_none`:
+    NaN and inf become ``null`` (JSON has no NaN), as in ``granular analyze --json``.
+    """
+    if isinstance(x, dict):
+        return {str(k): to_jsonable(v) for k, v in x.items()}
+    if hasattr(x, "_asdict"):
+        return to_jsonable(x._asdict())
+    if isinstance(x, (list, tuple)):
+        return [to_jsonable(v) for v in x]
+    if isinstance(x, (str, bool)) or x is None:
+        return x
+    if isinstance(x, (np.bool_,)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        return storage.finite_or_none(x)
+    if isinstance(x, Path):
+        return str(x)
+    if hasattr(x, "__array__"):
+        a = np.asarray(x)
+        return to_jsonable(a.item() if a.ndim == 0 else a.tolist())
+    return str(x)
+
+
+def write_json(path: Path, obj) -> None:
+    """Write ``obj`` as strict JSON (no NaN tokens) atomically: a temporary file, then rename."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    try:
+        with open(tmp, "w") as fh:
+            json.dump(to_jsonable(obj), fh, indent=1, sort_keys=False, allow_nan=False)
+            fh.write("\n")
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def read_json(path: Path, default):
+    """The JSON at ``path``, or ``default`` if it is missing or unreadable.
+
+    Files of earlier versions may hold bare ``NaN`` tokens; Python's parser reads them.
+    """
+    try:
+        with open(path) as fh:
+            return json.load(fh)
+    except (OSError, ValueError):
+        return default
+
+
+# ------------------------------------------------------------- the directory
+def check_sweep_dir(sweep_dir, create: bool = False) -> Path:
+    """Check that ``sweep_dir`` can be a sweep directory; with ``create``, make it.
+
+    Raises
+    ------
+    SweepDirectoryError
+        One line: the path is a file, its nearest existing parent is not a writable
+        directory, or creating it fails (with the operating system's reason).
+    """
+    d = Path(sweep_dir)
+    if d.exists() and not d.is_dir():
+        raise SweepDirectoryError(f"sweep directory {str(d)!r} is a file, not a directory")
+    if create:
+        try:
+            for sub in (d / RUNS, d / RESULTS):
+                sub.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise SweepDirectoryError(
+                f"cannot create the sweep directory {str(d)!r}: {exc.strerror or exc}") from None
+        if not os.access(d, os.W_OK):
+            raise SweepDirectoryError(f"sweep directory {str(d)!r} is not writable")
+        return d
+    parent = d if d.exists() else next((p for p in d.absolute().parents if p.exists()), None)
+    if parent is None or not parent.is_dir():
+        raise SweepDirectoryError(f"sweep directory {str(d)!r}: {str(parent)!r} is not a directory")
+    return d
+
+
+class SweepLock:
+    """An exclusive lock on a sweep directory (``SWEEP_DIR/sweep.lock``) for one sweep.
+
+    Why the directory and not each point: a sweep's client rewrites files that belong
+    to the whole directory (errors.json, results.json, sweep.json, timing.json), and it
+    decides what to do with a half-written run file (resume it, or start it again when
+    it was killed before its first checkpoint). Both are safe only with one sweep at a
+    time; two sweeps of one directory would also only compete for the same points.
+
+    The lock is ``flock`` on the lock file, so the kernel releases it when its process
+    dies (SIGKILL included): no stale lock to remove by hand. The file holds the
+    holder's pid, host and start time for the message of the next sweep. Without
+    ``fcntl`` (not POSIX) no lock is taken.
+    """
+
+    def __init__(self, sweep_dir):
+        self.path = Path(sweep_dir) / LOCK
+        self._fh = None
+
+    def holder(self) -> Optional[str]:
+        """'pid P on HOST since T' of the sweep that holds the lock, or None if it is free."""
+        if fcntl is None or not self.path.exists():
+            return None
+        try:
+            with open(self.path, "r+") as fh:
+                try:
+                    fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except OSError:
+                    return fh.read().strip() or "another process"
+                fcntl.flock(fh, fcntl.LOCK_UN)
+                return None
+        except OSError:
+            return None
+
+    def acquire(self) -> "SweepLock":
+        """Take the lock, or raise :class:`SweepLockedError` naming the holder."""
+        if fcntl is None:  # pragma: no cover
+            return self
+        fh = open(self.path, "a+")
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            fh.seek(0)
+            who = fh.read().strip() or "another process"
+            fh.close()
+            if exc.errno not in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
+                raise SweepDirectoryError(f"cannot lock {self.path}: {exc.strerror or exc}") from None
+            raise SweepLockedError(
+                f"another sweep ({who}) is running in {str(self.path.parent)!r}; "
+                "wait for it to finish, or give this one another --out") from None
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"pid {os.getpid()} on {socket.gethostname()} since {utc_now()}\n")
+        fh.flush()
+        self._fh = fh
+        return self
+
+    def release(self) -> None:
+        """Give the lock back (the lock file stays; an unlocked file is a free lock)."""
+        if self._fh is not None:
+            fh, self._fh = self._fh, None
+            fh.seek(0)
+            fh.truncate()
+            fcntl.flock(fh, fcntl.LOCK_UN)
+            fh.close()
+
+    def __enter__(self):
+        return self.acquire()
+
+    def __exit__(self, *exc):
+        self.release()
+
+
+# ------------------------------------------------------------ records and plan
+def load_records(sweep_dir) -> List[dict]:
+    """Every finished point's record (``results/<key>.json``), sorted by (d, N, n*, alpha, replica)."""
+    d = Path(sweep_dir) / RESULTS
+    recs = []
+    for f in sorted(d.glob("*.json")) if d.is_dir() else []:
+        r = read_json(f, None)
+        if isinstance(r, dict) and r.get("status") == "ok":
+            recs.append(r)
+
+    def order(r):
+        p = r.get("params") or {}
+        return (p.get("dimension", 3), p.get("n", 0), p.get("density", 0.0),
+                p.get("restitution", 0.0), r.get("replica", 0))
+
+    return sorted(recs, key=order)
+
+
+def load_errors(sweep_dir) -> Dict[str, dict]:
+    """The failed points of a sweep (``errors.json``): ``{key: {error_type, message, ...}}``."""
+    errors = read_json(Path(sweep_dir) / ERRORS, {})
+    return errors if isinstance(errors, dict) else {}
+
+
+def _record(sweep_dir: Path, pt: SweepPoint):
+    return read_json(sweep_dir / RESULTS / f"{pt.key}.json", None)
+
+
+def finished(sweep_dir: Path, pt: SweepPoint) -> bool:
+    """A record with status ok and the point's parameters, and its run file exists."""
+    rec = _record(sweep_dir, pt)
+    if not isinstance(rec, dict) or rec.get("status") != "ok":
+        return False
+    if rec.get("params") != to_jsonable(pt.params_dict()):
+        return False
+    return (sweep_dir / RUNS / pt.filename).exists()
+
+
+def superseded(sweep_dir: Path, pt: SweepPoint) -> bool:
+    """A finished record whose parameters differ from the point's (the config changed)."""
+    rec = _record(sweep_dir, pt)
+    return isinstance(rec, dict) and rec.get("params") != to_jsonable(pt.params_dict())
+
+
+def move_aside(sweep_dir: Path, pt: SweepPoint) -> Optional[Path]:
+    """Move the run file, checkpoint and record of a point to ``runs/superseded/``
+    (suffix: the UTC time); returns the first moved path, or None if there was nothing."""
+    stamp = utc_stamp()
+    dest = sweep_dir / SUPERSEDED
+    moved = None
+    for src in (sweep_dir / RUNS / pt.filename, sweep_dir / RUNS / (pt.filename + ".ckpt"),
+                sweep_dir / RESULTS / f"{pt.key}.json"):
+        if src.exists():
+            dest.mkdir(parents=True, exist_ok=True)
+            target = dest / f"{src.name}.{stamp}"
+            os.replace(src, target)
+            moved = moved or target
+    return moved
+
+
+def plan_sweep(config: SweepConfig, sweep_dir=None, retry_failed: bool = True,
+               force: bool = False) -> Dict[str, List[SweepPoint]]:
+    """Sort the points by their state on disk.
+
+    Returns
+    -------
+    dict
+        ``done`` (finished: skipped), ``todo`` (new, interrupted or to recompute),
+        ``failed`` (failed before and not retried: ``retry_failed=False``) and
+        ``invalid`` (bad parameters). ``force`` puts every valid point in ``todo``.
+    """
+    sweep_dir = Path(sweep_dir or config.directory)
+    errors = load_errors(sweep_dir)
+    out = {"done": [], "todo": [], "failed": [], "invalid": []}
+    for pt in config.points:
+        if pt.params is None:
+            out["invalid"].append(pt)
+        elif force:
+            out["todo"].append(pt)
+        elif finished(sweep_dir, pt):
+            out["done"].append(pt)
+        elif not retry_failed and pt.key in errors:
+            out["failed"].append(pt)
+        else:
+            out["todo"].append(pt)
+    return out
+
+
+def write_manifest(sweep_dir: Path, config: SweepConfig) -> None:
+    """``sweep.json`` (name, seed and key rules, points) and ``config.toml`` (the TOML text)."""
+    commit, dirty = storage.git_commit()
+    write_json(sweep_dir / MANIFEST, {
+        "name": config.name,
+        "config": config.path,
+        "quick": config.quick,
+        "base_seed": config.base_seed,
+        "seed_rule": SEED_RULE,
+        "key_rule": KEY_RULE,
+        "run_options": config.run_options,
+        "written_at": utc_now(),
+        "git_commit": commit,
+        "git_dirty": dirty,
+        "points": [{"key": p.key, "group": p.group, "replica": p.replica, "file": f"{RUNS}/{p.filename}",
+                    "params": p.params_dict() if p.params is not None else p.raw, "error": p.error}
+                   for p in config.points],
+    })
+    tmp = sweep_dir / f"config.toml.tmp{os.getpid()}"
+    tmp.write_text(config.source)
+    os.replace(tmp, sweep_dir / "config.toml")
+
+
+class Book:
+    """The client-side records: ``results/<key>.json``, ``errors.json``, ``results.json``.
+
+    Only the sweep that holds the directory's :class:`SweepLock` writes them.
+    """
+
+    def __init__(self, sweep_dir: Path, config: SweepConfig):
+        self.dir = sweep_dir
+        self.config = config
+        self.errors = load_errors(sweep_dir)
+
+    def ok(self, pt: SweepPoint, info: dict) -> None:
+        """Record a finished point (and drop its earlier failure)."""
+        rec = {"key": pt.key, "group": pt.group, "replica": pt.replica,
+               "file": f"{RUNS}/{pt.filename}", "params": pt.params_dict(),
+               **{k: v for k, v in info.items() if k != "traceback"}}
+        write_json(self.dir / RESULTS / f"{pt.key}.json", rec)
+        if self.errors.pop(pt.key, None) is not None:
+            write_json(self.dir / ERRORS, self.errors)
+
+    def failed(self, pt: SweepPoint, info: dict) -> None:
+        """Record a failed point in errors.json."""
+        self.errors[pt.key] = {"key": pt.key, "group": pt.group, "file": f"{RUNS}/{pt.filename}",
+                               "params": pt.params_dict() if pt.params is not None else pt.raw, **info}
+        write_json(self.dir / ERRORS, self.errors)
+
+    def forget(self, keys) -> None:
+        """Drop the failures of ``keys`` (their points are recomputed: ``--force``)."""
+        dropped = [k for k in keys if self.errors.pop(k, None) is not None]
+        if dropped:
+            write_json(self.dir / ERRORS, self.errors)
+
+    def summary(self) -> None:
+        """``results.json``: every finished point's record."""
+        write_json(self.dir / "results.json", load_records(self.dir))
