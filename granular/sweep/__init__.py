@@ -153,7 +153,13 @@ from .config import (
                    point_seed,
                    run_option_keys,
 )
-from .execute import SweepSummary, execute_point, prepare_run_file, run_sweep
+from .execute import (
+                   RunFileBusyError,
+                   SweepSummary,
+                   execute_point,
+                   prepare_run_file,
+                   run_sweep,
+)
 from .table import (
                    TABLE_COLUMNS,
                    format_table,
@@ -180,6 +186,7 @@ __all__ = [
     "run_sweep",
     "execute_point",
     "prepare_run_file",
+    "RunFileBusyError",
     "load_records",
     "load_errors",
     "results_table",
