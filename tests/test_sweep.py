@@ -300,10 +300,8 @@ def test_real_sweep_dask_equals_serial(tmp_path, dask_client):
     for k in ser:
         a, b = ser[k]["result"], par[k]["result"]
         for name in NUMBERS:
-            if name in a:  # NaN is stored as null
-                assert (a[name] is None) == (b[name] is None), (k, name)
-                if a[name] is not None:
-                    assert np.isclose(a[name], b[name], rtol=1e-12, atol=0), (k, name)
+            if name in a:
+                assert np.isclose(a[name], b[name], rtol=1e-12, atol=0, equal_nan=True), (k, name)
         assert a["collisions"] == b["collisions"]
     assert {r["pid"] for r in par.values()} != {os.getpid()}
     rows = S.results_table(tmp_path / "dask")

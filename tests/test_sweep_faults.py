@@ -354,8 +354,13 @@ def test_sweep_json_files_hold_null_never_nan(tmp_path):
     assert {f.name for f in files} >= {"sweep.json", "errors.json", "results.json", "timing.json"}
     for f in files:
         _strict(f.read_text())
+    key = S.load_records(out)[0]["key"]
+    on_disk = _strict((out / "results" / f"{key}.json").read_text())
+    assert on_disk["result"]["a2"] is None and on_disk["result"]["vector"] == [1.0, None]
+    # in memory the analysis dict has its NaN back (what granular.report made)
     (rec, _) = S.load_records(out)
-    assert rec["result"]["a2"] is None and rec["result"]["vector"] == [1.0, None]
+    assert math.isnan(rec["result"]["a2"]) and rec["result"]["vector"][0] == 1.0
+    assert math.isnan(rec["result"]["vector"][1])
     assert math.isnan(S.results_table(out)[0]["a2"])
     manifest = _strict((out / "sweep.json").read_text())
     assert manifest["written_at"].endswith("+00:00") and "git_commit" in manifest

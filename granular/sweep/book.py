@@ -26,7 +26,7 @@ except ImportError:  # pragma: no cover - not POSIX: no directory lock
 
 __all__ = [
     "SweepDirectoryError", "SweepLockedError", "SweepLock", "check_sweep_dir",
-    "load_records", "load_errors", "plan_sweep", "utc_now", "utc_stamp", "to_jsonable", "write_json", "read_json",
+    "load_records", "load_errors", "plan_sweep", "utc_now", "utc_stamp", "to_jsonable", "nan_for_null", "write_json", "read_json",
     "RUNS", "RESULTS", "ERRORS", "MANIFEST", "LOCK", "SUPERSEDED",
 ]
 
@@ -80,6 +80,21 @@ def to_jsonable(x):
         a = np.asarray(x)
         return to_jsonable(a.item() if a.ndim == 0 else a.tolist())
     return str(x)
+
+
+def nan_for_null(x):
+    """The inverse of :func:`to_jsonable` for numbers: ``None`` -> NaN, in dicts and lists.
+
+    A results dict holds no None (granular.report writes NaN for "no value"), so its
+    ``null`` on disk is a NaN in memory again.
+    """
+    if x is None:
+        return float("nan")
+    if isinstance(x, dict):
+        return {k: nan_for_null(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [nan_for_null(v) for v in x]
+    return x
 
 
 def write_json(path: Path, obj) -> None:
@@ -212,12 +227,18 @@ class SweepLock:
 
 # ------------------------------------------------------------ records and plan
 def load_records(sweep_dir) -> List[dict]:
-    """Every finished point's record (``results/<key>.json``), sorted by (d, N, n*, alpha, replica)."""
+    """Every finished point's record (``results/<key>.json``), sorted by (d, N, n*, alpha, replica).
+
+    In the records returned, the ``null`` numbers of ``result`` (the analysis dict) are
+    NaN again (:func:`nan_for_null`), as granular.report made them.
+    """
     d = Path(sweep_dir) / RESULTS
     recs = []
     for f in sorted(d.glob("*.json")) if d.is_dir() else []:
         r = read_json(f, None)
         if isinstance(r, dict) and r.get("status") == "ok":
+            if isinstance(r.get("result"), dict):
+                r["result"] = nan_for_null(r["result"])
             recs.append(r)
 
     def order(r):
