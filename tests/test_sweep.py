@@ -57,6 +57,9 @@ def test_quick_overrides_and_directory():
     # no [quick] table: the built-in quick protocol
     cfg = S.parse_config(TINY, quick=True)
     assert cfg.points[0].params.production == S.DEFAULT_QUICK["production"]
+    from granular.params import QUICK_PROTOCOL
+
+    assert S.DEFAULT_QUICK is QUICK_PROTOCOL  # one --quick preset for `granular run` and `granular sweep`
 
 
 def test_grid_overrides_replicas_and_duplicates():

@@ -224,15 +224,19 @@ def _run_locked(config, sweep_dir, scheduler, workers, serial, retry_failed, pro
 
     B.write_manifest(sweep_dir, config)
     book = B.Book(sweep_dir, config)
+    n_moved = 0
     for pt in config.valid_points:
         if force or B.superseded(sweep_dir, pt):
             moved = B.move_aside(sweep_dir, pt)
+            n_moved += moved is not None
             if moved is not None and not force:
                 print(f"{pt.key}: parameters changed since its last run; old files moved to {moved.parent}",
                       file=sys.stderr)
     if force:
         book.forget(pt.key for pt in config.valid_points)
-        print(f"--force: old files of {sweep_dir} moved to {sweep_dir / B.SUPERSEDED}", file=sys.stderr)
+        if n_moved:
+            print(f"force: the old files of {n_moved} point(s) moved to {sweep_dir / B.SUPERSEDED}",
+                  file=sys.stderr)
     plan = B.plan_sweep(config, sweep_dir, retry_failed=retry_failed, force=force)
     failed: Dict[str, str] = {}
     for pt in plan["invalid"]:
