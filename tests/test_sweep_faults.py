@@ -196,6 +196,31 @@ def test_sigkill_of_a_sweep_then_the_same_command_finishes(tmp_path):
         assert rec["result"][k] == ref["result"][k], k  # bit for bit: the restart is a fresh run
 
 
+@pytest.mark.slow
+def test_two_real_sweeps_on_one_directory(tmp_path):
+    """Issue 8: a second `granular sweep` on a directory whose sweep is running stops with one
+    line; the first finishes its point, which is not recorded as failed."""
+    cfg = tmp_path / "two.toml"
+    cfg.write_text(REAL.replace("melt = 2000", "melt = 400000"))
+    out = tmp_path / "sw"
+    args = ["sweep", str(cfg), "--out", str(out), "--serial", "--no-progress"]
+    env = dict(os.environ, PYTHONPATH=str(ROOT), JAX_ENABLE_X64="1")
+    first = subprocess.Popen([sys.executable, "-c", "from granular.cli import main; main()", *args],
+                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    run_file = out / "runs" / S.parse_config(cfg.read_text()).points[0].filename
+    t0 = time.monotonic()
+    while not run_file.exists() and time.monotonic() - t0 < 120:
+        time.sleep(0.05)
+    assert run_file.exists() and first.poll() is None
+    second = _cli(*args)
+    assert second.returncode == 2, second.stdout + second.stderr
+    assert second.stdout == "" and len(second.stderr.strip().splitlines()) == 1, second.stderr
+    assert f"another sweep (pid {first.pid} on" in second.stderr
+    stdout, stderr = first.communicate(timeout=300)
+    assert first.returncode == 0, stdout + stderr
+    assert S.load_errors(out) == {} and len(S.load_records(out)) == 1
+
+
 # -------------------------------------------------------------------- --force
 def test_force_recomputes_every_point_and_keeps_the_old_files(tmp_path):
     cfg = S.parse_config(FAKE)
