@@ -44,12 +44,12 @@ class SweepLockedError(SweepDirectoryError):
 
 # ------------------------------------------------------------------------ JSON
 def utc_now() -> str:
-    """The time now, UTC, ISO 8601 to the second (``2026-01-02T03:04:05+00:00``)."""
+    """Return the time now, UTC, ISO 8601 to the second (``2026-01-02T03:04:05+00:00``)."""
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
 def utc_stamp() -> str:
-    """The time now, UTC, as a file-name suffix (``20260102T030405Z``)."""
+    """Return the time now, UTC, as a file-name suffix (``20260102T030405Z``)."""
     return _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
 
 
@@ -83,7 +83,7 @@ def to_jsonable(x):
 
 
 def nan_for_null(x):
-    """The inverse of :func:`to_jsonable` for numbers: ``None`` -> NaN, in dicts and lists.
+    """Invert :func:`to_jsonable` for numbers: ``None`` -> NaN, in dicts and lists.
 
     A results dict holds no None (granular.report writes NaN for "no value"), so its
     ``null`` on disk is a NaN in memory again.
@@ -112,7 +112,7 @@ def write_json(path: Path, obj) -> None:
 
 
 def read_json(path: Path, default):
-    """The JSON at ``path``, or ``default`` if it is missing or unreadable.
+    """Read the JSON at ``path``; ``default`` if it is missing or unreadable.
 
     Files of earlier versions may hold bare ``NaN`` tokens; Python's parser reads them.
     """
@@ -219,9 +219,11 @@ class SweepLock:
             fh.close()
 
     def __enter__(self):
+        """Acquire the lock (``with SweepLock(d):``)."""
         return self.acquire()
 
     def __exit__(self, *exc):
+        """Release the lock."""
         self.release()
 
 
@@ -250,7 +252,7 @@ def load_records(sweep_dir) -> List[dict]:
 
 
 def load_errors(sweep_dir) -> Dict[str, dict]:
-    """The failed points of a sweep (``errors.json``): ``{key: {error_type, message, ...}}``."""
+    """Read the failed points of a sweep (``errors.json``): ``{key: {error_type, message, ...}}``."""
     errors = read_json(Path(sweep_dir) / ERRORS, {})
     return errors if isinstance(errors, dict) else {}
 
@@ -260,7 +262,7 @@ def _record(sweep_dir: Path, pt: SweepPoint):
 
 
 def finished(sweep_dir: Path, pt: SweepPoint) -> bool:
-    """A record with status ok and the point's parameters, and its run file exists."""
+    """Tell whether the point has a record with status ok and its parameters, and a run file."""
     rec = _record(sweep_dir, pt)
     if not isinstance(rec, dict) or rec.get("status") != "ok":
         return False
@@ -270,14 +272,17 @@ def finished(sweep_dir: Path, pt: SweepPoint) -> bool:
 
 
 def superseded(sweep_dir: Path, pt: SweepPoint) -> bool:
-    """A finished record whose parameters differ from the point's (the config changed)."""
+    """Tell whether the point's record has other parameters than the point (the config changed)."""
     rec = _record(sweep_dir, pt)
     return isinstance(rec, dict) and rec.get("params") != to_jsonable(pt.params_dict())
 
 
 def move_aside(sweep_dir: Path, pt: SweepPoint) -> Optional[Path]:
-    """Move the run file, checkpoint and record of a point to ``runs/superseded/``
-    (suffix: the UTC time); returns the first moved path, or None if there was nothing."""
+    """Move the run file, checkpoint and record of a point to ``runs/superseded/``.
+
+    The moved files get the UTC time as a suffix. Returns the first moved path, or
+    None if there was nothing to move.
+    """
     stamp = utc_stamp()
     dest = sweep_dir / SUPERSEDED
     moved = None

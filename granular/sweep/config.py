@@ -63,7 +63,7 @@ def _exact_micro(x: float) -> bool:
 
 
 def _bits(x: float) -> int:
-    """The IEEE-754 float64 bit pattern of ``x`` as a non-negative integer."""
+    """Return the IEEE-754 float64 bit pattern of ``x`` as a non-negative integer."""
     return int.from_bytes(struct.pack("<d", float(x)), "little")
 
 
@@ -78,7 +78,7 @@ def _spawn_key(n, density, restitution, dimension, replica) -> Tuple[int, ...]:
 
 def point_seed(base_seed: int, n: int, density: float, restitution: float,
                dimension: int = 3, replica: int = 0) -> int:
-    """The seed of one state point (:data:`SEED_RULE`).
+    """Return the seed of one state point (:data:`SEED_RULE`).
 
     Parameters
     ----------
@@ -189,8 +189,11 @@ def _as_list(name, value):
 
 
 def run_option_keys() -> Tuple[str, ...]:
-    """The keys a [run] table may hold: the fields of :class:`granular.run.RunOptions`
-    except ``progress`` (a sweep never draws per-run progress bars)."""
+    """Return the keys a [run] table may hold.
+
+    They are the fields of :class:`granular.run.RunOptions` except ``progress`` (a
+    sweep never draws per-run progress bars).
+    """
     import dataclasses
 
     from ..run import (

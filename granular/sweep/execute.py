@@ -1,5 +1,7 @@
-"""Sweep execution: one task per unfinished point, on Dask (a LocalCluster or
-``--scheduler``) or serially, with the records written by the client as points finish.
+"""Sweep execution: one task per unfinished point, on Dask or serially.
+
+The tasks go to a Dask LocalCluster, an existing scheduler (``--scheduler``) or run
+in this process; the client writes the records as the points finish.
 """
 from __future__ import annotations
 
@@ -80,8 +82,11 @@ def prepare_run_file(params: RunParams, path) -> bool:
 
 
 def _default_point_function(params: RunParams, path: str, resume: bool = True, **run_options):
-    """``granular.run.run_point`` with the [run] table as its RunOptions (no progress bar);
-    a run killed before its first checkpoint starts again (:func:`prepare_run_file`)."""
+    """Call ``granular.run.run_point`` with the [run] table as its RunOptions.
+
+    No progress bar; a run killed before its first checkpoint starts again
+    (:func:`prepare_run_file`).
+    """
     from ..run import RunOptions, run_point  # the run pipeline (imports JAX and Numba)
 
     options = RunOptions(**{"progress": False, **run_options})
@@ -149,6 +154,7 @@ class SweepSummary:
     workers: int
 
     def __str__(self) -> str:
+        """One line of counts, then one line per failed point."""
         ok = self.ran - len(self.failed)
         s = (f"sweep {self.directory}: {self.total} points, {self.skipped} already done, "
              f"{ok} finished now, {len(self.failed)} failed ({self.wall_time:.1f} s on {self.workers} worker(s))")

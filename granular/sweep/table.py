@@ -63,7 +63,7 @@ _FROM_RESULTS = ("temperature", "a2", "D_green_kubo", "D_green_kubo_error", "D_e
 
 
 def _num(x) -> float:
-    """A stored number as float; ``null`` (NaN in JSON) and non-numbers -> NaN."""
+    """Return a stored number as float; ``None`` and non-numbers give NaN."""
     if x is None or isinstance(x, bool):
         return float("nan")
     try:
@@ -126,8 +126,10 @@ def row_from_record(rec: dict) -> dict:
 
 
 def results_table(sweep_dir) -> List[dict]:
-    """The results table: one row per finished point (:func:`row_from_record`), sorted by
-    (d, N, n*, alpha, replica)."""
+    """Return the results table: one row per finished point (:func:`row_from_record`).
+
+    Rows are sorted by (d, N, n*, alpha, replica).
+    """
     return [row_from_record(r) for r in load_records(sweep_dir)]
 
 
@@ -149,8 +151,11 @@ def _fmt(v, spec: str) -> str:
 
 
 def format_table(rows: Iterable[dict], columns=None) -> str:
-    """Fixed-width text table of ``rows`` (all of :data:`TABLE_COLUMNS` by default, else the
-    columns named in ``columns``, in the table's order)."""
+    """Format ``rows`` as a fixed-width text table.
+
+    All of :data:`TABLE_COLUMNS` by default, else the columns named in ``columns``,
+    in the table's order.
+    """
     cols = [c for c in TABLE_COLUMNS if columns is None or c[0] in columns]
     cells = [[h for _, h, _ in cols]] + [[_fmt(r.get(k), f) for k, _, f in cols] for r in rows]
     widths = [max(len(row[i]) for row in cells) for i in range(len(cols))]
