@@ -55,6 +55,7 @@ def sweep_command(
         SweepConfigError,
         SweepDirectoryError,
         SweepLock,
+        SweepSchedulerError,
         check_sweep_dir,
         format_table,
         load_config,
@@ -89,7 +90,7 @@ def sweep_command(
     try:
         summary = run_sweep(cfg, sweep_dir, scheduler=scheduler, workers=workers, serial=serial,
                             retry_failed=retry_failed, progress=progress, force=force)
-    except SweepDirectoryError as exc:  # includes SweepLockedError: another sweep holds the directory
+    except (SweepDirectoryError, SweepSchedulerError) as exc:  # SweepLockedError: another sweep holds it
         _fail(str(exc))
     typer.echo(str(summary))
     rows = results_table(sweep_dir)

@@ -446,3 +446,15 @@ def test_warnings_column(tmp_path):
     r = runner.invoke(app, ["table", str(tmp_path)])
     assert r.exit_code == 0 and "WARNING k: block shorter than the VACF decay" in r.output
     assert "block shorter" in (tmp_path / "results.csv").read_text()
+
+
+def test_unreachable_scheduler_is_one_line(tmp_path):
+    pytest.importorskip("distributed")
+    cfg_file = tmp_path / "f.toml"
+    cfg_file.write_text(FAKE)
+    runner, app = _runner()
+    r = runner.invoke(app, ["sweep", str(cfg_file), "--out", str(tmp_path / "sw"), "--no-progress",
+                            "--scheduler", "nope:xx"])
+    assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1, r.output
+    assert "scheduler='nope:xx'" in r.output
+    assert S.SweepLock(tmp_path / "sw").holder() is None   # the lock was given back

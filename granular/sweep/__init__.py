@@ -130,43 +130,13 @@ installed. ``serial=True`` runs the points one after the other in this process.
 """
 from __future__ import annotations
 
-from .book import (
-                   SweepDirectoryError,
-                   SweepLock,
-                   SweepLockedError,
-                   check_sweep_dir,
-                   load_errors,
-                   load_records,
-                   plan_sweep,
-                   to_jsonable,
-)
-from .config import (
-                   DEFAULT_QUICK,
-                   GRID_AXES,
-                   PROTOCOL_KEYS,
-                   SweepConfig,
-                   SweepConfigError,
-                   SweepPoint,
-                   load_config,
-                   parse_config,
-                   point_key,
-                   point_seed,
-                   run_option_keys,
-)
-from .execute import (
-                   RunFileBusyError,
-                   SweepSummary,
-                   execute_point,
-                   prepare_run_file,
-                   run_sweep,
-)
-from .table import (
-                   TABLE_COLUMNS,
-                   format_table,
-                   results_table,
-                   row_from_record,
-                   write_table_csv,
-)
+from .book import (SweepDirectoryError, SweepLock, SweepLockedError, check_sweep_dir, load_errors,
+                   load_records, plan_sweep, to_jsonable)
+from .config import (DEFAULT_QUICK, GRID_AXES, PROTOCOL_KEYS, SweepConfig, SweepConfigError, SweepPoint,
+                     load_config, parse_config, point_key, point_seed, run_option_keys)
+from .execute import (RunFileBusyError, SweepSchedulerError, SweepSummary, execute_point, prepare_run_file,
+                      run_sweep)
+from .table import TABLE_COLUMNS, format_table, results_table, row_from_record, write_table_csv
 
 __all__ = [
     "SweepConfigError",
@@ -187,6 +157,7 @@ __all__ = [
     "execute_point",
     "prepare_run_file",
     "RunFileBusyError",
+    "SweepSchedulerError",
     "load_records",
     "load_errors",
     "results_table",

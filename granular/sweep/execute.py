@@ -19,11 +19,16 @@ from ..params import ParameterError, RunParams
 from . import book as B
 from .config import SweepConfig, SweepPoint
 
-__all__ = ["SweepSummary", "run_sweep", "execute_point", "prepare_run_file", "RunFileBusyError"]
+__all__ = ["SweepSummary", "run_sweep", "execute_point", "prepare_run_file", "RunFileBusyError",
+           "SweepSchedulerError"]
 
 
 class RunFileBusyError(RuntimeError):
     """A point's run file is being written by a process outside this sweep."""
+
+
+class SweepSchedulerError(RuntimeError):
+    """The Dask scheduler given with ``scheduler=`` (``--scheduler``) cannot be reached."""
 
 
 def _load_average():
@@ -212,6 +217,8 @@ def run_sweep(config: SweepConfig, sweep_dir=None, scheduler: Optional[str] = No
         ``sweep_dir`` is a file or cannot be created.
     SweepLockedError
         Another sweep holds the directory's lock (:class:`granular.sweep.book.SweepLock`).
+    SweepSchedulerError
+        ``scheduler`` cannot be reached (the points not run stay to do).
     """
     t0 = time.perf_counter()
     load0 = _load_average()
@@ -312,7 +319,10 @@ def _run_dask(config, todo, path_of, record, point_function, client, scheduler, 
     own_client = own_cluster = None
     if client is None:
         if scheduler:
-            client = own_client = Client(scheduler)
+            try:
+                client = own_client = Client(scheduler)
+            except (OSError, ValueError, TimeoutError) as exc:
+                raise SweepSchedulerError(f"scheduler={scheduler!r}: cannot connect ({exc})") from None
         else:
             own_cluster = _local_cluster(workers or os.cpu_count() or 1)
             client = own_client = Client(own_cluster)
