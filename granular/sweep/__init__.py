@@ -1,8 +1,9 @@
 """Parameter sweeps: a grid of state points, one H5MD run file each, run on Dask.
 
 The package has one module per job: :mod:`~granular.sweep.config` (TOML -> validated
-points, keys and seeds), :mod:`~granular.sweep.book` (the state of every point on
-disk: skip / resume / failed records, the manifest, the directory lock),
+points), :mod:`~granular.sweep.keys` (point keys and seeds from the exact values),
+:mod:`~granular.sweep.book` (the state of every point on disk: skip / resume /
+failed records, the manifest, the directory lock),
 :mod:`~granular.sweep.execute` (the tasks, on a Dask LocalCluster, an existing
 scheduler, or serially) and :mod:`~granular.sweep.table` (the results table).
 Everything public is importable from ``granular.sweep``.
@@ -133,9 +134,10 @@ from __future__ import annotations
 from .book import (SweepDirectoryError, SweepLock, SweepLockedError, check_sweep_dir, load_errors,
                    load_records, plan_sweep, to_jsonable)
 from .config import (DEFAULT_QUICK, GRID_AXES, PROTOCOL_KEYS, SweepConfig, SweepConfigError, SweepPoint,
-                     load_config, parse_config, point_key, point_seed, run_option_keys)
+                     load_config, parse_config, run_option_keys)
 from .execute import (RunFileBusyError, SweepSchedulerError, SweepSummary, execute_point, prepare_run_file,
                       run_sweep)
+from .keys import point_key, point_seed
 from .table import TABLE_COLUMNS, format_table, results_table, row_from_record, write_table_csv
 
 __all__ = [

@@ -17,7 +17,8 @@ from typing import Dict, List, Optional
 import numpy as np
 
 from .. import storage
-from .config import KEY_RULE, SEED_RULE, SweepConfig, SweepPoint
+from .config import SweepConfig, SweepPoint
+from .keys import KEY_RULE, SEED_RULE
 
 try:
     import fcntl
