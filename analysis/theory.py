@@ -19,12 +19,14 @@ from __future__ import annotations
 
 import functools
 import math
+import warnings
 
 import jax
 import jax.numpy as jnp
 from jax import lax
 
 from . import require_x64
+from .constants import INITIAL_TEMPERATURE
 
 require_x64()
 
@@ -32,6 +34,7 @@ __all__ = [
     "packing_fraction",
     "contact_value",
     "sonine_a2",
+    "enskog_cooling_rate",
     "cooling_rate",
     "default_w_star",
     "temperature_transient",
@@ -132,7 +135,7 @@ def compressibility_enskog(density, restitution, dimension):
 
 
 @functools.partial(jax.jit, static_argnames=("dimension", "sonine"))
-def cooling_rate(density, restitution, dimension, sonine=False):
+def enskog_cooling_rate(density, restitution, dimension, sonine=False):
     """Enskog cooling rate ζ_E* = ℓζ/v(t), paper * units (T* = ½).
 
     ζ_E* = [√2 π^{(d−1)/2}/(dΓ(d/2))](1 − α²)χ, times (1 + 3a2/16) if ``sonine``.
@@ -148,15 +151,26 @@ def cooling_rate(density, restitution, dimension, sonine=False):
     return zeta
 
 
+def cooling_rate(density, restitution, dimension, sonine=False):
+    """Deprecated alias of :func:`enskog_cooling_rate` (the name now says which rate).
+
+    Parameters and Returns as :func:`enskog_cooling_rate`. Warns with
+    DeprecationWarning; the measured rate is analysis.observables.cooling_rate.
+    """
+    warnings.warn("analysis.theory.cooling_rate is deprecated: use analysis.theory.enskog_cooling_rate",
+                  DeprecationWarning, stacklevel=2)
+    return enskog_cooling_rate(density, restitution, dimension, sonine=sonine)
+
+
 @_jit_d
-def default_w_star(density, restitution, dimension, temperature=0.5):
+def default_w_star(density, restitution, dimension, temperature=INITIAL_TEMPERATURE):
     """The paper's protocol for the scaling frequency, w* = ζ_E*(α)·√(2T**(0)).
 
     Sec. II: the run starts from an elastic fluid at T**(0) = ``temperature`` (½),
     and w* uses the Gaussian Enskog ζ_E* ("Eq. (74) of Ref. [1]"). Units of s*⁻¹.
     The run pipeline calls exactly this.
     """
-    return cooling_rate(density, restitution, dimension) * jnp.sqrt(2.0 * _f64(temperature))
+    return enskog_cooling_rate(density, restitution, dimension) * jnp.sqrt(2.0 * _f64(temperature))
 
 
 @jax.jit
@@ -235,7 +249,7 @@ def vacf_decay_rate(density, restitution, temperature, dimension, sonine=False):
     """
     d = _check_dimension(dimension)
     nu = velocity_relaxation_rate(density, restitution, temperature, d, sonine=sonine)
-    zeta = cooling_rate(density, restitution, d, sonine=sonine)
+    zeta = enskog_cooling_rate(density, restitution, d, sonine=sonine)
     return nu - 0.5 * star_to_double_star(zeta, temperature)
 
 
@@ -327,7 +341,7 @@ def critical_length(density, restitution, dimension=3, sonine=True, cooling_rate
     d = _check_dimension(dimension)
     eta = shear_viscosity(density, restitution, d)
     if cooling_rate_star is None:
-        zeta = cooling_rate(density, restitution, d, sonine=sonine)
+        zeta = enskog_cooling_rate(density, restitution, d, sonine=sonine)
     else:
         zeta = _f64(cooling_rate_star)
     zeta_safe = jnp.where(zeta > 0.0, zeta, 1.0)

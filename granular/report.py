@@ -30,16 +30,19 @@ Estimators (keys of the results dict):
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
-from typing import Optional
+from dataclasses import dataclass
+from typing import Dict, List, Optional, Tuple
 
 import h5py
 import numpy as np
 
 import analysis  # noqa: F401  (float64 check)
 from analysis import theory
+from analysis.constants import FREEZING_PACKING_FRACTION, LOG_CUT
 from analysis.correlation import normalized_vacf
 from analysis.diffusion import SingleOriginMSD, einstein_from_pool, green_kubo
 from analysis.local_flow import check_shear_modes
@@ -58,7 +61,6 @@ UNITS_NOTE = (
 
 #: Maximum groups of the jackknife over blocks in the memory-kernel fit.
 JACKKNIFE_GROUPS = 20
-LOG_CUT = -4.0
 
 
 def _f(x) -> float:
@@ -68,8 +70,7 @@ def _f(x) -> float:
         return float("nan")
 
 
-def _nan() -> float:
-    return float("nan")
+_NAN = float("nan")
 
 
 def _pool(f, name) -> Optional[np.ndarray]:
@@ -79,46 +80,426 @@ def _pool(f, name) -> Optional[np.ndarray]:
     return f[path][()]
 
 
-def _gk(pool, dt, d) -> dict:
+# ------------------------------------------------------------ typed estimators
+@dataclass(frozen=True)
+class RunInfo:
+    """What was run: the state point, the protocol and the production counts.
+
+    Attributes
+    ----------
+    n, density, restitution, dimension, seed : the state point (N, n* = nσ^d, α, d).
+    melt, equilibration : collisions of the elastic melt and of the HCS equilibration.
+    collisions : production collisions; duration : production length in s*.
+    samples : stored samples; sample_interval : Δ** (s*); block : VACF block length (samples).
+    tc : TC model time (s*, 0 = off); w_star, w_star_source : the scaling frequency w* (s*⁻¹, Eq. 8).
+    """
+
+    n: int
+    density: float
+    restitution: float
+    dimension: int
+    seed: int
+    melt: int
+    equilibration: int
+    collisions: int
+    duration: float
+    samples: int
+    sample_interval: float
+    block: int
+    tc: float
+    w_star: float
+    w_star_source: str
+
+    def to_dict(self) -> dict:
+        """The JSON keys ``n`` ... ``w_star_source``."""
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class Temperatures:
+    """Steady T** (Eq. 10) of the raw velocities and relative to the local flow.
+
+    Attributes
+    ----------
+    temperature : exact time average of T** over production (engine integral).
+    temperature_error : blocking standard error of the sampled T** series.
+    temperature_sampled : mean of the sampled T** series.
+    cell, cell_error, fourier, fourier_error : T** of the velocities relative to the
+        3^d-cell flow / the smallest Fourier modes, with blocking errors.
+    """
+
+    temperature: float
+    temperature_error: float
+    temperature_sampled: float
+    cell: float
+    cell_error: float
+    fourier: float
+    fourier_error: float
+
+    def to_dict(self) -> dict:
+        """The JSON keys ``temperature*``."""
+        return {"temperature": self.temperature, "temperature_error": self.temperature_error,
+                "temperature_sampled": self.temperature_sampled,
+                "temperature_cell": self.cell, "temperature_cell_error": self.cell_error,
+                "temperature_fourier": self.fourier, "temperature_fourier_error": self.fourier_error}
+
+
+@dataclass(frozen=True)
+class CoolingRates:
+    """Cooling rate ζ* (paper * units, per unit s): measured w*/√(2T**) (Eq. 10) and Enskog.
+
+    Attributes
+    ----------
+    measured, measured_error : ζ* = w*/√(2T**) and δζ* = ζ*δT/(2T).
+    enskog, enskog_sonine : theory.enskog_cooling_rate, Gaussian and with (1 + 3a2/16).
+    """
+
+    measured: float
+    measured_error: float
+    enskog: float
+    enskog_sonine: float
+
+    def to_dict(self) -> dict:
+        """The JSON keys ``cooling_rate*``."""
+        return {"cooling_rate": self.measured, "cooling_rate_error": self.measured_error,
+                "cooling_rate_enskog": self.enskog, "cooling_rate_enskog_sonine": self.enskog_sonine}
+
+
+@dataclass(frozen=True)
+class CollisionStatistics:
+    """Pressure and collision rate from the engine's collision counters, with Enskog values.
+
+    Attributes
+    ----------
+    compressibility, compressibility_enskog : Z = p/(nT) (dimensionless).
+    collision_rate, collision_rate_enskog : per particle per unit s* (both partners counted).
+    tc_elastic_collisions : production collisions made elastic by the TC model.
+    """
+
+    compressibility: float
+    compressibility_enskog: float
+    collision_rate: float
+    collision_rate_enskog: float
+    tc_elastic_collisions: int
+
+    def to_dict(self) -> dict:
+        """The JSON keys ``compressibility*``, ``collision_rate*``, ``tc_elastic_collisions``."""
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class Moments:
+    """Fourth cumulant a2 of the velocity distribution, and the Sonine theory (dimensionless).
+
+    Attributes
+    ----------
+    a2, a2_error : measured (analysis.observables.VelocityMoments).
+    a2_sonine : theory.sonine_a2 (van Noije & Ernst 1998).
+    """
+
+    a2: float
+    a2_error: float
+    a2_sonine: float
+
+    def to_dict(self) -> dict:
+        """The JSON keys ``a2``, ``a2_error``, ``a2_sonine``."""
+        return dataclasses.asdict(self)
+
+
+#: The VACF pools of a run file: raw velocities, relative to the cell flow, to the Fourier flow.
+VELOCITY_KINDS = ("raw", "cell", "fourier")
+
+
+@dataclass(frozen=True)
+class GreenKuboEstimate:
+    """Green-Kubo D** (Eq. 12) of one VACF pool, and the Enskog D_E** at its own T**.
+
+    Attributes
+    ----------
+    kind : ``"raw"``, ``"cell"`` or ``"fourier"`` (which velocities).
+    D, D_error : integral up to where C_vv* is lost in its noise (ℓ²/s*);
+        error: std of the pool rows' integrals / √blocks.
+    D_truncated, D_truncated_error : integral up to ln C = LOG_CUT.
+    D_enskog : theory.diffusion_enskog at this kind's T** (ℓ²/s*).
+    blocks : VACF blocks in the pool (0: no pool).
+    truncated_reached : whether ln C fell below LOG_CUT within the block.
+    whole_time, truncated_time : the two integration cut-offs (s*).
+    finite : False if the stored pool holds NaN or inf.
+    """
+
+    kind: str
+    D: float
+    D_error: float
+    D_truncated: float
+    D_truncated_error: float
+    D_enskog: float
+    blocks: int
+    truncated_reached: bool
+    whole_time: float
+    truncated_time: float
+    finite: bool = True
+
+    @property
+    def ratio(self) -> float:
+        """D/D_E (dimensionless), NaN without a positive D_E."""
+        return self.D / self.D_enskog if self.D_enskog > 0 else _NAN
+
+    @property
+    def ratio_error(self) -> float:
+        """Standard error of D/D_E (D_E is exact)."""
+        return self.D_error / self.D_enskog if self.D_enskog > 0 else _NAN
+
+    def to_dict(self) -> dict:
+        """The JSON keys ``D_green_kubo{sfx}*``, ``D_enskog{sfx}``, ``D_over_D_enskog{sfx}*``.
+
+        ``sfx`` is empty for the raw velocities and ``_cell`` / ``_fourier`` otherwise.
+        """
+        sfx = "" if self.kind == "raw" else f"_{self.kind}"
+        out = {f"D_green_kubo{sfx}": self.D, f"D_green_kubo{sfx}_error": self.D_error,
+               f"D_green_kubo_truncated{sfx}": self.D_truncated,
+               f"D_green_kubo_truncated{sfx}_error": self.D_truncated_error,
+               f"D_enskog{sfx}": self.D_enskog, f"D_over_D_enskog{sfx}": self.ratio,
+               f"D_over_D_enskog{sfx}_error": self.ratio_error}
+        if self.kind == "raw":
+            out.update({"vacf_blocks": self.blocks, "green_kubo_cut_time": self.whole_time,
+                        "green_kubo_truncated_time": self.truncated_time,
+                        "green_kubo_truncated_reached": self.truncated_reached})
+        return out
+
+
+def green_kubo_estimate(kind: str, pool, dt: float, dimension: int, d_enskog: float) -> GreenKuboEstimate:
+    """:class:`GreenKuboEstimate` of a (blocks, lags) VACF trace pool, or of None (no pool).
+
+    Parameters
+    ----------
+    kind : ``"raw"``, ``"cell"`` or ``"fourier"``.
+    pool : (blocks, lags) array of ⟨v(0)·v(s)⟩ per block (** units), or None.
+    dt : Δ**, the sampling interval (s*).
+    dimension : 2 or 3.
+    d_enskog : D_E** at this kind's T** (ℓ²/s*).
+
+    Returns
+    -------
+    GreenKuboEstimate
+    """
     if pool is None:
-        return {"D": _nan(), "D_error": _nan(), "D_truncated": _nan(), "D_truncated_error": _nan(),
-                "blocks": 0, "truncated_reached": False, "whole_time": _nan(), "truncated_time": _nan()}
-    g = green_kubo(pool, dt, d)
-    return {"D": _f(g.D_whole), "D_error": _f(g.D_whole_error), "D_truncated": _f(g.D_truncated),
-            "D_truncated_error": _f(g.D_truncated_error), "blocks": int(g.n_blocks),
-            "truncated_reached": bool(g.truncated_reached), "whole_time": dt * int(g.whole_lag),
-            "truncated_time": dt * int(g.truncated_lag)}
+        return GreenKuboEstimate(kind, _NAN, _NAN, _NAN, _NAN, d_enskog, 0, False, _NAN, _NAN)
+    g = green_kubo(pool, dt, dimension, log_cut=LOG_CUT)
+    return GreenKuboEstimate(kind, _f(g.D_whole), _f(g.D_whole_error), _f(g.D_truncated),
+                             _f(g.D_truncated_error), d_enskog, int(g.n_blocks), bool(g.truncated_reached),
+                             dt * int(g.whole_lag), dt * int(g.truncated_lag), bool(np.all(np.isfinite(pool))))
 
 
-def _temperature(series) -> tuple:
+@dataclass(frozen=True)
+class Einstein:
+    """Einstein D** (ℓ²/s*): the paper's single-origin fit (Eq. 11) and the multi-origin MSD pool.
+
+    Attributes
+    ----------
+    D, D_error : single origin at the start of production, one least-squares line
+        through the whole run (error std(D_i)/√N).
+    multi_origin, multi_origin_error : slope of the windowed MSD pool over
+        [N_Δ/4, N_Δ/2] Δ** (error from the pool rows).
+    multi_origin_window : that window (s*), or None without a pool.
+    """
+
+    D: float
+    D_error: float
+    multi_origin: float
+    multi_origin_error: float
+    multi_origin_window: Optional[Tuple[float, float]] = None
+
+    METHOD = "single-origin (paper Eq. 11: one origin, one line through the whole run)"
+
+    def to_dict(self) -> dict:
+        """The JSON keys ``D_einstein*``."""
+        out = {"D_einstein": self.D, "D_einstein_error": self.D_error, "D_einstein_method": self.METHOD,
+               "D_einstein_single_origin": self.D, "D_einstein_single_origin_error": self.D_error,
+               "D_einstein_multi_origin": self.multi_origin,
+               "D_einstein_multi_origin_error": self.multi_origin_error}
+        if self.multi_origin_window is not None:
+            out["D_einstein_multi_origin_window"] = list(self.multi_origin_window)
+        return out
+
+
+#: Parameters of the exponential memory kernel, Eq. (16) (``*_error`` each).
+MEMORY_FIT_KEYS = ("gamma_plus", "gamma_minus", "gamma_imag", "memory_amplitude", "memory_decay_rate", "integral")
+
+
+@dataclass(frozen=True)
+class MemoryFit:
+    """Eq. (16) fitted to the normalised raw VACF up to ln C = LOG_CUT (analysis.memory_kernel).
+
+    Attributes
+    ----------
+    omega1 : ω₁** of Eq. (14) at the measured T** (s*⁻¹), fixed in the fit.
+    values, errors : {name: value} over MEMORY_FIT_KEYS (γ± and Im γ dimensionless, M(0) in
+        s*⁻², λ in s*⁻¹, ``integral`` = ∫C ds* in s*); errors by a delete-a-group jackknife
+        over the blocks (or the Gauss-Newton covariance with fewer than 3 blocks); ``errors``
+        is empty when there was no fit.
+    n_points : lags in the fit window (None without a pool).
+    temperature : T** that turns ∫C into D_model = T**∫C (ℓ²/s*).
+    chi2, dof, converged, error_method, weights : fit diagnostics.
+    note : why there is no fit (None when there is one).
+    """
+
+    omega1: float
+    values: Dict[str, float]
+    errors: Dict[str, float]
+    n_points: Optional[int] = None
+    temperature: float = _NAN
+    chi2: float = _NAN
+    dof: float = _NAN
+    converged: bool = False
+    error_method: str = ""
+    weights: str = ""
+    note: Optional[str] = None
+
+    @property
+    def D_model(self) -> float:
+        """D** of the fitted model, T**∫C (ℓ²/s*)."""
+        return self.values.get("integral", _NAN) * self.temperature
+
+    def to_dict(self) -> dict:
+        """The JSON object ``memory_fit`` (its keys depend on whether a fit was made)."""
+        out = {"omega1": self.omega1, "log_cut": LOG_CUT}
+        if self.n_points is not None:
+            out["n_points"] = self.n_points
+        if self.note is not None:
+            out.update({k: _NAN for k in MEMORY_FIT_KEYS})
+            out["note"] = self.note
+            return out
+        for k in MEMORY_FIT_KEYS:
+            out[k] = self.values[k]
+            out[k + "_error"] = self.errors[k]
+        out["D_model"] = self.D_model
+        out["D_model_error"] = self.errors["integral"] * self.temperature
+        out.update({"chi2": self.chi2, "dof": self.dof, "converged": self.converged,
+                    "error_method": self.error_method, "weights": self.weights})
+        return out
+
+
+@dataclass(frozen=True)
+class ShearModes:
+    """Shear instability (Sec. IV) and the measured shear-mode energy.
+
+    Attributes
+    ----------
+    L_over_Lc : L/L_c with the Enskog (GD99) η* and ζ* (> 1: beyond the instability).
+    energy : transverse momentum of the smallest k over equipartition (NaN without samples).
+    flagged, label : analysis.local_flow.check_shear_modes classification.
+    """
+
+    L_over_Lc: float
+    energy: float
+    flagged: bool
+    label: str
+
+    def to_dict(self) -> dict:
+        """The JSON keys ``L_over_Lc``, ``shear_mode_*``, ``homogeneous``."""
+        return {"L_over_Lc": self.L_over_Lc, "shear_mode_energy": self.energy,
+                "shear_mode_flagged": self.flagged, "shear_mode_label": self.label,
+                "homogeneous": not self.flagged}
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """Speed of the run and the software that made it.
+
+    Attributes
+    ----------
+    collisions_per_second : engine speed in production (wall clock).
+    analysis_seconds_per_block : streaming analysis time per VACF block (wall clock).
+    software_version, git_commit : of the code that wrote the file.
+    """
+
+    collisions_per_second: float
+    analysis_seconds_per_block: float
+    software_version: str
+    git_commit: str
+
+
+@dataclass(frozen=True)
+class RunResults:
+    """All estimators of one run file; :meth:`to_dict` gives the ``granular analyze --json`` dict.
+
+    Attributes
+    ----------
+    run, temperatures, cooling, collisions, moments : see each class.
+    green_kubo : {kind: GreenKuboEstimate} over VELOCITY_KINDS.
+    D_sonine : first-Sonine Chapman-Enskog D** at the measured T** (ℓ²/s*).
+    einstein, memory_fit, shear, provenance : see each class.
+    warnings : plain-English strings, empty when all is well (:func:`run_warnings`).
+    """
+
+    run: RunInfo
+    temperatures: Temperatures
+    cooling: CoolingRates
+    collisions: CollisionStatistics
+    moments: Moments
+    green_kubo: Dict[str, GreenKuboEstimate]
+    D_sonine: float
+    einstein: Einstein
+    memory_fit: MemoryFit
+    shear: ShearModes
+    provenance: Provenance
+    warnings: Tuple[str, ...] = ()
+
+    def to_dict(self) -> dict:
+        """The results dict (JSON keys of ``granular analyze --json``; a public contract)."""
+        res = {**self.run.to_dict(), **self.temperatures.to_dict(), **self.cooling.to_dict(),
+               **self.collisions.to_dict(), **self.moments.to_dict()}
+        for k in VELOCITY_KINDS:
+            res.update(self.green_kubo[k].to_dict())
+        res["D_sonine"] = self.D_sonine
+        res.update(self.einstein.to_dict())
+        res["omega1_enskog"] = self.memory_fit.omega1
+        res["memory_fit"] = self.memory_fit.to_dict()
+        res.update(self.shear.to_dict())
+        res["collisions_per_second"] = self.provenance.collisions_per_second
+        res["analysis_seconds_per_block"] = self.provenance.analysis_seconds_per_block
+        res["units"] = UNITS_NOTE
+        res["software_version"] = self.provenance.software_version
+        res["git_commit"] = self.provenance.git_commit
+        res["warnings"] = list(self.warnings)
+        return res
+
+
+# ------------------------------------------------------------------ estimators
+def _temperature(series) -> Tuple[float, float]:
     series = np.asarray(series, np.float64)
     if series.size == 0:
-        return _nan(), _nan()
+        return _NAN, _NAN
     if series.size < 16:
-        return float(series.mean()), _nan()
+        return float(series.mean()), _NAN
     st = steady_temperature(series)
     return st.mean, st.error
 
 
-def _memory_fit(pool, dt, omega, temperature) -> dict:
-    """Eq. (16) fitted to C_vv* of the raw pool (ln C > -4), jackknife errors over blocks."""
-    keys = ("gamma_plus", "gamma_minus", "gamma_imag", "memory_amplitude", "memory_decay_rate", "integral")
-    out = {"omega1": _f(omega), "log_cut": LOG_CUT}
+def memory_fit(pool, dt: float, omega: float, temperature: float) -> MemoryFit:
+    """Eq. (16) fitted to C_vv* of the raw pool (ln C > LOG_CUT), jackknife errors over blocks.
+
+    Parameters
+    ----------
+    pool : (blocks, lags) raw VACF trace pool, or None.
+    dt : Δ** (s*).
+    omega : ω₁** of Eq. (14) at the measured T** (s*⁻¹).
+    temperature : measured T** (for D_model = T**∫C).
+
+    Returns
+    -------
+    MemoryFit
+    """
     if pool is None or not np.isfinite(omega):
-        out.update({k: _nan() for k in keys})
-        out["note"] = "no VACF pool"
-        return out
+        return MemoryFit(_f(omega), {}, {}, note="no VACF pool")
     n_blocks, n_lag = pool.shape
     s = dt * np.arange(n_lag)
     c = normalized_vacf(pool)
     C, err = np.asarray(c.mean), np.asarray(c.error)
     mask = np.asarray(truncation_mask(C, LOG_CUT)) & (s > 0)
     n_points = int(mask.sum())
-    out["n_points"] = n_points
     if n_points < 3:
-        out.update({k: _nan() for k in keys})
-        out["note"] = "fewer than 3 points above ln C = -4"
-        return out
+        return MemoryFit(_f(omega), {}, {}, n_points=n_points, note=f"fewer than 3 points above ln C = {LOG_CUT:g}")
     sigma = err if n_blocks >= 2 and np.all(np.isfinite(err[mask])) and np.all(err[mask] > 0) else None
     groups = min(JACKKNIFE_GROUPS, n_blocks) if n_blocks >= 3 else 0
     curves = [C]
@@ -131,97 +512,25 @@ def _memory_fit(pool, dt, omega, temperature) -> dict:
     # a fixed batch (pad with the central curve): one compilation per n_lag, whatever n_blocks
     curves += [C] * (JACKKNIFE_GROUPS + 1 - len(curves))
     fit = fit_memory_kernel(s, np.stack(curves), omega, sigma=sigma, mask=mask)
-    vals = {k: np.asarray(getattr(fit, k)) for k in keys}
-    for k in keys:
-        out[k] = _f(vals[k][0])
+    values, errors = {}, {}
+    for k in MEMORY_FIT_KEYS:
+        v = np.asarray(getattr(fit, k))
+        values[k] = _f(v[0])
         if groups:
-            jk = vals[k][1:groups + 1]
-            out[k + "_error"] = _f(np.sqrt((groups - 1) / groups * np.sum((jk - jk.mean()) ** 2)))
+            jk = v[1:groups + 1]
+            errors[k] = _f(np.sqrt((groups - 1) / groups * np.sum((jk - jk.mean()) ** 2)))
         else:
-            out[k + "_error"] = _f(np.asarray(getattr(fit, k + "_err"))[0])
-    out["D_model"] = out["integral"] * temperature
-    out["D_model_error"] = out["integral_error"] * temperature
-    out["chi2"] = _f(np.asarray(fit.chi2)[0])
-    out["dof"] = _f(np.asarray(fit.dof)[0])
-    out["converged"] = bool(np.asarray(fit.converged)[0])
-    out["error_method"] = (f"delete-a-group jackknife over {groups} groups of blocks" if groups
-                           else "Gauss-Newton covariance of the fit")
-    out["weights"] = "1/sigma(C) per lag" if sigma is not None else "uniform (errors scaled by chi2)"
-    return out
+            errors[k] = _f(np.asarray(getattr(fit, k + "_err"))[0])
+    return MemoryFit(
+        _f(omega), values, errors, n_points=n_points, temperature=temperature,
+        chi2=_f(np.asarray(fit.chi2)[0]), dof=_f(np.asarray(fit.dof)[0]),
+        converged=bool(np.asarray(fit.converged)[0]),
+        error_method=(f"delete-a-group jackknife over {groups} groups of blocks" if groups
+                      else "Gauss-Newton covariance of the fit"),
+        weights="1/sigma(C) per lag" if sigma is not None else "uniform (errors scaled by chi2)")
 
 
-def compute_results(f: h5py.File) -> dict:
-    """The results dict of an open run file (complete, or at least finished producing)."""
-    if "analysis/engine" not in f:
-        raise storage.RunFileError(f"{f.filename}: production has not finished (no /analysis/engine)")
-    params = storage.read_params(f)
-    pa = f["parameters"].attrs
-    eng = storage.read_attrs(f["analysis/engine"])
-    n, d, rho, alpha = params.n, params.dimension, params.density, params.restitution
-    dt = params.sample_interval
-    w = float(pa["w_star"])
-    obs = f["observables"]
-
-    T = _f(eng["temperature"])
-    T_samp, T_err = _temperature(obs["temperature/value"][()])
-    T_cell, T_cell_err = _temperature(obs["temperature_cell/value"][()])
-    T_four, T_four_err = _temperature(obs["temperature_fourier/value"][()])
-    zeta = measured_cooling_rate(w, T, T_err if np.isfinite(T_err) else 0.0) if T > 0 else None
-
-    res = {
-        "n": n, "density": rho, "restitution": alpha, "dimension": d, "seed": params.seed,
-        "melt": params.melt, "equilibration": params.equilibration,
-        "collisions": int(eng["collisions"]),
-        "duration": _f(eng["duration"]),
-        "samples": int(obs["temperature/value"].shape[0]),
-        "sample_interval": dt, "block": params.block, "tc": params.tc,
-        "w_star": w, "w_star_source": str(pa["w_star_source"]),
-        "temperature": T, "temperature_error": T_err, "temperature_sampled": T_samp,
-        "temperature_cell": T_cell, "temperature_cell_error": T_cell_err,
-        "temperature_fourier": T_four, "temperature_fourier_error": T_four_err,
-        "cooling_rate": zeta.zeta if zeta else _nan(),
-        "cooling_rate_error": zeta.error if zeta else _nan(),
-        "cooling_rate_enskog": _f(theory.cooling_rate(rho, alpha, d)),
-        "cooling_rate_enskog_sonine": _f(theory.cooling_rate(rho, alpha, d, sonine=True)),
-        "compressibility": _f(eng["compressibility"]),
-        "compressibility_enskog": _f(theory.compressibility_enskog(rho, alpha, d)),
-        "collision_rate": _f(eng["collision_rate"]),
-        "collision_rate_enskog": _f(theory.collision_frequency(rho, T, d)) if T > 0 else _nan(),
-        "tc_elastic_collisions": int(eng.get("tc_elastic_collisions", 0)),
-    }
-
-    mom = _pool(f, "moments/pool")
-    if mom is not None:
-        vm = VelocityMoments.from_state({"dimension": d, "pool": mom, "weights": f["analysis/moments/weights"][()]})
-        res["a2"], res["a2_error"] = vm.a2, vm.a2_error
-    else:
-        res["a2"], res["a2_error"] = _nan(), _nan()
-    res["a2_sonine"] = _f(theory.sonine_a2(alpha, d))
-
-    # Green-Kubo, raw and relative to the local flow
-    pools = {k: _pool(f, f"vacf_{k}/pool_components") for k in ("raw", "cell", "fourier")}
-    traces = {k: (None if p is None else p.sum(axis=-1)) for k, p in pools.items()}
-    temps = {"raw": T, "cell": T_cell, "fourier": T_four}
-    for k in ("raw", "cell", "fourier"):
-        g = _gk(traces[k], dt, d)
-        sfx = "" if k == "raw" else f"_{k}"
-        Tk = temps[k]
-        de = _f(theory.diffusion_enskog(rho, alpha, Tk, d)) if Tk > 0 else _nan()
-        res[f"D_green_kubo{sfx}"] = g["D"]
-        res[f"D_green_kubo{sfx}_error"] = g["D_error"]
-        res[f"D_green_kubo_truncated{sfx}"] = g["D_truncated"]
-        res[f"D_green_kubo_truncated{sfx}_error"] = g["D_truncated_error"]
-        res[f"D_enskog{sfx}"] = de
-        res[f"D_over_D_enskog{sfx}"] = g["D"] / de if de > 0 else _nan()
-        res[f"D_over_D_enskog{sfx}_error"] = g["D_error"] / de if de > 0 else _nan()
-        if k == "raw":
-            res["vacf_blocks"] = g["blocks"]
-            res["green_kubo_cut_time"] = g["whole_time"]
-            res["green_kubo_truncated_time"] = g["truncated_time"]
-            res["green_kubo_truncated_reached"] = g["truncated_reached"]
-    res["D_sonine"] = _f(theory.diffusion_sonine(rho, alpha, T, d)) if T > 0 else _nan()
-
-    # Einstein: single origin (the paper's) and multi-origin
+def _einstein(f, obs, dt, d) -> Einstein:
     so = None
     if "analysis/msd_single_origin" in f:
         g = f["analysis/msd_single_origin"]
@@ -233,43 +542,185 @@ def compute_results(f: h5py.File) -> dict:
             so = SingleOriginMSD.from_state(st).fit()
         except (RuntimeError, ValueError, TypeError):
             so = None
-    res["D_einstein"] = so.D if so else _nan()
-    res["D_einstein_error"] = so.D_error if so else _nan()
-    res["D_einstein_method"] = "single-origin (paper Eq. 11: one origin, one line through the whole run)"
-    res["D_einstein_single_origin"] = res["D_einstein"]
-    res["D_einstein_single_origin_error"] = res["D_einstein_error"]
     msd_pool = _pool(f, "msd/pool")
     if msd_pool is not None:
         mo = einstein_from_pool(msd_pool, dt, d)
-        res["D_einstein_multi_origin"], res["D_einstein_multi_origin_error"] = mo.D, mo.D_error
-        res["D_einstein_multi_origin_window"] = list(mo.fit_window)
+        multi, multi_err, window = mo.D, mo.D_error, tuple(mo.fit_window)
     else:
-        res["D_einstein_multi_origin"] = res["D_einstein_multi_origin_error"] = _nan()
+        multi, multi_err, window = _NAN, _NAN, None
+    return Einstein(so.D if so else _NAN, so.D_error if so else _NAN, multi, multi_err, window)
 
-    # memory kernel of the raw VACF
-    omega = _f(theory.vacf_decay_rate(rho, alpha, T, d)) if T > 0 else _nan()
-    res["omega1_enskog"] = omega
-    res["memory_fit"] = _memory_fit(traces["raw"], dt, omega, T)
 
-    # shear instability and shear-mode energy
-    res["L_over_Lc"] = _f(theory.box_over_critical(n, rho, alpha, d))
+def _drift(series) -> Optional[Tuple[float, float]]:
+    """(relative change, significance in σ) of T** between the two halves of production."""
+    t = np.asarray(series, np.float64)
+    if t.size < 64 or not np.all(np.isfinite(t)):
+        return None
+    a, b = t[: t.size // 2], t[t.size // 2:]
+    sa, sb = steady_temperature(a), steady_temperature(b)
+    err = math.hypot(sa.error, sb.error)
+    if not (sa.mean > 0 and err > 0 and np.isfinite(err)):
+        return None
+    return (sb.mean - sa.mean) / sa.mean, abs(sb.mean - sa.mean) / err
+
+
+#: A T** drift between the halves of production is reported above both thresholds.
+DRIFT_SIGMAS, DRIFT_RELATIVE = 5.0, 0.02
+
+
+def run_warnings(run: RunInfo, gk: Dict[str, GreenKuboEstimate], pools_finite: Dict[str, bool],
+                 temperature_series) -> List[str]:
+    """Plain-English warnings about a run's results (empty when all is well).
+
+    Parameters
+    ----------
+    run : the state point and the production counts.
+    gk : the Green-Kubo estimates per velocity kind.
+    pools_finite : {stored pool name: whether it holds only finite numbers}.
+    temperature_series : the sampled T** of production (for the steady-state check).
+
+    Returns
+    -------
+    list of str
+        One sentence each for: no samples / no full VACF block; a block shorter than the
+        VACF's decay (ln C never reaches LOG_CUT); NaN or inf in a stored pool; a density
+        above the hard-sphere (disk) freezing point; a T** that drifts during production.
+    """
+    out: List[str] = []
+    raw = gk["raw"]
+    if run.samples == 0:
+        out.append(f"no samples in production ({run.collisions:,} collisions, sample interval "
+                   f"{run.sample_interval:g} s*): nothing was measured; run longer or sample more often")
+    elif raw.blocks == 0:
+        out.append(f"no full VACF block: {run.samples:,} samples, fewer than one block of {run.block}; "
+                   "D is not measured; run longer (--production) or use a shorter --block")
+    elif not raw.truncated_reached and raw.finite:
+        out.append(f"the VACF block ({run.block} samples = {run.block * run.sample_interval:.3g} s*) is shorter "
+                   f"than the VACF's decay: ln C never reaches {LOG_CUT:g} within the block, so the Green-Kubo "
+                   "integral is cut short and D is biased low; use a longer --block")
+    bad = sorted(name for name, ok in pools_finite.items() if not ok)
+    if bad:
+        out.append(f"NaN or inf in the stored pool(s) {', '.join(bad)}: the file is damaged or the run "
+                   "diverged; results from those pools are not numbers")
+    phi = float(theory.packing_fraction(run.density, run.dimension))
+    phi_f = FREEZING_PACKING_FRACTION[run.dimension]
+    if phi > phi_f:
+        out.append(f"density n* = {run.density:g} (packing fraction {phi:.3f}) is above the hard-"
+                   f"{'sphere' if run.dimension == 3 else 'disk'} freezing point φ = {phi_f:g}: the state may be "
+                   "a crystal or a glass, not the fluid the theory describes")
+    drift = _drift(temperature_series)
+    if drift is not None and drift[1] > DRIFT_SIGMAS and abs(drift[0]) > DRIFT_RELATIVE:
+        out.append(f"not a steady state: T** changes by {100 * drift[0]:+.1f} % between the two halves of "
+                   f"production ({drift[1]:.0f} standard errors); the steady-state estimators do not apply")
+    return out
+
+
+def compute_typed_results(f: h5py.File) -> RunResults:
+    """The :class:`RunResults` of an open run file (complete, or at least finished producing).
+
+    Parameters
+    ----------
+    f : an open run file (h5py.File) with /analysis/engine.
+
+    Returns
+    -------
+    RunResults
+        Every estimator, in the paper's reduced units (``UNITS_NOTE``).
+
+    Raises
+    ------
+    storage.RunFileError
+        If production has not finished (no /analysis/engine).
+    """
+    if "analysis/engine" not in f:
+        raise storage.RunFileError(f"{f.filename}: production has not finished (no /analysis/engine)")
+    params = storage.read_params(f)
+    pa = f["parameters"].attrs
+    eng = storage.read_attrs(f["analysis/engine"])
+    n, d, rho, alpha = params.n, params.dimension, params.density, params.restitution
+    dt = params.sample_interval
+    w = float(pa["w_star"])
+    obs = f["observables"]
+    T_series = obs["temperature/value"][()]
+
+    run = RunInfo(n=n, density=rho, restitution=alpha, dimension=d, seed=params.seed, melt=params.melt,
+                  equilibration=params.equilibration, collisions=int(eng["collisions"]),
+                  duration=_f(eng["duration"]), samples=int(T_series.shape[0]), sample_interval=dt,
+                  block=params.block, tc=params.tc, w_star=w, w_star_source=str(pa["w_star_source"]))
+    T = _f(eng["temperature"])
+    T_samp, T_err = _temperature(T_series)
+    T_cell, T_cell_err = _temperature(obs["temperature_cell/value"][()])
+    T_four, T_four_err = _temperature(obs["temperature_fourier/value"][()])
+    temps = Temperatures(T, T_err, T_samp, T_cell, T_cell_err, T_four, T_four_err)
+
+    zeta = measured_cooling_rate(w, T, T_err if np.isfinite(T_err) else 0.0) if T > 0 else None
+    cooling = CoolingRates(zeta.zeta if zeta else _NAN, zeta.error if zeta else _NAN,
+                           _f(theory.enskog_cooling_rate(rho, alpha, d)),
+                           _f(theory.enskog_cooling_rate(rho, alpha, d, sonine=True)))
+    coll = CollisionStatistics(
+        _f(eng["compressibility"]), _f(theory.compressibility_enskog(rho, alpha, d)), _f(eng["collision_rate"]),
+        _f(theory.collision_frequency(rho, T, d)) if T > 0 else _NAN, int(eng.get("tc_elastic_collisions", 0)))
+
+    pools_finite: Dict[str, bool] = {}
+    mom = _pool(f, "moments/pool")
+    if mom is not None:
+        pools_finite["moments"] = bool(np.all(np.isfinite(mom)))
+        vm = VelocityMoments.from_state({"dimension": d, "pool": mom, "weights": f["analysis/moments/weights"][()]})
+        a2, a2_err = vm.a2, vm.a2_error
+    else:
+        a2, a2_err = _NAN, _NAN
+    moments = Moments(a2, a2_err, _f(theory.sonine_a2(alpha, d)))
+
+    # Green-Kubo, raw and relative to the local flow, each against D_E at its own T**
+    kind_T = {"raw": T, "cell": T_cell, "fourier": T_four}
+    traces = {}
+    gk = {}
+    for k in VELOCITY_KINDS:
+        p = _pool(f, f"vacf_{k}/pool_components")
+        traces[k] = None if p is None else p.sum(axis=-1)
+        Tk = kind_T[k]
+        de = _f(theory.diffusion_enskog(rho, alpha, Tk, d)) if Tk > 0 else _NAN
+        gk[k] = green_kubo_estimate(k, traces[k], dt, d, de)
+        if p is not None:
+            pools_finite[f"vacf_{k}"] = gk[k].finite
+    D_sonine = _f(theory.diffusion_sonine(rho, alpha, T, d)) if T > 0 else _NAN
+
+    einstein = _einstein(f, obs, dt, d)
+    msd_pool = _pool(f, "msd/pool")
+    if msd_pool is not None:
+        pools_finite["msd"] = bool(np.all(np.isfinite(msd_pool)))
+
+    omega = _f(theory.vacf_decay_rate(rho, alpha, T, d)) if T > 0 else _NAN
+    mf = memory_fit(traces["raw"], dt, omega, T)
+
     ratios = obs["shear_mode_ratio/value"][()]
+    L_over_Lc = _f(theory.box_over_critical(n, rho, alpha, d))
     if ratios.size:
         chk = check_shear_modes(float(np.mean(ratios)), warn=False)
-        res["shear_mode_energy"] = chk.ratio
-        res["shear_mode_flagged"] = bool(chk.flagged)
-        res["shear_mode_label"] = chk.label
-        res["homogeneous"] = not chk.flagged
+        shear = ShearModes(L_over_Lc, chk.ratio, bool(chk.flagged), chk.label)
     else:
-        res["shear_mode_energy"], res["shear_mode_flagged"] = _nan(), False
-        res["shear_mode_label"], res["homogeneous"] = "no samples", True
+        shear = ShearModes(L_over_Lc, _NAN, False, "no samples")
 
-    res["collisions_per_second"] = _f(eng.get("collisions_per_second"))
-    res["analysis_seconds_per_block"] = _f(eng.get("analysis_seconds_per_block"))
-    res["units"] = UNITS_NOTE
-    res["software_version"] = str(pa.get("software_version", ""))
-    res["git_commit"] = str(pa.get("git_commit", ""))
-    return res
+    prov = Provenance(_f(eng.get("collisions_per_second")), _f(eng.get("analysis_seconds_per_block")),
+                      str(pa.get("software_version", "")), str(pa.get("git_commit", "")))
+    warns = run_warnings(run, gk, pools_finite, T_series)
+    return RunResults(run, temps, cooling, coll, moments, gk, D_sonine, einstein, mf, shear, prov, tuple(warns))
+
+
+def compute_results(f: h5py.File) -> dict:
+    """The results dict of an open run file (the JSON of ``granular analyze --json``).
+
+    Parameters
+    ----------
+    f : an open run file (h5py.File), complete or at least finished producing.
+
+    Returns
+    -------
+    dict
+        :meth:`RunResults.to_dict` of :func:`compute_typed_results`; every key of the
+        public contract, plus ``warnings`` (a list of plain-English strings).
+    """
+    return compute_typed_results(f).to_dict()
 
 
 def store_results(f: h5py.File, res: dict) -> None:

@@ -1,0 +1,139 @@
+"""granular.report: the typed results give the JSON of the old implementation, key by key,
+and the ``warnings`` say in words when a result is empty or meaningless."""
+from __future__ import annotations
+
+import math
+import shutil
+
+import h5py
+import numpy as np
+import pytest
+
+from analysis.constants import LOG_CUT
+from granular import report
+from granular.params import RunParams
+from granular.run import RunOptions, run
+
+import granular_runs
+import legacy_report
+
+_FILES: dict = {}
+
+
+def _run(tmp_path_factory, name, **kw):
+    if name not in _FILES:
+        path = tmp_path_factory.mktemp("report") / f"{name}.h5"
+        p = granular_runs.tiny_params(**kw)
+        run(p, path, RunOptions(progress=False))
+        _FILES[name] = path
+    return _FILES[name]
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    return _run(tmp_path_factory, "tiny")
+
+
+@pytest.fixture(scope="module")
+def short_block(tmp_path_factory):
+    # 8 samples = 0.4 s*: ln C stays far above the cut (omega_1** s* ~ 2 at the block's end)
+    return _run(tmp_path_factory, "block8", block=8)
+
+
+def _same(a, b, path=""):
+    """Key-by-key equality of two results dicts (NaN equals NaN)."""
+    assert set(a) == set(b), (path, sorted(set(a) ^ set(b)))
+    for k in a:
+        x, y = a[k], b[k]
+        where = f"{path}{k}"
+        if isinstance(x, dict):
+            _same(x, y, where + ".")
+        elif isinstance(x, (float, np.floating)) or isinstance(y, (float, np.floating)):
+            assert (math.isnan(x) and math.isnan(y)) or x == y, (where, x, y)
+        else:
+            assert type(x) is type(y) or (isinstance(x, (list, tuple)) and isinstance(y, (list, tuple))), where
+            assert x == y, (where, x, y)
+
+
+@pytest.mark.parametrize("which", ["tiny", "short_block"])
+def test_typed_results_equal_the_legacy_dict_key_by_key(which, request):
+    path = request.getfixturevalue(which)
+    with h5py.File(path, "r") as f:
+        old = legacy_report.compute_results(f)
+        new = report.compute_results(f)
+    assert new.pop("warnings") is not None
+    _same(new, old)
+    # and the JSON boundary is unchanged apart from the new key
+    assert report.to_json(new) == report.to_json(old)
+
+
+def test_no_warning_on_a_healthy_run(tiny):
+    res = report.results(tiny)
+    assert res["warnings"] == [], res["warnings"]
+    assert res["green_kubo_truncated_reached"]
+
+
+def test_short_block_is_flagged(short_block):
+    res = report.results(short_block)
+    assert not res["green_kubo_truncated_reached"]
+    assert any("shorter than the VACF's decay" in w and f"{LOG_CUT:g}" in w for w in res["warnings"])
+
+
+def test_typed_object_matches_its_dict(tiny):
+    with h5py.File(tiny, "r") as f:
+        typed = report.compute_typed_results(f)
+    d = typed.to_dict()
+    raw = typed.green_kubo["raw"]
+    assert d["D_over_D_enskog"] == raw.D / raw.D_enskog
+    assert d["D_green_kubo_cell"] == typed.green_kubo["cell"].D
+    assert d["memory_fit"]["D_model"] == typed.memory_fit.values["integral"] * typed.temperatures.temperature
+    assert d["homogeneous"] is (not typed.shear.flagged)
+
+
+def test_nan_in_a_stored_pool_is_flagged(tiny, tmp_path):
+    bad = tmp_path / "nan.h5"
+    shutil.copy(tiny, bad)
+    with h5py.File(bad, "r+") as f:
+        ds = f["analysis/vacf_raw/pool_components"]
+        x = ds[()]
+        x[0, 3, 0] = np.nan
+        ds[...] = x
+        res = report.compute_results(f)
+    assert res["D_green_kubo"] != res["D_green_kubo"] or not math.isfinite(res["D_green_kubo"])
+    assert any("NaN or inf" in w and "vacf_raw" in w for w in res["warnings"])
+
+
+def _info(**kw):
+    base = dict(n=32, density=0.5, restitution=0.8, dimension=3, seed=1, melt=1, equilibration=1,
+                collisions=1000, duration=1.0, samples=100, sample_interval=0.05, block=64, tc=0.0,
+                w_star=1.0, w_star_source="theory")
+    return report.RunInfo(**{**base, **kw})
+
+
+def _gk(blocks=3, reached=True):
+    g = report.GreenKuboEstimate("raw", 0.1, 0.01, 0.1, 0.01, 0.1, blocks, reached, 1.0, 1.0)
+    return {k: g for k in report.VELOCITY_KINDS}
+
+
+def test_warnings_each_case():
+    steady = np.random.default_rng(1).normal(0.5, 0.01, 4096)
+    assert report.run_warnings(_info(), _gk(), {}, steady) == []
+    assert "no samples" in report.run_warnings(_info(samples=0), _gk(blocks=0), {}, steady[:0])[0]
+    assert "no full VACF block" in report.run_warnings(_info(samples=10), _gk(blocks=0), {}, steady[:10])[0]
+    # a solid: n* = 1.2 is above hard-sphere freezing (phi = 0.628 > 0.494); n* = 0.9 is not (0.471)
+    assert any("freezing" in w for w in report.run_warnings(_info(density=1.2), _gk(), {}, steady))
+    assert not report.run_warnings(_info(density=0.9), _gk(), {}, steady)
+    assert any("freezing" in w for w in report.run_warnings(_info(density=0.9, dimension=2), _gk(), {}, steady))
+    # exponential heating (no dissipation, w* > 0): T** doubles over production
+    heating = 0.5 * np.exp(np.linspace(0.0, math.log(2.0), 4096))
+    assert any("not a steady state" in w for w in report.run_warnings(_info(), _gk(), {}, heating))
+    assert any("NaN" in w for w in report.run_warnings(_info(), _gk(), {"msd": False}, steady))
+
+
+def test_empty_production_warns(tmp_path):
+    p = RunParams(n=32, density=0.5, restitution=0.8, melt=2000, equilibration=2000, production=200, block=64)
+    path = tmp_path / "short.h5"
+    run(p, path, RunOptions(progress=False))
+    res = report.results(path)
+    assert res["vacf_blocks"] == 0
+    assert any("no full VACF block" in w or "no samples" in w for w in res["warnings"]), res["warnings"]
