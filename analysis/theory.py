@@ -50,6 +50,8 @@ __all__ = [
     "box_length",
     "box_over_critical",
     "critical_restitution",
+    "CUBIC_HYDRODYNAMIC_XI",
+    "finite_size_shift",
 ]
 
 _jit_d = functools.partial(jax.jit, static_argnames=("dimension",))
@@ -398,3 +400,44 @@ def critical_restitution(
 
     lo_final, hi_final = lax.fori_loop(0, iterations, bisect, (lo, hi))
     return jnp.where(excess(lo) > 0.0, 0.5 * (lo_final + hi_final), jnp.nan)
+
+
+#: ξ of the hydrodynamic finite-size correction of D in a periodic cube,
+#: D_∞ = D_L + ξ kT/(6πηL): the value stated by Yeh & Hummer, J. Phys. Chem. B 108,
+#: 15873 (2004), Eq. (2) (after Dünweg & Kremer, J. Chem. Phys. 99, 6983 (1993)).
+#: It is minus the Ewald-summed Madelung constant of the simple cubic lattice of
+#: point sources in a neutralising background (tests/test_theory.py sums it).
+CUBIC_HYDRODYNAMIC_XI = 2.837297
+
+
+@jax.jit
+def finite_size_shift(n, density):
+    """Hydrodynamic finite-size shift of the elastic D, (D_∞ − D_N)/D_E, d = 3.
+
+    ΔD = ξ k_BT/(6πηL) (Yeh & Hummer 2004, Eq. 2; ξ = ``CUBIC_HYDRODYNAMIC_XI``)
+    with the Enskog shear viscosity η (:func:`shear_viscosity`, α = 1), the box
+    side L (:func:`box_length`) and D_E of :func:`diffusion_enskog` (α = 1).
+
+    In ** units with ℓ = m = 1 and k_BT = T**: σ = n*, the number density is
+    1/n*², and η = η*·(1/n*²)·√(2T**) (η* = η/(n m v(t) ℓ), v(t) = √(2T**)),
+    so ΔD** = ξT**/(6πηL) and the ratio to D_E** ∝ √T** does not depend on T**.
+    The Enskog η underestimates the MD viscosity at n* ≳ 0.5, so the shift is
+    then an upper bound (docs/theory.md §5).
+
+    Parameters
+    ----------
+    n : array_like
+        Number of particles N.
+    density : array_like
+        n* = nσ³.
+
+    Returns
+    -------
+    jax.Array
+        ΔD/D_E, dimensionless; add it to D_N/D_E for the N → ∞ estimate.
+    """
+    rho = _f64(density)
+    t = INITIAL_TEMPERATURE  # any T**: the ratio is independent of it
+    eta = shear_viscosity(rho, 1.0, 3) * jnp.sqrt(2.0 * t) / rho**2
+    shift = CUBIC_HYDRODYNAMIC_XI * t / (6.0 * math.pi * eta * box_length(n, rho, 3))
+    return shift / diffusion_enskog(rho, 1.0, t, 3)

@@ -34,7 +34,7 @@ def theory_grid(density, restitution, temperature):
     return dict(
         chi=th.contact_value(density, 3),
         a2=th.sonine_a2(restitution, 3),
-        zeta=th.cooling_rate(density, restitution, 3),
+        zeta=th.enskog_cooling_rate(density, restitution, 3),
         omega1=th.vacf_decay_rate(density, restitution, temperature, 3),
         d_enskog=th.diffusion_enskog(density, restitution, temperature, 3),
         d_sonine=th.diffusion_sonine(density, restitution, temperature, 3),

@@ -44,7 +44,8 @@ def main(argv=None):
     if args.calibrate:
         import json
 
-        from granular.results_doc import calibrate, write_results_md
+        from calibrate import calibrate  # benchmarks/calibrate.py, beside this script
+        from granular.results_doc import write_results_md
 
         sizes = sorted({pt.params.n for pt in cfg.valid_points})
         cal = calibrate(sizes)

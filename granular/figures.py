@@ -34,6 +34,8 @@ from typing import Dict, Iterable, List, Optional, Sequence
 
 import numpy as np
 
+from .replicas import replica_value
+
 os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ.setdefault("JAX_ENABLE_X64", "1")
 
@@ -177,26 +179,19 @@ class SweepData:
 
     # ------------------------------------------------------------------- values
     def value(self, n, density, restitution, key, error_key=None):
-        """(mean, error) of a result over the replicas of a point; (nan, nan) if absent."""
-        recs = self.select(n=n, density=density, restitution=restitution)
-        vals, errs = [], []
-        for r in recs:
-            res = r.get("result") or {}
-            v = res.get(key)
-            if v is None:
-                continue
-            vals.append(float(v))
-            e = res.get(error_key) if error_key else None
-            errs.append(float(e) if e is not None else float("nan"))
-        if not vals:
-            return float("nan"), float("nan")
-        k = len(vals)
-        mean = float(np.mean(vals))
-        err = float(np.sqrt(np.nansum(np.square(errs))) / k) if errs and np.any(np.isfinite(errs)) else float("nan")
-        if k > 1:
-            spread = float(np.std(vals, ddof=1) / np.sqrt(k))
-            err = max(err, spread) if np.isfinite(err) else spread
-        return mean, err
+        """(mean, error) of a result over the replicas of a point; (nan, nan) if absent.
+
+        Parameters
+        ----------
+        n, density, restitution : the state point (N, n*, α).
+        key, error_key : result key and the key of its standard error (or None).
+
+        Returns
+        -------
+        (mean, error) : float, float
+            :func:`granular.replicas.combine_replicas` over the replicas.
+        """
+        return replica_value(self.select(n=n, density=density, restitution=restitution), key, error_key)
 
     def series(self, n, density, key, error_key=None, restitutions=None):
         """alpha, value, error arrays over the restitutions available at (n, density)."""

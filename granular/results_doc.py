@@ -21,19 +21,23 @@ import json
 import math
 import os
 import subprocess
-import time
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Dict, List, Optional, Tuple
+from typing import Callable, Dict, List, NamedTuple, Optional, Tuple
 
 import numpy as np
 
 os.environ.setdefault("JAX_ENABLE_X64", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-from .figures import FIGURES, SweepData, enskog_alpha_dependence, normalised_to_elastic, render_figures  # noqa: E402
+from analysis.constants import INITIAL_TEMPERATURE  # noqa: E402
+
+from .figures import (FIGURES, MissingData, SweepData, enskog_alpha_dependence,  # noqa: E402
+                      normalised_to_elastic, render_figures)
 from .sweep import load_errors, results_table  # noqa: E402
 
-__all__ = ["write_results_md", "summarize", "estimate_full_sweep", "speedy_ratio", "finite_size_shift"]
+__all__ = ["write_results_md", "summarize", "estimate_full_sweep", "Claim", "ClaimContext", "CLAIMS", "HOLDS",
+           "FAILS", "PARTLY", "NOT_TESTABLE"]
 
 HOLDS, FAILS, NOT_TESTABLE, PARTLY = "holds", "does not hold", "not testable", "partly holds"
 
@@ -60,83 +64,10 @@ CAPTIONS = {
 }
 
 
-# ------------------------------------------------------------------ literature
-def speedy_ratio(density):
-    """Elastic hard-sphere D/D_E from Speedy's fit to MD data (Mol. Phys. 62, 509 (1987)):
-
-        D/D_0 = (1/n)(1 − n/1.09)[1 + n²(0.4 − 0.83n²)],  D_0 = (3/8)σ√(kT/πm),  n = nσ³,
-
-    so D/D_E = χ_CS(n)(1 − n/1.09)[1 + n²(0.4 − 0.83n²)] (D_E = D_0/(nχ)). The form
-    is quoted from memory: the search tool found the paper's abstract (which states
-    D_0 and the n = 1.09 singularity) but not the formula itself.
-    """
-    n = np.asarray(density, float)
-    phi = np.pi * n / 6.0
-    chi = (1.0 - phi / 2.0) / (1.0 - phi) ** 3
-    return chi * (1.0 - n / 1.09) * (1.0 + n**2 * (0.4 - 0.83 * n**2))
-
-
-def finite_size_shift(n_particles, density):
-    """(D_inf − D_N)/D_E for a periodic cube: the hydrodynamic correction
-    ξ kT/(6πηL), ξ = 2.837297 (Dünweg & Kremer 1993; Yeh & Hummer 2004), with the
-    Enskog shear viscosity of analysis.theory (α = 1) — an underestimate of η at
-    n* ≥ 0.5, hence an overestimate of the shift there."""
-    from analysis import theory
-
-    n_part, rho = float(n_particles), float(density)
-    eta_paper = float(theory.shear_viscosity(rho, 1.0, 3))        # eta/(n m v ell), v = sqrt(2T/m)
-    eta = eta_paper * math.sqrt(2.0)                                 # sigma units, kT = m = sigma = 1
-    L = (n_part / rho) ** (1.0 / 3.0)
-    chi = float(theory.contact_value(rho, 3))
-    d_enskog = 3.0 / (8.0 * rho * chi * math.sqrt(math.pi))
-    return 2.837297 / (6.0 * math.pi * eta * L) / d_enskog
-
-
 # -------------------------------------------------------------------- timing
 def _median(x):
     x = [v for v in x if v is not None and np.isfinite(v)]
     return float(np.median(x)) if x else float("nan")
-
-
-def calibrate(sizes=(108, 500), density=0.25, restitution=0.9, blocks=(3, 12), workdir=None,
-              log: Callable[[str], None] = print) -> dict:
-    """Warm per-size rates of the run pipeline in this process: {N: {cps, aspb}}.
-
-    For each N a short run compiles everything, then a run of ``blocks[1]`` VACF blocks
-    measures the engine's collisions per second and the streaming analysis seconds per
-    block (the paper's protocol, 1024-sample blocks). About a minute on one core.
-    """
-    import tempfile
-
-    from analysis import theory
-
-    from .params import RunParams
-    from .run import RunOptions, run_point
-
-    out = {}
-    with tempfile.TemporaryDirectory(dir=workdir) as tmp:
-        for n in sizes:
-            # collisions per block: N/2 x Enskog collision rate x 1024 Delta**
-            rate = float(theory.collision_frequency(density, 0.5, 3)) * n / 2.0
-            per_block = rate * 1024 * 0.049868
-            for i, b in enumerate(blocks):
-                p = RunParams(n=n, density=density, restitution=restitution, melt=20_000, equilibration=20_000,
-                              production=int(b * per_block), seed=12345)
-                path = Path(tmp) / f"cal_{n}_{i}.h5"
-                t0 = time.perf_counter()
-                res = run_point(p, path, options=RunOptions(progress=False))
-                wall = time.perf_counter() - t0
-            out[int(n)] = {"collisions_per_second": float(res["collisions_per_second"]),
-                           "analysis_seconds_per_block": float(res["analysis_seconds_per_block"]),
-                           "blocks": int(res["vacf_blocks"]), "wall": wall,
-                           "point": {"density": density, "restitution": restitution}}
-            log(f"calibration N={n}: {out[n]['collisions_per_second']:.3g} collisions/s, "
-                f"{out[n]['analysis_seconds_per_block']:.3f} s per block")
-    try:
-        out["load_average"] = list(os.getloadavg())
-    except OSError:  # pragma: no cover
-        pass
-    return out
 
 
 def estimate_full_sweep(data: SweepData, protocol=PAPER_PROTOCOL, workers: int = 2,
@@ -209,7 +140,7 @@ def _git_commit():
     try:
         return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                               check=True, cwd=Path(__file__).resolve().parents[1]).stdout.strip()
-    except Exception:  # noqa: BLE001
+    except (OSError, subprocess.CalledProcessError):
         return "unknown"
 
 
@@ -217,16 +148,57 @@ def _close(a, b):
     return abs(a - b) < 1e-6
 
 
+class Claim(NamedTuple):
+    """One of the paper's statements next to ours.
+
+    Attributes
+    ----------
+    paper : the paper's statement (with its figure).
+    ours : our numbers, with standard errors.
+    verdict : HOLDS, FAILS, PARTLY or NOT_TESTABLE, computed from our numbers.
+    why : the tolerance used, and what explains a difference.
+    """
+
+    paper: str
+    ours: str
+    verdict: str
+    why: str
+
+
+@dataclass
+class ClaimContext:
+    """What the claim functions share: the main and the largest system size, and the facts
+    (numbers the report's later sections reuse) that the claims collect."""
+
+    n_main: int
+    n_big: Optional[int]
+    facts: dict = field(default_factory=dict)
+
+    @classmethod
+    def of(cls, data: SweepData) -> "ClaimContext":
+        """The context of a non-empty sweep: N = 108 if present (else the smallest), and the largest N."""
+        sizes = data.sizes()
+        n_main = 108 if 108 in sizes else sizes[0]
+        n_big = sizes[-1] if len(sizes) > 1 else None
+        return cls(n_main, n_big, {"n_main": n_main, "n_big": n_big})
+
+
 class _Claims:
     def __init__(self):
-        self.rows: List[Tuple[str, str, str, str]] = []
+        self.rows: List[Claim] = []
 
     def add(self, paper: str, ours: str, verdict: str, why: str):
-        self.rows.append((paper, ours, verdict, why))
+        self.rows.append(Claim(paper, ours, verdict, why))
 
 
 def _ratio(data, n, rho, a, sfx=""):
     return data.value(n, rho, a, f"D_over_D_enskog{sfx}", f"D_over_D_enskog{sfx}_error")
+
+
+def _elastic(data, n):
+    """{n*: (D/D_E, error)} at α = 1 for the paper's four densities (finite values only)."""
+    el = {rho: _ratio(data, n, rho, 1.0) for rho in (0.1, 0.25, 0.5, 0.75)}
+    return {k: v for k, v in el.items() if np.isfinite(v[0])}
 
 
 def _within(x, e, lo, hi, k=2.0):
@@ -236,46 +208,45 @@ def _within(x, e, lo, hi, k=2.0):
 
 
 # -------------------------------------------------------------------- claims
-def summarize(data: SweepData) -> Tuple[_Claims, dict]:
-    """The paper's quantitative statements, our numbers and verdicts."""
-    C = _Claims()
-    facts: dict = {}
-    if not data.records:
-        return C, facts
-    n108 = 108 if 108 in data.sizes() else data.sizes()[0]
-    big = data.sizes()[-1] if len(data.sizes()) > 1 else None
-    facts["n_main"], facts["n_big"] = n108, big
-
-    # 1. n* = 0.1, all alpha
+def claim_dilute_agreement(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
+    """n* = 0.1: Enskog and MD agree for all α (Fig. 5)."""
+    n108 = ctx.n_main
     vals = [(a, *_ratio(data, n108, 0.1, a)) for a in data.restitutions(n108, 0.1)]
     vals = [v for v in vals if np.isfinite(v[1])]
     if vals:
         dev = max(vals, key=lambda v: abs(v[1] - 1))
         ok = all(abs(r - 1) <= 0.05 or _within(r, e, 0.95, 1.05) for _, r, e in vals)
-        C.add("n* = 0.1: theory and simulation in excellent agreement for all α (Fig. 5)",
+        return Claim("n* = 0.1: theory and simulation in excellent agreement for all α (Fig. 5)",
               "D/D_E = " + ", ".join(f"{r:.3f}±{e:.3f} (α={a:g})" for a, r, e in vals),
               HOLDS if ok else FAILS,
               f"largest deviation {_pct(dev[1] - 1)} at α = {dev[0]:g}; tolerance ±5 % (or 2σ)")
     else:
-        C.add("n* = 0.1: excellent agreement for all α", "no data", NOT_TESTABLE, "no n* = 0.1 points")
+        return Claim("n* = 0.1: excellent agreement for all α", "no data", NOT_TESTABLE, "no n* = 0.1 points")
 
-    # 2. n* = 0.25: < 10 % for alpha >= 0.9, ~25 % at alpha = 0.5
+
+def claim_moderate_density(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
+    """n* = 0.25: below 10 % for α ≥ 0.9, about 25 % at α = 0.5 (Fig. 5)."""
+    n108 = ctx.n_main
     hi = [(a, *_ratio(data, n108, 0.25, a)) for a in (0.9, 1.0)]
     hi = [v for v in hi if np.isfinite(v[1])]
     lo = _ratio(data, n108, 0.25, 0.5)
     if hi and np.isfinite(lo[0]):
         ok_hi = all(_within(r, e, 0.9, 1.1) for _, r, e in hi)
         ok_lo = _within(lo[0], lo[1], 1.15, 1.35)
-        C.add("n* = 0.25: deviations below 10 % for α ≥ 0.9, about 25 % at α = 0.5",
+        return Claim("n* = 0.25: deviations below 10 % for α ≥ 0.9, about 25 % at α = 0.5",
               "; ".join(f"α={a:g}: {_pct(r - 1)} ± {100 * e:.1f} %" for a, r, e in hi)
               + f"; α=0.5: {_pct(lo[0] - 1)} ± {100 * lo[1]:.1f} %",
               HOLDS if ok_hi and ok_lo else (PARTLY if ok_hi or ok_lo else FAILS),
               "tolerances: |D/D_E − 1| < 10 % at α ≥ 0.9; D/D_E − 1 in [15 %, 35 %] at α = 0.5 (2σ)")
     else:
-        C.add("n* = 0.25: < 10 % for α ≥ 0.9, ≈ 25 % at α = 0.5", "no data", NOT_TESTABLE,
+        return Claim("n* = 0.25: < 10 % for α ≥ 0.9, ≈ 25 % at α = 0.5", "no data", NOT_TESTABLE,
               "points missing")
 
-    # 3. n* = 0.75, alpha = 0.5: almost an order of magnitude
+
+def claim_dense_inelastic(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
+    """n* = 0.75, α = 0.5: MD almost an order of magnitude above Enskog (Fig. 5)."""
+    n108 = ctx.n_main
+    facts = ctx.facts
     r, e = _ratio(data, n108, 0.75, 0.5)
     errors = load_errors(data.dir)
     if np.isfinite(r):
@@ -283,7 +254,7 @@ def summarize(data: SweepData) -> Tuple[_Claims, dict]:
         shear, _ = data.value(n108, 0.75, 0.5, "shear_mode_energy")
         facts["n075_a05"] = (r, e, lc, shear)
         verdict = HOLDS if _within(r, e, 5.0, 12.0) else (PARTLY if r > 2.0 else FAILS)
-        C.add("n* = 0.75, α = 0.5: MD almost an order of magnitude above Enskog",
+        return Claim("n* = 0.75, α = 0.5: MD almost an order of magnitude above Enskog",
               f"D/D_E = {_fmt(r, e, 2)}; L/L_c = {lc:.2f}; shear-mode energy {shear:.2f}× equipartition",
               verdict, "'almost an order of magnitude' read as D/D_E in [5, 12]; the state is beyond the Enskog "
               "L_c (L/L_c > 1), where the result depends on the fluctuating shear flow" if lc > 1 else
@@ -291,24 +262,31 @@ def summarize(data: SweepData) -> Tuple[_Claims, dict]:
     else:
         why = next((f"{e_['error_type']}: {e_['message']}" for k, e_ in errors.items()
                     if "N108_n0.7500_a0.500" in k), "point missing")
-        C.add("n* = 0.75, α = 0.5: MD almost an order of magnitude above Enskog", "no result", NOT_TESTABLE, why)
+        return Claim("n* = 0.75, α = 0.5: MD almost an order of magnitude above Enskog", "no result", NOT_TESTABLE, why)
 
-    # 4. alpha = 1: max deviation near 0.5, crossing near 0.75
-    el = {rho: _ratio(data, n108, rho, 1.0) for rho in (0.1, 0.25, 0.5, 0.75)}
-    el = {k: v for k, v in el.items() if np.isfinite(v[0])}
+
+def claim_elastic_density_dependence(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
+    """α = 1: largest D/D_E near n* = 0.5, crossing 1 near n* = 0.75."""
+    n108 = ctx.n_main
+    facts = ctx.facts
+    el = _elastic(data, n108)
     facts["elastic"] = el
     if len(el) >= 3:
         top = max(el, key=lambda k: el[k][0])
         cross = el.get(0.75)
         ok1 = top == 0.5 or (0.5 in el and _within(el[0.5][0], el[0.5][1], el[top][0], np.inf))
         ok2 = cross is not None and _within(cross[0], cross[1], 0.9, 1.1)
-        C.add("α = 1: Enskog underestimates D, most near n* = 0.5; D crosses the Enskog value near n* = 0.75",
+        return Claim("α = 1: Enskog underestimates D, most near n* = 0.5; D crosses the Enskog value near n* = 0.75",
               ", ".join(f"n*={k:g}: {_fmt(v[0], v[1])}" for k, v in sorted(el.items())),
               HOLDS if ok1 and ok2 else (PARTLY if ok1 or ok2 else FAILS),
               f"largest D/D_E at n* = {top:g}; crossing read as |D/D_E − 1| ≤ 10 % (2σ) at n* = 0.75; "
               "N = 108 values, see the literature comparison below for the size effect")
 
-    # 5. Einstein vs Green-Kubo
+
+def claim_einstein_vs_green_kubo(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
+    """Einstein and Green-Kubo agree to about 10 % (Fig. 4)."""
+    n108 = ctx.n_main
+    facts = ctx.facts
     rows = [r_ for r_ in results_table(data.dir) if r_["N"] == n108]
     pairs = [(r_["einstein_over_gk"], r_["D_green_kubo_error"] / r_["D_green_kubo"],
               r_["D_einstein_error"] / r_["D_einstein"], r_["density"], r_["restitution"])
@@ -323,7 +301,7 @@ def summarize(data: SweepData) -> Tuple[_Claims, dict]:
         all_ok = n_ok == len(pairs)
         facts["einstein"] = {"median_gk_rel": _median([p[1] for p in pairs]),
                              "median_ein_rel": _median([p[2] for p in pairs])}
-        C.add("Einstein and Green–Kubo agree qualitatively, differing by up to about 10 % (Fig. 4)",
+        return Claim("Einstein and Green–Kubo agree qualitatively, differing by up to about 10 % (Fig. 4)",
               f"{within}/{len(pairs)} points within 10 %, {within2}/{len(pairs)} within 2σ; worst Einstein/GK = "
               f"{worst[0]:.3f} (n*={worst[3]:g}, α={worst[4]:g}); median standard error GK "
               f"{100 * facts['einstein']['median_gk_rel']:.1f} %, Einstein (single origin) "
@@ -334,7 +312,12 @@ def summarize(data: SweepData) -> Tuple[_Claims, dict]:
               "fluctuations, so it is a lower bound; the paper quotes run-to-run variations of ~10 % for the "
               "MSD estimate and < 1 % for the VACF one")
 
-    # 6. 500 vs 108 at n* = 0.25, alpha = 0.5
+
+def claim_system_size(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
+    """n* = 0.25, α = 0.5: D(500) almost twice D(108) (Fig. 8)."""
+    n108 = ctx.n_main
+    big = ctx.n_big
+    facts = ctx.facts
     if big is not None and big != n108:
         d1, e1 = data.value(n108, 0.25, 0.5, "D_green_kubo", "D_green_kubo_error")
         d2, e2 = data.value(big, 0.25, 0.5, "D_green_kubo", "D_green_kubo_error")
@@ -347,7 +330,9 @@ def summarize(data: SweepData) -> Tuple[_Claims, dict]:
             t1, _ = data.value(n108, 0.25, 0.5, "temperature")
             t2, _ = data.value(big, 0.25, 0.5, "temperature")
             facts["size"] = (q_de, q_de_e, q_d, t1, t2)
-            C.add(f"n* = 0.25, α = 0.5: D({big}) almost twice D(108) (Fig. 8)",
+            lc_big = data.value(big, 0.25, 0.5, "L_over_Lc")[0]
+            shear_big = data.value(big, 0.25, 0.5, "shear_mode_energy")[0]
+            return Claim(f"n* = 0.25, α = 0.5: D({big}) almost twice D(108) (Fig. 8)",
                   f"in D/D_E (the Fig. 8 normalisation, i.e. D* = D**/√(2T**)): {_fmt(q_de, q_de_e, 2)}; in D**: "
                   f"{q_d:.2f} (T** = {t1:.3f} for N = {n108}, {t2:.3f} for N = {big})",
                   HOLDS if _within(q_de, q_de_e, 1.6, 2.4) else
@@ -357,13 +342,16 @@ def summarize(data: SweepData) -> Tuple[_Claims, dict]:
                      "D_E ∝ √T**; if the paper's Enskog normalisation of Fig. 8 did not use each system's own "
                      "T**, its 'factor 2' is the D** ratio. " if (1.6 <= q_d <= 2.4 and not
                                                                   _within(q_de, q_de_e, 1.6, 2.4)) else "")
-                  + f"L/L_c at N = {big}: {data.value(big, 0.25, 0.5, 'L_over_Lc')[0]:.2f}, shear-mode energy "
-                  f"{data.value(big, 0.25, 0.5, 'shear_mode_energy')[0]:.1f}× equipartition: beyond the Enskog "
-                  "instability, as the paper half-suspects for n* = 0.5")
+                  + f"L/L_c at N = {big}: {lc_big:.2f}, shear-mode energy {shear_big:.1f}× equipartition"
+                  + (": beyond the Enskog instability, as the paper half-suspects for n* = 0.5" if lc_big > 1 else ""))
     else:
-        C.add("n* = 0.25, α = 0.5: D(500) ≈ 2 D(108)", "one system size only", NOT_TESTABLE, "")
+        return Claim("n* = 0.25, α = 0.5: D(500) ≈ 2 D(108)", "one system size only", NOT_TESTABLE, "")
 
-    # 7. cell method lowers the equilibrium D by ~10 % (N = 108), negligible for 500
+
+def claim_cell_method_shift(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
+    """The 3³-cell method lowers the elastic D by about 10 % at N = 108, not at 500."""
+    n108 = ctx.n_main
+    big = ctx.n_big
     sh = []
     for rho in data.densities(n108):
         d, _ = data.value(n108, rho, 1.0, "D_green_kubo")
@@ -381,7 +369,7 @@ def summarize(data: SweepData) -> Tuple[_Claims, dict]:
         mean = float(np.mean([s for _, s in sh]))
         ok = -0.15 <= mean <= -0.05
         okb = all(abs(s) < 0.03 for _, s in shb) if shb else None
-        C.add("Cell method (3³ cells): lowers the equilibrium (α = 1) D by about 10 % for N = 108, "
+        return Claim("Cell method (3³ cells): lowers the equilibrium (α = 1) D by about 10 % for N = 108, "
               "negligible for 500",
               "D_cell/D − 1 at α = 1: " + ", ".join(f"n*={rho:g}: {_pct(s)}" for rho, s in sh)
               + (f"; N = {big}: " + ", ".join(f"n*={rho:g}: {_pct(s)}" for rho, s in shb) if shb else ""),
@@ -393,38 +381,50 @@ def summarize(data: SweepData) -> Tuple[_Claims, dict]:
               "not reachable with this definition at N = 108; the paper must have defined the cell flow "
               "differently (not stated). The normalised Figs. 9–11 divide this constant shift out")
 
-    # 8. steady temperature at n* = 0.5: ~2 T(0) raw, ~1.5 T(0) cell
+
+def claim_steady_temperature(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
+    """n* = 0.5, α = 0.5: steady T** ≈ 2T**(0), ≈ 1.5T**(0) with the cell method (Fig. 1)."""
+    n108 = ctx.n_main
+    T0 = INITIAL_TEMPERATURE
     t, te = data.value(n108, 0.5, 0.5, "temperature", "temperature_error")
     tc, tce = data.value(n108, 0.5, 0.5, "temperature_cell", "temperature_cell_error")
     if np.isfinite(t) and np.isfinite(tc):
-        C.add("n* = 0.5 (α = 0.5, Fig. 1 upper curve): steady T** nearly twice T**(0); the cell method "
+        return Claim("n* = 0.5 (α = 0.5, Fig. 1 upper curve): steady T** nearly twice T**(0); the cell method "
               "reduces it to about 1.5 T**(0)",
-              f"T**/T**(0) = {t / 0.5:.3f} raw, {tc / 0.5:.3f} cell",
-              HOLDS if (1.8 <= t / 0.5 <= 2.2 and 1.35 <= tc / 0.5 <= 1.65) else
-              (PARTLY if (1.8 <= t / 0.5 <= 2.2 or 1.35 <= tc / 0.5 <= 1.65) else FAILS),
+              f"T**/T**(0) = {t / T0:.3f} raw, {tc / T0:.3f} cell",
+              HOLDS if (1.8 <= t / T0 <= 2.2 and 1.35 <= tc / T0 <= 1.65) else
+              (PARTLY if (1.8 <= t / T0 <= 2.2 or 1.35 <= tc / T0 <= 1.65) else FAILS),
               "tolerances [1.8, 2.2] and [1.35, 1.65]; T**(∞) = ½(w*/ζ*)², so T** > ½ means the true cooling "
               "rate is below Enskog's. The cell value inherits the definition difference of the previous row "
               "(25 % thermal loss at N = 108 plus the removed collective flow)")
 
-    # 9. literature, alpha = 1
-    lit = []
-    for rho, (r_, e_) in sorted(el.items()):
-        sp = float(speedy_ratio(rho))
-        fs = finite_size_shift(n108, rho)
-        lit.append((rho, r_, e_, fs, r_ + fs, sp))
-    facts["literature"] = lit
-    if lit:
-        ok = all(x[1] - 2 * x[2] <= x[5] <= x[4] + 2 * x[2] for x in lit)
-        C.add("α = 1: 'quite consistent with previous studies of elastic hard spheres' [Boon & Yip]",
-              "; ".join(f"n*={x[0]:g}: N={n108} {x[1]:.3f}, size-corrected {x[4]:.3f}, Speedy {x[5]:.3f}"
-                        for x in lit),
-              HOLDS if ok else PARTLY,
-              "test: the thermodynamic-limit value (Speedy's 1987 fit to hard-sphere MD; formula quoted from "
-              "memory) lies between our N = 108 value and that value plus the hydrodynamic size correction "
-              "ξkT/(6πη_E L), which is an upper bound (Enskog η too small at high density, L only a few mean free "
-              "paths at low density); 2σ")
 
-    # 10. local flow moves D(alpha) towards Enskog
+def claim_elastic_literature(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
+    """α = 1: consistent with earlier elastic hard-sphere MD (the paper cites Boon & Yip)."""
+    from analysis import theory
+
+    n108 = ctx.n_main
+    lit = []
+    for rho, (r_, e_) in sorted(_elastic(data, n108).items()):
+        fs = float(theory.finite_size_shift(n108, rho))
+        lit.append((rho, r_, e_, fs, r_ + fs))
+    ctx.facts["literature"] = lit
+    if not lit:
+        return None
+    return Claim("α = 1: 'quite consistent with previous studies of elastic hard spheres' [Boon & Yip]",
+                 "; ".join(f"n*={x[0]:g}: N={n108} {x[1]:.3f} ± {x[2]:.3f}, with the hydrodynamic size "
+                           f"correction {x[4]:.3f}" for x in lit),
+                 NOT_TESTABLE,
+                 "no published table of elastic hard-sphere D (Alder, Gass & Wainwright, J. Chem. Phys. 53, 3813 "
+                 "(1970); Erpenbeck & Wood, Phys. Rev. A 43, 4254 (1991)) is reproduced in this project, so there is "
+                 "no reference value to test against. The size correction ξkT/(6πηL) (Yeh & Hummer 2004, "
+                 "ξ = 2.837297) uses the Enskog η, which is below the MD viscosity at n* ≥ 0.5: an upper bound there")
+
+
+def claim_local_flow(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
+    """Figs. 9-11: subtracting the local flow brings D(α) close to Enskog."""
+    n108 = ctx.n_main
+    facts = ctx.facts
     lf = []
     for rho in (0.25, 0.5, 0.75):
         alphas = data.restitutions(n108, rho)
@@ -443,7 +443,7 @@ def summarize(data: SweepData) -> Tuple[_Claims, dict]:
                     a_.append(a), v_.append(m), e_.append(s)
             try:
                 y, ye = normalised_to_elastic(a_, v_, e_)
-            except Exception:  # noqa: BLE001
+            except MissingData:
                 continue
             i = [k for k, a in enumerate(a_) if _close(a, amin)]
             if i:
@@ -467,14 +467,17 @@ def summarize(data: SweepData) -> Tuple[_Claims, dict]:
             consistent += bool(np.isfinite(spread) and spread <= 0.10)
             parts.append(f"n*={rho:g}, α={amin:g}: raw {raw:.2f}, cell {cell:.2f}, Fourier {four:.2f}, "
                          f"Enskog {ens:.2f}; cell vs Fourier for 0.5 < α < 1: ≤ {100 * spread:.0f} %")
-        C.add("Figs. 9–11: subtracting the local flow (cells or Fourier modes) brings the α dependence much "
+        return Claim("Figs. 9–11: subtracting the local flow (cells or Fourier modes) brings the α dependence much "
               "closer to Enskog; the two methods are mutually consistent",
               "; ".join(parts) + " (D*(α)/D*(1))",
               HOLDS if good == len(lf) and consistent == len(lf) else (PARTLY if good or consistent else FAILS),
               f"closer to Enskog than the raw D at the smallest α at {good}/{len(lf)} densities; cell and Fourier "
               f"within 10 % of each other over 0.5 < α < 1 (the paper's range) at {consistent}/{len(lf)}")
 
-    # 11. memory kernel fits at alpha = 0.7
+
+def claim_memory_kernel(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
+    """α = 0.7 (Fig. 7): the exponential memory kernel (Eq. 16) captures the slower decay."""
+    n108 = ctx.n_main
     mk = []
     for rho in data.densities(n108):
         rec = data.point(n108, rho, 0.7)
@@ -487,7 +490,7 @@ def summarize(data: SweepData) -> Tuple[_Claims, dict]:
         mk.append((rho, chi2 / dof if dof and dof > 0 else np.nan, mf.get("D_model", np.nan),
                    rec["result"].get("D_green_kubo", np.nan), mf.get("memory_amplitude", np.nan)))
     if mk:
-        C.add("α = 0.7 (Fig. 7): the exponential memory-function model (Eq. 16) captures the crossover from "
+        return Claim("α = 0.7 (Fig. 7): the exponential memory-function model (Eq. 16) captures the crossover from "
               "the Enskog decay to a slower one",
               "; ".join(f"n*={x[0]:g}: χ²/dof {x[1]:.2f}, M(0) = {x[4]:.3g}, D_model/D_GK = {x[2] / x[3]:.3f}"
                         for x in mk),
@@ -497,11 +500,54 @@ def summarize(data: SweepData) -> Tuple[_Claims, dict]:
               "above the (per-lag, correlated) noise, so the two-parameter kernel is an approximation; M(0) < 0 "
               "is the enhanced, slower decay")
 
-    # 12. shear diagnostic
-    flagged = [(r_["N"], r_["density"], r_["restitution"], r_["shear_mode_energy"], r_["L_over_Lc"])
-               for r_ in results_table(data.dir) if "SHEAR" in r_["flag"] or r_["L_over_Lc"] > 1]
-    facts["flagged"] = flagged
-    return C, facts
+
+#: The paper's quantitative statements, in the order of the report's table.
+CLAIMS: List[Callable[[SweepData, ClaimContext], Optional[Claim]]] = [
+    claim_dilute_agreement,
+    claim_moderate_density,
+    claim_dense_inelastic,
+    claim_elastic_density_dependence,
+    claim_einstein_vs_green_kubo,
+    claim_system_size,
+    claim_cell_method_shift,
+    claim_steady_temperature,
+    claim_elastic_literature,
+    claim_local_flow,
+    claim_memory_kernel,
+]
+
+
+def flagged_states(data: SweepData) -> list:
+    """(N, n*, α, shear R, L/L_c) of the states the shear diagnostic flags or beyond L_c."""
+    return [(r_["N"], r_["density"], r_["restitution"], r_["shear_mode_energy"], r_["L_over_Lc"])
+            for r_ in results_table(data.dir) if "SHEAR" in r_["flag"] or r_["L_over_Lc"] > 1]
+
+
+def summarize(data: SweepData) -> Tuple[_Claims, dict]:
+    """The paper's quantitative statements, our numbers and verdicts.
+
+    Parameters
+    ----------
+    data : the sweep.
+
+    Returns
+    -------
+    claims : an object whose ``rows`` are the :class:`Claim` of every claim function in
+        :data:`CLAIMS` that has data to speak of (none for an empty sweep).
+    facts : dict
+        Numbers the report's later sections reuse (``n_main``, ``n_big``, ``elastic``,
+        ``literature``, ``flagged``, ...).
+    """
+    C = _Claims()
+    if not data.records:
+        return C, {}
+    ctx = ClaimContext.of(data)
+    for claim in CLAIMS:
+        row = claim(data, ctx)
+        if row is not None:
+            C.rows.append(row)
+    ctx.facts["flagged"] = flagged_states(data)
+    return C, ctx.facts
 
 
 # ------------------------------------------------------------------ the doc
@@ -534,7 +580,7 @@ def _table(data: SweepData) -> str:
 
 
 def write_results_md(sweep_dir, out="docs/results.md", figures_dir="docs/figures", dpi: int = 80,
-                     log: Callable[[str], None] = print, protocol_label: Optional[str] = None) -> Path:
+                     log: Callable[[str], None] = print) -> Path:
     """Render the figures into ``figures_dir`` and write the report to ``out``."""
     sweep_dir = Path(sweep_dir)
     out = Path(out)
@@ -650,26 +696,23 @@ def write_results_md(sweep_dir, out="docs/results.md", figures_dir="docs/figures
         L.append(f"| {cell(paper)} | {cell(ours)} | **{verdict}** | {cell(why)} |")
     L.append("")
 
-    L.append("## Comparison with published elastic hard-sphere MD (α = 1)\n")
+    L.append("## Elastic hard spheres (α = 1) and the size of the box\n")
     L.append(
         "The paper says its α = 1 values are 'quite consistent with previous studies of elastic hard spheres' "
-        "(it cites Boon & Yip). The classic data are Alder, Gass & Wainwright, J. Chem. Phys. 53, 3813 (1970) "
-        "(D/D_E > 1 at intermediate density, up to ≈ 1.2–1.3 near V/V₀ ≈ 2–3, i.e. n* ≈ 0.5–0.7, falling below 1 "
-        "at the highest fluid densities; with extrapolation in N) and Erpenbeck & Wood, Phys. Rev. A 43, 4254 "
-        "(1991) (precise N-extrapolated values). We could not retrieve their tables with the search tool, so we "
-        "compare with R. J. Speedy's fit to the hard-sphere MD data, Mol. Phys. 62, 509 (1987) "
-        "(doi:10.1080/00268978700102371; abstract retrieved, formula quoted from memory, see "
-        "`granular.results_doc.speedy_ratio`): D/D_E = χ_CS(1 − n*/1.09)[1 + n*²(0.4 − 0.83n*²)].\n")
-    L.append("Our values are for N = 108 in a periodic cube; the leading finite-size effect is hydrodynamic, "
-             "D_∞ = D_N + ξkT/(6πηL) with ξ = 2.837 (Dünweg & Kremer 1993, Yeh & Hummer 2004). With the Enskog η "
-             "this adds to D/D_E:\n")
-    L.append("| n* | D/D_E (N=108) | + ξkT/(6πηL)/D_E | corrected | Speedy (N → ∞) |\n|---|---|---|---|---|")
-    for rho, r_, e_, fs, corr, sp in facts.get("literature", []):
-        L.append(f"| {rho:g} | {_fmt(r_, e_)} | {fs:+.3f} | {corr:.3f} | {sp:.3f} |")
+        "(it cites Boon & Yip). The classic elastic data are Alder, Gass & Wainwright, J. Chem. Phys. 53, 3813 "
+        "(1970) and Erpenbeck & Wood, Phys. Rev. A 43, 4254 (1991); their tables are not reproduced in this "
+        "project, so the statement is not tested here (verdict above).\n")
+    L.append("Our values are for a periodic cube of N particles. The leading finite-size effect is hydrodynamic: "
+             "D_∞ = D_N + ξkT/(6πηL), with ξ = 2.837297 (Yeh & Hummer, J. Phys. Chem. B 108, 15873 (2004), after "
+             "Dünweg & Kremer 1993; `analysis.theory.finite_size_shift`, whose ξ a test recomputes by an Ewald "
+             "sum). With the Enskog η this adds to D/D_E:\n")
+    L.append(f"| n* | D/D_E (N={facts.get('n_main')}) | + ξkT/(6πηL)/D_E | corrected |\n|---|---|---|---|")
+    for rho, r_, e_, fs, corr in facts.get("literature", []):
+        L.append(f"| {rho:g} | {_fmt(r_, e_)} | {fs:+.3f} | {corr:.3f} |")
     L.append("\nThe size correction is as large as the Enskog deviation itself at n* ≥ 0.5 for N = 108 (and "
              "overestimated there, since the MD viscosity exceeds Enskog's); this is why the paper's '108-particle "
-             "α = 1' D/D_E and the thermodynamic-limit literature values need not coincide, and why 'crossing "
-             "the Enskog value near n* = 0.75' is itself a statement about N = 108.\n")
+             "α = 1' D/D_E and thermodynamic-limit values need not coincide, and why 'crossing the Enskog value "
+             "near n* = 0.75' is itself a statement about N = 108.\n")
 
     L.append("## Inhomogeneous states\n")
     fl = facts.get("flagged", [])

@@ -1,5 +1,5 @@
-"""granular.figures and granular.results_doc on synthetic records (no run files):
-normalisations, missing data never crashes, the literature helpers."""
+"""granular.figures, granular.replicas and granular.results_doc on synthetic records (no run
+files): normalisations, replica statistics, verdicts that follow the numbers, missing data never crashes."""
 from __future__ import annotations
 
 import json
@@ -24,7 +24,9 @@ def _record(n, rho, alpha, ratio, T=0.5, shear=1.0):
            "D_green_kubo_cell": 0.6 * ratio * d_e, "D_green_kubo_fourier": 0.9 * ratio * d_e,
            "temperature_cell": 0.75 * T, "temperature_fourier": 0.95 * T,
            "shear_mode_energy": shear, "shear_mode_flagged": shear > 3, "L_over_Lc": 0.5,
-           "collisions": 1000, "samples": 100, "collisions_per_second": 2e5, "analysis_seconds_per_block": 0.5}
+           "collisions": 1000, "samples": 100, "collisions_per_second": 2e5, "analysis_seconds_per_block": 0.5,
+           "memory_fit": {"gamma_plus": 1.5, "gamma_minus": 0.5, "gamma_imag": 0.0, "memory_amplitude": -0.5,
+                          "chi2": 12.0, "dof": 10.0, "D_model": 1.01 * ratio * d_e}}
     return {"key": key, "status": "ok", "replica": 0, "file": f"runs/{key}.h5",
             "params": {"n": n, "density": rho, "restitution": alpha, "dimension": 3, "seed": 1,
                        "melt": 10, "equilibration": 10, "production": 1000, "block": 64},
@@ -86,19 +88,53 @@ def test_sweepdata_selection_and_values(synthetic):
         d.main_size(64)
 
 
-def test_summary_claims_on_synthetic(synthetic):
+def _sweep(tmp_path, ratios=None):
+    """A synthetic sweep: D/D_E = 1 + (1 - alpha) n* (x2 for N = 500), or ``ratios[(n, n*, alpha)]``."""
+    (tmp_path / "results").mkdir(parents=True, exist_ok=True)
+    for n in (108, 500):
+        for rho in (0.1, 0.25, 0.5, 0.75):
+            if n == 500 and rho not in (0.25, 0.5):
+                continue
+            for a in (0.5, 0.7, 1.0):
+                r = (ratios or {}).get((n, rho, a), 1 + (1 - a) * rho * (2 if n == 500 else 1))
+                rec = _record(n, rho, a, r, shear=5.0 if (rho == 0.75 and a == 0.5) else 1.0)
+                (tmp_path / "results" / f"{rec['key']}.json").write_text(json.dumps(rec))
+    return F.SweepData(tmp_path)
+
+
+def _verdict(data, claim):
+    return claim(data, R.ClaimContext.of(data)).verdict
+
+
+def test_claim_verdicts_follow_the_numbers(tmp_path):
+    base = _sweep(tmp_path / "a")
+    # n* = 0.1: D/D_E = 1.05, 1.03, 1.00 (1 % errors) is within 5 %; 1.30 at alpha = 0.5 is not
+    assert _verdict(base, R.claim_dilute_agreement) == R.HOLDS
+    assert _verdict(_sweep(tmp_path / "b", {(108, 0.1, 0.5): 1.3}), R.claim_dilute_agreement) == R.FAILS
+    # n* = 0.75, alpha = 0.5: 1.375 is far from "an order of magnitude"; 8 is one
+    assert _verdict(base, R.claim_dense_inelastic) == R.FAILS
+    assert _verdict(_sweep(tmp_path / "c", {(108, 0.75, 0.5): 8.0}), R.claim_dense_inelastic) == R.HOLDS
+    # n* = 0.25: alpha = 1 within 10 %, but 1.125 +- 0.011 at alpha = 0.5 misses [1.15, 1.35] at 2 sigma
+    assert _verdict(base, R.claim_moderate_density) == R.PARTLY
+    assert _verdict(_sweep(tmp_path / "d", {(108, 0.25, 0.5): 1.25}), R.claim_moderate_density) == R.HOLDS
+    # system size: D(500)/D(108) = 1.25/1.125 at n* = 0.25, alpha = 0.5; twice that ratio holds
+    assert _verdict(base, R.claim_system_size) == R.FAILS
+    assert _verdict(_sweep(tmp_path / "e", {(500, 0.25, 0.5): 2.25}), R.claim_system_size) == R.HOLDS
+    # the memory-kernel model integral is 1 % above the Green-Kubo D everywhere: within 5 %
+    assert _verdict(base, R.claim_memory_kernel) == R.HOLDS
+
+
+def test_summary_collects_every_claim(synthetic):
     claims, facts = R.summarize(F.SweepData(synthetic))
-    verdicts = {row[0].split(":")[0]: row[2] for row in claims.rows}
-    assert verdicts["n* = 0.1"] in (R.HOLDS, R.FAILS)
-    assert all(v in (R.HOLDS, R.FAILS, R.PARTLY, R.NOT_TESTABLE) for v in verdicts.values())
+    assert len(claims.rows) == len(R.CLAIMS)  # every claim has data in this sweep
+    assert all(isinstance(row, R.Claim) and row.ours for row in claims.rows)
     assert facts["n_main"] == 108 and facts["n_big"] == 500
-
-
-def test_literature_helpers():
-    # Speedy's fit: exact in the dilute limit (D/D_E -> 1), maximum at intermediate density
-    assert math.isclose(float(R.speedy_ratio(1e-6)), 1.0, abs_tol=1e-5)
-    vals = [float(R.speedy_ratio(x)) for x in (0.1, 0.25, 0.5, 0.75, 0.9)]
-    assert vals[2] == max(vals) and vals[-1] < 1.0
-    # the hydrodynamic size shift falls with N like 1/L
-    s108, s500 = R.finite_size_shift(108, 0.5), R.finite_size_shift(500, 0.5)
-    assert 0 < s500 < s108 and math.isclose(s108 / s500, (500 / 108) ** (1 / 3), rel_tol=1e-9)
+    # the one flagged state (shear R = 5 at n* = 0.75, alpha = 0.5)
+    assert [(n, rho, a) for n, rho, a, _, _ in facts["flagged"]] == [(108, 0.75, 0.5)]
+    # the literature row adds the hydrodynamic size shift to our elastic D/D_E
+    for rho, r_, _, shift, corrected in facts["literature"]:
+        assert shift > 0 and math.isclose(corrected, r_ + shift)
+    empty = synthetic / "none"
+    empty.mkdir()
+    claims, facts = R.summarize(F.SweepData(empty))
+    assert claims.rows == [] and facts == {}

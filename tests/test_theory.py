@@ -153,11 +153,11 @@ def test_cooling_rate_against_gd99_units():
             c = c_star_mfix(alpha)
             gd = 5 / 12 * chi * (1 - alpha**2) * (1 + 3 * c / 32) * 16 / 5 * math.sqrt(math.pi / 2)
             gauss = 5 / 12 * chi * (1 - alpha**2) * 16 / 5 * math.sqrt(math.pi / 2)
-            np.testing.assert_allclose(th.cooling_rate(n_star, alpha, 3, sonine=True), gd, rtol=1e-13)
-            np.testing.assert_allclose(th.cooling_rate(n_star, alpha, 3), gauss, rtol=1e-13)
+            np.testing.assert_allclose(th.enskog_cooling_rate(n_star, alpha, 3, sonine=True), gd, rtol=1e-13)
+            np.testing.assert_allclose(th.enskog_cooling_rate(n_star, alpha, 3), gauss, rtol=1e-13)
             np.testing.assert_allclose(gauss, 1.67109 * (1 - alpha**2) * chi, rtol=3e-6)
     # Sonine vs Gaussian: at most +1 % (α = 0.5).
-    ratio = th.cooling_rate(0.5, 0.5, 3, sonine=True) / th.cooling_rate(0.5, 0.5, 3)
+    ratio = th.enskog_cooling_rate(0.5, 0.5, 3, sonine=True) / th.enskog_cooling_rate(0.5, 0.5, 3)
     assert 1.009 < float(ratio) < 1.0099
 
 
@@ -172,7 +172,7 @@ def test_rates_from_collision_quadrature(dimension):
     # * units: T** = 1/2.
     np.testing.assert_allclose(th.collision_frequency(n_star, 0.5, dimension), chi * q["collision"], rtol=1e-11)
     np.testing.assert_allclose(
-        th.cooling_rate(n_star, alpha, dimension), chi * (1 - alpha**2) * q["cooling"], rtol=1e-11
+        th.enskog_cooling_rate(n_star, alpha, dimension), chi * (1 - alpha**2) * q["cooling"], rtol=1e-11
     )
     np.testing.assert_allclose(
         th.velocity_relaxation_rate(n_star, alpha, 0.5, dimension),
@@ -190,7 +190,7 @@ def test_rates_from_collision_quadrature(dimension):
         rtol=1e-11,
     )
     np.testing.assert_allclose(
-        th.cooling_rate(n_star, alpha, dimension, sonine=True),
+        th.enskog_cooling_rate(n_star, alpha, dimension, sonine=True),
         chi * (1 - alpha**2) * q["cooling"] * (1 + a2 * q["cooling_a2"]),
         rtol=1e-11,
     )
@@ -264,7 +264,7 @@ def test_diffusion_sonine_notes_values():
 def test_d2_rates_reduce():
     n, alpha, temp = 0.3, 0.7, 0.9
     chi = float(th.contact_value(n, 2))
-    np.testing.assert_allclose(th.cooling_rate(n, alpha, 2), math.sqrt(math.pi / 2) * (1 - alpha**2) * chi, rtol=1e-14)
+    np.testing.assert_allclose(th.enskog_cooling_rate(n, alpha, 2), math.sqrt(math.pi / 2) * (1 - alpha**2) * chi, rtol=1e-14)
     np.testing.assert_allclose(th.vacf_decay_rate(n, alpha, temp, 2), SQRT_PI / 2 * (1 + alpha) ** 2 * chi * math.sqrt(temp), rtol=1e-14)
     np.testing.assert_allclose(th.collision_frequency(n, temp, 2), 2 * chi * math.sqrt(math.pi * temp), rtol=1e-14)
     # Elastic 2D Enskog D = (1/(2nσχ))√(kT/πm), converted to ** units (D** = D_σ n* √T**).
@@ -275,8 +275,8 @@ def test_d2_rates_reduce():
 
 
 def test_default_w_star():
-    np.testing.assert_allclose(th.default_w_star(0.5, 0.7, 3), th.cooling_rate(0.5, 0.7, 3), rtol=1e-15)
-    np.testing.assert_allclose(th.default_w_star(0.5, 0.7, 3, temperature=2.0), 2 * th.cooling_rate(0.5, 0.7, 3), rtol=1e-15)
+    np.testing.assert_allclose(th.default_w_star(0.5, 0.7, 3), th.enskog_cooling_rate(0.5, 0.7, 3), rtol=1e-15)
+    np.testing.assert_allclose(th.default_w_star(0.5, 0.7, 3, temperature=2.0), 2 * th.enskog_cooling_rate(0.5, 0.7, 3), rtol=1e-15)
     assert float(th.default_w_star(0.5, 1.0, 3)) == 0.0
 
 
@@ -361,7 +361,7 @@ def test_critical_length_limits():
         lc_ell = np.asarray(th.critical_length(n, a, 3))
         assert np.all(np.diff(lc_ell / np.asarray(n)) < 0)
     # The printed 2πℓ/√(2η*/ζ*) would vanish as α → 1; ours is 2πℓ√(2η*/ζ*).
-    eta, zeta = th.shear_viscosity(0.5, 0.7, 3), th.cooling_rate(0.5, 0.7, 3, sonine=True)
+    eta, zeta = th.shear_viscosity(0.5, 0.7, 3), th.enskog_cooling_rate(0.5, 0.7, 3, sonine=True)
     np.testing.assert_allclose(th.critical_length(0.5, 0.7, 3), 2 * math.pi * jnp.sqrt(2 * eta / zeta), rtol=1e-15)
     np.testing.assert_allclose(th.critical_length(0.5, 0.7, 3, cooling_rate_star=zeta / 2), math.sqrt(2) * th.critical_length(0.5, 0.7, 3), rtol=1e-14)
 
@@ -372,6 +372,56 @@ def test_box_length_table():
     for count, row in table.items():
         np.testing.assert_allclose(th.box_length(count, n, 3) / n, row, atol=6e-3)
     np.testing.assert_allclose(th.box_length(400, 0.5, 2), 0.5 * math.sqrt(800), rtol=1e-15)
+
+
+def test_run_params_box_is_the_theory_box_length():
+    # one formula: RunParams (no JAX) must agree with analysis.theory.box_length everywhere
+    from granular.params import RunParams
+
+    for d, counts in ((3, (32, 108, 500, 4000)), (2, (64, 400, 1000))):
+        for count in counts:
+            for n_star in (0.05, 0.25, 0.5, 0.75):
+                box = RunParams(n=count, density=n_star, dimension=d, restitution=1.0).box
+                np.testing.assert_allclose(box, th.box_length(count, n_star, d), rtol=1e-14)
+
+
+def _cubic_madelung_xi(alpha=2.0, cut=6):
+    """ξ by an Ewald sum over the unit simple cubic lattice (real and reciprocal space)."""
+    from scipy.special import erfc
+
+    r = np.arange(-cut, cut + 1)
+    x, y, z = np.meshgrid(r, r, r, indexing="ij")
+    dist = np.sqrt(x**2 + y**2 + z**2).ravel()
+    dist = dist[dist > 0]
+    k = 2 * math.pi * dist
+    real = np.sum(erfc(alpha * dist) / dist)
+    recip = np.sum(4 * math.pi / k**2 * np.exp(-(k**2) / (4 * alpha**2)))
+    return -(real + recip - 2 * alpha / SQRT_PI - math.pi / alpha**2)
+
+
+def test_hydrodynamic_xi_is_the_cubic_lattice_sum():
+    # Yeh & Hummer's xi = 2.837297: an Ewald sum gives it, independent of the splitting parameter
+    for alpha in (1.5, 2.0, 2.5):
+        assert abs(_cubic_madelung_xi(alpha) - th.CUBIC_HYDRODYNAMIC_XI) < 1e-6
+
+
+def test_finite_size_shift_in_sigma_units():
+    # the same correction computed in sigma units (k_B T = m = sigma = 1): D_E = 3/(8 n chi sqrt(pi)),
+    # eta_sigma = eta* n m v ell = eta* sqrt(2), L = (N/n)^(1/3)
+    for count, n_star in ((108, 0.1), (108, 0.5), (500, 0.25), (4000, 0.75)):
+        eta = float(th.shear_viscosity(n_star, 1.0, 3)) * math.sqrt(2.0)
+        d_e = 3.0 / (8.0 * n_star * cs_chi(n_star) * SQRT_PI)
+        shift = 2.837297 / (6 * math.pi * eta * (count / n_star) ** (1 / 3)) / d_e
+        np.testing.assert_allclose(th.finite_size_shift(count, n_star), shift, rtol=1e-12)
+    # it falls like 1/L
+    np.testing.assert_allclose(th.finite_size_shift(108, 0.5) / th.finite_size_shift(500, 0.5),
+                               (500 / 108) ** (1 / 3), rtol=1e-12)
+
+
+def test_cooling_rate_alias_warns():
+    with pytest.warns(DeprecationWarning, match="enskog_cooling_rate"):
+        old = th.cooling_rate(0.5, 0.7, 3, sonine=True)
+    assert float(old) == float(th.enskog_cooling_rate(0.5, 0.7, 3, sonine=True))
 
 
 ALPHA_C_TABLE = [(108, 0.5, 0.549), (108, 0.75, 0.606), (500, 0.25, 0.662), (500, 0.5, 0.833), (500, 0.75, 0.847)]
