@@ -34,6 +34,8 @@ from typing import Dict, Iterable, List, Optional, Sequence
 
 import numpy as np
 
+from analysis.constants import INITIAL_TEMPERATURE, LOG_CUT
+
 from .replicas import replica_value
 
 os.environ.setdefault("MPLBACKEND", "Agg")
@@ -62,7 +64,13 @@ __all__ = [
 #: Paper densities and their Fig. 5 symbols: (marker, filled).
 DENSITY_STYLE = {0.1: ("o", True), 0.25: ("^", True), 0.5: ("o", False), 0.75: ("^", False)}
 ALPHA_COLORS = {1.0: "C0", 0.9: "C5", 0.8: "C4", 0.7: "C1", 0.6: "C6", 0.5: "C3"}
-FIGSIZE = (4.6, 3.5)
+#: Default size of one figure (inches): a single journal column at full width.
+FIGSIZE = (6.4, 4.8)
+#: Output formats of :func:`render_figures` (matplotlib backends that need nothing extra).
+FORMATS = ("png", "pdf", "svg")
+#: A D/D_E axis turns logarithmic when its largest value exceeds its smallest by this factor.
+LOG_AXIS_SPAN = 5.0
+TITLE_SIZE, LEGEND_SIZE = 10, 8
 
 
 class MissingData(LookupError):
@@ -217,12 +225,13 @@ class SweepData:
     def curves(self, rec) -> dict:
         key = rec.get("key")
         if key not in self._curves:
-            from . import report
+            from . import report, storage
 
             path = self.dir / rec.get("file", f"runs/{key}.h5")
             try:
                 self._curves[key] = report.curves(path)
-            except Exception as exc:  # noqa: BLE001 - a damaged file must not stop the figures
+            except (storage.RunFileError, OSError, KeyError) as exc:
+                # the run file is absent, unreadable or lacks a series: no data for this figure
                 raise MissingData(f"cannot read the curves of {key} from {path}: {exc}") from None
         return self._curves[key]
 
@@ -283,7 +292,17 @@ def _ratio_series(data, n, density, key, error_key):
 def _legend(ax, **kw):
     handles, labels = ax.get_legend_handles_labels()
     if handles:
-        ax.legend(fontsize=7, frameon=False, **kw)
+        ax.legend(fontsize=LEGEND_SIZE, frameon=False, **kw)
+
+
+def _log_axis_if_wide(ax, values) -> bool:
+    """Log y axis when the positive ``values`` span more than LOG_AXIS_SPAN (e.g. the
+    shear-flow states of Fig. 8 reach D/D_E ~ 70 beside ~1); returns whether it did."""
+    v = np.asarray([x for x in np.ravel(values) if np.isfinite(x) and x > 0], float)
+    if v.size >= 2 and v.max() / v.min() > LOG_AXIS_SPAN:
+        ax.set_yscale("log")
+        return True
+    return False
 
 
 # ------------------------------------------------------------------ figures
@@ -315,7 +334,7 @@ def fig01_temperature(data: SweepData, ax=None, n=None, density=0.5, alphas=(1.0
             w = res["w_star"]
             span = min(8.0 / w, float(t[-1]) if t[-1] > 0 else 8.0 / w)
             s = np.linspace(0.0, span, 200)
-            Ts = np.asarray(theory.temperature_transient(s, w, res["cooling_rate"], 0.5))
+            Ts = np.asarray(theory.temperature_transient(s, w, res["cooling_rate"], INITIAL_TEMPERATURE))
             ax.plot(s - span, Ts, color=col, lw=1.2, alpha=0.7)
         drawn += 1
     if not drawn:
@@ -323,7 +342,7 @@ def fig01_temperature(data: SweepData, ax=None, n=None, density=0.5, alphas=(1.0
     ax.axvline(0.0, color="0.6", lw=0.6, ls=":")
     ax.set_xlabel(r"$s^*$ (production from 0; before 0: Eq. (10) transient)")
     ax.set_ylabel(r"$T^{**}$")
-    ax.set_title(f"Fig. 1  N={n}, n*={rho:g}{_density_note(density, rho)}", fontsize=8)
+    ax.set_title(f"Fig. 1  N={n}, n*={rho:g}{_density_note(density, rho)}", fontsize=TITLE_SIZE)
     _legend(ax)
     return ax
 
@@ -352,7 +371,7 @@ def fig02_msd(data: SweepData, ax=None, n=None, density=0.5, alphas=(1.0, 0.7, 0
         drawn += 1
     if not drawn:
         raise MissingData("no MSD series")
-    ax.set_title(f"Fig. 2  N={n}, n*={rho:g}{_density_note(density, rho)}", fontsize=8)
+    ax.set_title(f"Fig. 2  N={n}, n*={rho:g}{_density_note(density, rho)}", fontsize=TITLE_SIZE)
     _legend(ax)
     return ax
 
@@ -377,7 +396,7 @@ def fig03_vacf(data: SweepData, ax=None, n=None, density=0.5, alphas=(1.0, 0.7, 
     if not drawn:
         raise MissingData("no VACF pools (runs shorter than one block of samples?)")
     ax.axhline(0.0, color="0.6", lw=0.6)
-    ax.set_title(f"Fig. 3  N={n}, n*={rho:g}{_density_note(density, rho)}", fontsize=8)
+    ax.set_title(f"Fig. 3  N={n}, n*={rho:g}{_density_note(density, rho)}", fontsize=TITLE_SIZE)
     _legend(ax)
     return ax
 
@@ -413,7 +432,7 @@ def fig04_einstein_vs_green_kubo(data: SweepData, ax=None, n=None, densities=(0.
     al = np.linspace(0.5, 1.0, 51)
     ax.plot(al, enskog_alpha_dependence(al), "k-", lw=1.5, label=r"Enskog $4/(1+\alpha)^2$")
     ax.set_ylabel(r"$D^*(\alpha)/D^*(1)$")
-    ax.set_title(f"Fig. 4  Einstein (open) vs Green-Kubo (full), N={n}", fontsize=8)
+    ax.set_title(f"Fig. 4  Einstein (open) vs Green-Kubo (full), N={n}", fontsize=TITLE_SIZE)
     _legend(ax)
     return ax
 
@@ -427,6 +446,7 @@ def fig05_theory_ratio(data: SweepData, ax=None, n=None, densities=(0.1, 0.25, 0
     ax = _axes(ax)
     n = data.main_size(n)
     drawn = 0
+    shown: list = []
     for rho in data.densities(n):
         if not any(_close(rho, x, 1e-6) for x in densities):
             continue
@@ -435,6 +455,7 @@ def fig05_theory_ratio(data: SweepData, ax=None, n=None, densities=(0.1, 0.25, 0
             continue
         plot_theory_comparison(a, v, e, ax=ax, fmt="-", lw=0.8, label=f"n*={rho:g}",
                                reference=1.0, **_marker_kw(rho, "k"))
+        shown.extend(v)
         if mark_flagged:
             for alpha, y in zip(a, v):
                 if data.flagged(n, rho, alpha):
@@ -442,8 +463,9 @@ def fig05_theory_ratio(data: SweepData, ax=None, n=None, densities=(0.1, 0.25, 0
         drawn += 1
     if not drawn:
         raise MissingData(f"no Green-Kubo D at N={n}")
+    _log_axis_if_wide(ax, shown)
     ax.set_ylabel(r"$D_{MD}/D_E$")
-    ax.set_title(f"Fig. 5  N={n} (red x: shear-mode flagged)", fontsize=8)
+    ax.set_title(f"Fig. 5  N={n} (red x: shear-mode flagged)", fontsize=TITLE_SIZE)
     _legend(ax)
     return ax
 
@@ -464,7 +486,7 @@ def _log_vacf(data, ax, n, alpha, densities, fits):
             continue
         lag, C = np.asarray(c["lag"]), np.asarray(c["raw"]["C"])
         omega = float(rec["result"].get("omega1_enskog", c.get("omega1", np.nan)))
-        below = np.nonzero(C <= math.exp(-4.0))[0]
+        below = np.nonzero(C <= math.exp(LOG_CUT))[0]
         stop = int(below[0]) + 1 if below.size else C.size
         x, y = omega * lag[:stop], C[:stop]
         ok = y > 0
@@ -501,7 +523,7 @@ def fig06_log_vacf_elastic(data: SweepData, ax=None, n=None, densities=(0.1, 0.2
     ax = _axes(ax)
     n = data.main_size(n)
     _log_vacf(data, ax, n, 1.0, densities, fits=False)
-    ax.set_title(fr"Fig. 6  $\alpha=1$, N={n}", fontsize=8)
+    ax.set_title(fr"Fig. 6  $\alpha=1$, N={n}", fontsize=TITLE_SIZE)
     return ax
 
 
@@ -518,7 +540,7 @@ def fig07_log_vacf_inelastic(data: SweepData, ax=None, n=None, alpha=0.7,
             raise MissingData(f"no inelastic points at N={n}")
         alpha = min(inel, key=lambda h: abs(h - alpha))
     _log_vacf(data, ax, n, alpha, densities, fits=True)
-    ax.set_title(fr"Fig. 7  $\alpha={alpha:g}$, N={n}", fontsize=8)
+    ax.set_title(fr"Fig. 7  $\alpha={alpha:g}$, N={n}", fontsize=TITLE_SIZE)
     return ax
 
 
@@ -534,6 +556,7 @@ def fig08_system_size(data: SweepData, ax=None, densities=(0.25, 0.5), sizes=Non
             raise MissingData(f"needs two system sizes (have N={all_sizes})")
         sizes = (all_sizes[0], all_sizes[-1])
     drawn = 0
+    shown: list = []
     for rho, marker in zip(densities, ("o", "s")):
         for n, filled in zip(sizes, (True, False)):
             if not any(_close(rho, x, 1e-6) for x in data.densities(n)):
@@ -545,11 +568,13 @@ def fig08_system_size(data: SweepData, ax=None, densities=(0.25, 0.5), sizes=Non
             if not filled:
                 kw["markerfacecolor"] = "none"
             plot_theory_comparison(a, v, e, ax=ax, fmt="-", lw=0.8, label=f"n*={rho:g}, N={n}", **kw)
+            shown.extend(v)
             drawn += 1
     if drawn < 2:
         raise MissingData(f"needs both sizes {sizes} at one of n* = {densities}")
+    _log_axis_if_wide(ax, shown)
     ax.set_ylabel(r"$D_{MD}/D_E$")
-    ax.set_title(f"Fig. 8  N={sizes[0]} (full) vs N={sizes[1]} (open)", fontsize=8)
+    ax.set_title(f"Fig. 8  N={sizes[0]} (full) vs N={sizes[1]} (open)", fontsize=TITLE_SIZE)
     _legend(ax)
     return ax
 
@@ -582,7 +607,7 @@ def _local_flow(data: SweepData, ax, density, n, number):
     al = np.linspace(0.5, 1.0, 51)
     ax.plot(al, enskog_alpha_dependence(al), "k-", lw=3.0, alpha=0.6, label="Enskog")
     ax.set_ylabel(r"$D^*(\alpha)/D^*(1)$")
-    ax.set_title(f"Fig. {number}  n*={density:g}, N={n}", fontsize=8)
+    ax.set_title(f"Fig. {number}  n*={density:g}, N={n}", fontsize=TITLE_SIZE)
     _legend(ax)
     return ax
 
@@ -640,13 +665,39 @@ def _selected(only: Optional[Iterable]) -> List[str]:
     return out
 
 
-def render_figures(sweep_dir, out_dir=None, only: Optional[Sequence] = None, dpi: int = 110,
-                   figsize=FIGSIZE, log=print) -> Dict[str, Optional[str]]:
-    """Render the paper's Figures 1-11 as PNG files; returns {name: path or None}.
+def render_figures(sweep_dir, out_dir=None, only: Optional[Sequence] = None, dpi: int = 150,
+                   figsize=FIGSIZE, log=print, fmt: str = "png") -> Dict[str, Optional[str]]:
+    """Render the paper's Figures 1-11; returns {name: path or None}.
 
-    ``only``: figure numbers or names; ``log``: called with one line per figure
-    (written / skipped and why). Never raises for missing data.
+    Parameters
+    ----------
+    sweep_dir : a sweep directory (``granular sweep``).
+    out_dir : folder for the files (default ``SWEEP_DIR/figures``).
+    only : figure numbers or names (default: all eleven).
+    dpi : resolution in dots per inch (raster formats; PDF/SVG embed it for markers only).
+    figsize : (width, height) in inches.
+    log : called with one line per figure (written / skipped and why).
+    fmt : ``"png"``, ``"pdf"`` or ``"svg"``.
+
+    Returns
+    -------
+    dict
+        {figure name: path written, or None where the sweep lacks its data}.
+
+    Raises
+    ------
+    ValueError
+        For an unknown figure, format or a dpi below 1, before anything is drawn. A figure
+        without data (:class:`MissingData`) is skipped with a message; any other error is
+        a bug and propagates.
     """
+    fmt = str(fmt).lower().lstrip(".")
+    if fmt not in FORMATS:
+        raise ValueError(f"format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+    if not (isinstance(dpi, (int, float)) and math.isfinite(dpi) and dpi >= 1):
+        raise ValueError(f"dpi must be a number >= 1, got {dpi!r}")
+    names = _selected(only)
+
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -656,7 +707,7 @@ def render_figures(sweep_dir, out_dir=None, only: Optional[Sequence] = None, dpi
     out_dir = Path(out_dir) if out_dir is not None else Path(sweep_dir) / "figures"
     out_dir.mkdir(parents=True, exist_ok=True)
     done: Dict[str, Optional[str]] = {}
-    for name in _selected(only):
+    for name in names:
         fig, ax = plt.subplots(figsize=figsize, layout="constrained")
         try:
             FIGURES[name](data, ax=ax)
@@ -665,13 +716,8 @@ def render_figures(sweep_dir, out_dir=None, only: Optional[Sequence] = None, dpi
             done[name] = None
             log(f"skipped {name}: {exc}")
             continue
-        except Exception as exc:  # noqa: BLE001 - one broken figure must not stop the rest
-            plt.close(fig)
-            done[name] = None
-            log(f"skipped {name}: {type(exc).__name__}: {exc}")
-            continue
-        path = out_dir / f"{name}.png"
-        fig.savefig(path, dpi=dpi)
+        path = out_dir / f"{name}.{fmt}"
+        fig.savefig(path, dpi=dpi, format=fmt)
         plt.close(fig)
         done[name] = str(path)
         log(f"wrote {path}")

@@ -41,6 +41,9 @@ __all__ = ["write_results_md", "summarize", "estimate_full_sweep", "Claim", "Cla
 
 HOLDS, FAILS, NOT_TESTABLE, PARTLY = "holds", "does not hold", "not testable", "partly holds"
 
+#: Size (inches) of the figures embedded in docs/results.md: small, several to a screen.
+REPORT_FIGSIZE = (4.6, 3.5)
+
 #: The paper's protocol, for the full-sweep estimate.
 PAPER_PROTOCOL = {"melt": 100_000, "equilibration": 10_000_000, "production": 10_000_000, "block": 1024}
 
@@ -586,7 +589,7 @@ def write_results_md(sweep_dir, out="docs/results.md", figures_dir="docs/figures
     out = Path(out)
     figures_dir = Path(figures_dir)
     data = SweepData(sweep_dir)
-    done = render_figures(sweep_dir, figures_dir, dpi=dpi, figsize=(4.6, 3.5), log=log)
+    done = render_figures(sweep_dir, figures_dir, dpi=dpi, figsize=REPORT_FIGSIZE, log=log)
     claims, facts = summarize(data)
     manifest = json.loads((sweep_dir / "sweep.json").read_text()) if (sweep_dir / "sweep.json").exists() else {}
     timing = json.loads((sweep_dir / "timing.json").read_text()) if (sweep_dir / "timing.json").exists() else {}

@@ -138,3 +138,50 @@ def test_summary_collects_every_claim(synthetic):
     empty.mkdir()
     claims, facts = R.summarize(F.SweepData(empty))
     assert claims.rows == [] and facts == {}
+
+
+@pytest.mark.parametrize("fmt,magic", [("pdf", b"%PDF"), ("svg", b"<?xml"), ("png", b"\x89PNG")])
+def test_formats_and_dpi(synthetic, tmp_path, fmt, magic):
+    done = F.render_figures(synthetic, tmp_path, only=["5"], fmt=fmt, dpi=50, log=lambda s: None)
+    path = done["fig05_D_over_DE"]
+    assert path.endswith(f".{fmt}") and open(path, "rb").read(5).startswith(magic)
+
+
+def test_png_size_follows_dpi_and_figsize(synthetic, tmp_path):
+    import matplotlib.image as mpimg
+
+    path = F.render_figures(synthetic, tmp_path, only=["5"], dpi=50, figsize=(4, 3), log=lambda s: None)
+    h, w = mpimg.imread(path["fig05_D_over_DE"]).shape[:2]
+    assert (w, h) == (200, 150)
+
+
+def test_bad_format_or_dpi_is_refused_before_drawing(synthetic, tmp_path):
+    with pytest.raises(ValueError, match="format must be one of png, pdf, svg"):
+        F.render_figures(synthetic, tmp_path / "a", fmt="jpeg")
+    with pytest.raises(ValueError, match="dpi must be a number >= 1"):
+        F.render_figures(synthetic, tmp_path / "b", dpi=0)
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_only_missing_data_is_skipped(synthetic, tmp_path, monkeypatch):
+    def broken(data, ax=None):
+        raise ZeroDivisionError("a bug, not missing data")
+
+    monkeypatch.setitem(F.FIGURES, "fig05_D_over_DE", broken)
+    with pytest.raises(ZeroDivisionError):
+        F.render_figures(synthetic, tmp_path, only=["5"], log=lambda s: None)
+
+
+def test_log_axis_where_values_span_decades(tmp_path):
+    import matplotlib.pyplot as plt
+
+    # the N = 500, n* = 0.5 states at D/D_E ~ 70 (a shear flow) beside ~1: Fig. 8 turns logarithmic
+    wide = _sweep(tmp_path / "w", {(500, 0.5, 0.5): 70.0})
+    _, ax = plt.subplots()
+    F.fig08_system_size(wide, ax=ax)
+    assert ax.get_yscale() == "log"
+    narrow = _sweep(tmp_path / "n")
+    _, ax = plt.subplots()
+    F.fig08_system_size(narrow, ax=ax)
+    assert ax.get_yscale() == "linear"
+    plt.close("all")
