@@ -72,7 +72,7 @@ def _enskog_rate_prefactor(dimension: int) -> float:
 
     d = 3: 4√π/3; d = 2: √π. The Gaussian Enskog cooling rate, the tagged-particle
     friction ν_D = B_d(1+α)χ nσ^{d−1}√(T/m) and ω₁ = (B_d/2)(1+α)²χ nσ^{d−1}√(T/m)
-    all carry it (notes §3–4).
+    all carry it (docs/theory.md §3–§4).
     """
     d = dimension
     return 2.0 * math.pi ** ((d - 1) / 2) / (d * math.gamma(d / 2))
@@ -142,7 +142,7 @@ def enskog_cooling_rate(density, restitution, dimension, sonine=False):
 
     ζ_E* = [√2 π^{(d−1)/2}/(dΓ(d/2))](1 − α²)χ, times (1 + 3a2/16) if ``sonine``.
     d = 3: (2/3)√(2π)(1 − α²)χ; d = 2: √(π/2)(1 − α²)χ. The Gaussian value
-    (default) is "Eq. (74) of Ref. [1]" used by the paper (notes §3).
+    (default) is "Eq. (74) of Ref. [1]" used by the paper (docs/theory.md §3).
     In ** units at temperature T**: ζ** = ζ*·√(2T**).
     """
     d = _check_dimension(dimension)
@@ -229,7 +229,7 @@ def velocity_relaxation_rate(density, restitution, temperature, dimension, sonin
 
     ν_D** = B_d(1 + α)χ√T** with B_d = 2π^{(d−1)/2}/(dΓ(d/2)) (d = 3:
     (4/3)(1+α)χ√(πT**)), i.e. (1+α)/2 times the elastic (kT/m)/D_E. With
-    ``sonine``: ×(1 − a2/32) (notes §4). The scaled VACF decays at ν_D − ζ/2.
+    ``sonine``: ×(1 − a2/32) (docs/theory.md §4). The scaled VACF decays at ν_D − ζ/2.
     """
     d = _check_dimension(dimension)
     a = _f64(restitution)
@@ -247,7 +247,7 @@ def vacf_decay_rate(density, restitution, temperature, dimension, sonine=False):
     Gaussian (default, the paper): ω₁** = [π^{(d−1)/2}/(dΓ(d/2))](1 + α)²χ√T**;
     d = 3: (2/3)(1 + α)²χ(πT**)^{1/2}, exactly Eq. (14). With ``sonine``: ν_D and
     ζ carry (1 − a2/32) and (1 + 3a2/16). Both rates use the Enskog ζ at T**
-    (the paper's Fig. 5 convention), not the exact steady-state w*/2 (notes §4).
+    (the paper's Fig. 5 convention), not the exact steady-state w*/2 (docs/theory.md §4).
     """
     d = _check_dimension(dimension)
     nu = velocity_relaxation_rate(density, restitution, temperature, d, sonine=sonine)
@@ -259,7 +259,7 @@ def vacf_decay_rate(density, restitution, temperature, dimension, sonine=False):
 def diffusion_enskog(density, restitution, temperature, dimension):
     """Enskog self-diffusion D_E** = T**/ω₁** (Eqs. 12 and 14 with C = e^{−ω₁** s*}).
 
-    Units ℓ²/s*. NOT the paper's printed √2·T**/ω₁** (a misprint, notes §4):
+    Units ℓ²/s*. NOT the paper's printed √2·T**/ω₁** (a misprint, docs/theory.md §4):
     at α = 1 this is exactly the classic 3/(8nσ²χ)√(kT/πm) in ** units (d = 3),
     and D_E** = [4/(1+α)²]·(3/(8χ))√(T**/π). Scales as √T**.
     """
@@ -270,7 +270,7 @@ def diffusion_enskog(density, restitution, temperature, dimension):
 def diffusion_sonine(density, restitution, temperature, dimension):
     """First-Sonine Chapman–Enskog D** = T**/(ν_D(1 − a2/32) − ζ(1 + 3a2/16)/2).
 
-    Notes §4: D/D_0 = 4/[(1+α)² − (1+α)(4 − 3α)a2/16] (D_0: elastic value);
+    docs/theory.md §4: D/D_0 = 4/[(1+α)² − (1+α)(4 − 3α)a2/16] (D_0: elastic value);
     differs from D_E by < 0.6 % for 0.5 ≤ α ≤ 1. Units ℓ²/s*.
     """
     rate = vacf_decay_rate(density, restitution, temperature, dimension, sonine=True)
@@ -310,7 +310,7 @@ def _shear_viscosity_gd99(density, restitution, dimension):
 def _gd99_to_paper(dimension: int) -> float:
     """η*_paper = η/(n m v(t) ℓ) = η*_GD99 × (d+2)Γ(d/2)/(8√2 π^{(d−1)/2}).
 
-    d = 3: 5/(16√(2π)) = 0.124669 (notes §5).
+    d = 3: 5/(16√(2π)) = 0.124669 (docs/theory.md §5).
     """
     d = dimension
     return (d + 2.0) * math.gamma(d / 2) / (8.0 * math.sqrt(2.0) * math.pi ** ((d - 1) / 2))
@@ -321,7 +321,7 @@ def shear_viscosity(density, restitution, dimension=3):
     """Enskog shear viscosity η* = η/(n m v(t) ℓ), the paper's units (Sec. II).
 
     Garzó–Dufty 1999 first Sonine approximation (c* = 2a2 in ν_η*, ζ0*, κ*),
-    converted by 5/(16√(2π)) for d = 3 (notes §5). d = 2 uses the general-d form
+    converted by 5/(16√(2π)) for d = 3 (docs/theory.md §5). d = 2 uses the general-d form
     (verified at α = 1 and in the dilute limit only; docs/theory.md).
     """
     d = _check_dimension(dimension)
@@ -335,7 +335,7 @@ def critical_length(density, restitution, dimension=3, sonine=True, cooling_rate
 
     The transverse mode of wave number k* = kℓ decays at η*k*² − ζ*/2 (Sec. IV),
     unstable for k* < √(ζ*/(2η*)). NOT the paper's printed 2πℓ/√(2η*/ζ*), which
-    vanishes as α → 1 (notes §5). η* is GD99 (``shear_viscosity``); ζ* is the Enskog
+    vanishes as α → 1 (docs/theory.md §5). η* is GD99 (``shear_viscosity``); ζ* is the Enskog
     value with the Sonine factor by default (``sonine=True``, the GD99 ζ0*; this
     reproduces the notes' α_c table), or ``cooling_rate_star`` if given (e.g. the
     measured w*/√(2T**(∞))). Infinite at α = 1. Units of ℓ.
@@ -365,7 +365,7 @@ def box_length(n, density, dimension):
 def box_over_critical(n, density, restitution, dimension=3, sonine=True):
     """L/L_c for ``n`` particles; > 1 means the Enskog shear mode is unstable.
 
-    Treat values within ~20 % of 1 as near-critical (notes §5, caveats).
+    Treat values within ~20 % of 1 as near-critical (docs/theory.md §5, caveats).
     """
     d = _check_dimension(dimension)
     return box_length(n, density, d) / critical_length(density, restitution, d, sonine=sonine)

@@ -23,6 +23,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
+from analysis.constants import INITIAL_TEMPERATURE, LOG_CUT as PAPER_LOG_CUT  # T**(0) = 1/2, ln C = -4
 from granular import figures as F
 from granular.sweep import format_table, load_errors, results_table
 
@@ -80,7 +81,7 @@ def nb01():
         new_code_cell("show(F.fig01_temperature)\n"
                       "for a in (1.0, 0.7, 0.5):\n"
                       "    T, dT = data.value(data.main_size(), 0.5, a, 'temperature', 'temperature_error')\n"
-                      "    print(f'alpha={a}: <T**> = {T:.4f} +- {dT:.2g}  = {T / 0.5:.3f} T**(0)')"),
+                      "    print(f'alpha={a}: <T**> = {T:.4f} +- {dT:.2g}  = {T / INITIAL_TEMPERATURE:.3f} T**(0)')"),
         new_markdown_cell("## Fig. 2 — mean-square displacement (single origin, Eq. 11)\n\n"
                           "Paper: linear in s* after a short transient; the dashed lines are the least-squares "
                           "fits whose slope/6 is D (Einstein)."),
@@ -108,7 +109,7 @@ def nb02():
         new_markdown_cell(
             "# 2. Theory vs simulation: Figures 5–7 and the memory function\n\n"
             "Sec. III of the paper. D_E** = T**/ω₁** with ω₁** of Eq. (14) at the measured T** "
-            "(the printed √2 is a misprint, see `/work/shared/theory-notes.md` §4)."),
+            "(the printed √2 is a misprint: `docs/theory.md` §4)."),
         new_code_cell(SETUP),
         new_markdown_cell(
             "## Fig. 5 — D_MD/D_E vs α at four densities\n\n"
@@ -136,7 +137,7 @@ def nb02():
             "N_FIT = data.main_size()          # system size\n"
             "DENSITY = 0.5                     # n*\n"
             "ALPHA = 0.7                       # restitution\n"
-            "LOG_CUT = -4.0                    # fit C only while ln C > LOG_CUT\n"
+            "LOG_CUT = PAPER_LOG_CUT           # fit C only while ln C > LOG_CUT (the paper: -4)\n"
             "WEIGHTED = True                   # weights 1/sigma(C) (False: uniform)\n\n"
             "DENSITY = data.nearest_density(DENSITY, N_FIT)\n"
             "if data.point(N_FIT, DENSITY, ALPHA) is None:\n"
@@ -210,8 +211,8 @@ def nb03():
             "for rho in data.densities(n):\n"
             "    for a in data.restitutions(n, rho):\n"
             "        res = data.point(n, rho, a)['result']\n"
-            "        print(f\"n*={rho:g} alpha={a:g}: T**/T(0) raw {res['temperature'] / 0.5:.3f}, \"\n"
-            "              f\"cell {res['temperature_cell'] / 0.5:.3f}, Fourier {res['temperature_fourier'] / 0.5:.3f};  \"\n"
+            "        print(f\"n*={rho:g} alpha={a:g}: T**/T(0) raw {res['temperature'] / INITIAL_TEMPERATURE:.3f}, \"\n"
+            "              f\"cell {res['temperature_cell'] / INITIAL_TEMPERATURE:.3f}, Fourier {res['temperature_fourier'] / INITIAL_TEMPERATURE:.3f};  \"\n"
             "              f\"D_cell/D = {res['D_green_kubo_cell'] / res['D_green_kubo']:.3f}, \"\n"
             "              f\"D_Fourier/D = {res['D_green_kubo_fourier'] / res['D_green_kubo']:.3f}, \"\n"
             "              f\"shear R = {res['shear_mode_energy']:.2f}, L/Lc = {res['L_over_Lc']:.2f}\")"),
