@@ -855,9 +855,9 @@ def curves(path) -> dict:
             out["vacf"][k] = {"C": np.asarray(g.normalized), "C_error": np.asarray(g.normalized_error)}
             out["green_kubo"][k] = {"D": np.asarray(g.running), "D_error": np.asarray(g.running_error)}
         T = _f(f["analysis/engine"].attrs["temperature"]) if "analysis/engine" in f else \
-            float(np.mean(out["temperature"]["raw"])) if out["temperature"]["raw"].size else _nan()
+            float(np.mean(out["temperature"]["raw"])) if out["temperature"]["raw"].size else _NAN
         out["vacf"]["omega1"] = _f(theory.vacf_decay_rate(params.density, params.restitution, T, d)) \
-            if T > 0 else _nan()
+            if T > 0 else _NAN
         out["params"] = {"n": params.n, "density": params.density, "restitution": params.restitution,
                          "dimension": d, "seed": params.seed, "w_star": float(f["parameters"].attrs["w_star"]),
                          "temperature": T}

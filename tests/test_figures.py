@@ -132,7 +132,7 @@ def test_summary_collects_every_claim(synthetic):
     # the one flagged state (shear R = 5 at n* = 0.75, alpha = 0.5)
     assert [(n, rho, a) for n, rho, a, _, _ in facts["flagged"]] == [(108, 0.75, 0.5)]
     # the literature row adds the hydrodynamic size shift to our elastic D/D_E
-    for rho, r_, _, shift, corrected in facts["literature"]:
+    for _rho, r_, _, shift, corrected in facts["literature"]:
         assert shift > 0 and math.isclose(corrected, r_ + shift)
     empty = synthetic / "none"
     empty.mkdir()
