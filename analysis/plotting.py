@@ -26,7 +26,30 @@ def _axes(ax):
 
 
 def plot_vacf(time, vacf, error=None, ax=None, label=None, band_sigma: float = 1.0, **kw):
-    """C_vv*(s*) vs s* with a ±band_sigma·error band (Fig. 3)."""
+    """C_vv*(s*) vs s* with a ±band_sigma·error band (Fig. 3).
+
+    Parameters
+    ----------
+    time : array_like
+        Lags s*.
+    vacf : array_like
+        C_vv*(s*) (normalised, dimensionless).
+    error : array_like, optional
+        Standard error of C per lag.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure).
+    label : str, optional
+        Legend label (a legend is drawn when given).
+    band_sigma : float
+        Half-width of the band in standard errors.
+    **kw
+        Passed to ``Axes.plot`` (``errorbar`` for :func:`plot_theory_comparison`).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        The Axes drawn on.
+    """
     ax = _axes(ax)
     t, c = np.asarray(time, float), np.asarray(vacf, float)
     (line,) = ax.plot(t, c, label=label, **kw)
@@ -45,6 +68,28 @@ def plot_log_vacf(time, vacf, omega1: float, ax=None, label=None, enskog: bool =
     """−ln C_vv* vs ω₁**s* (Figs. 6–7); the Enskog result −ln C = ω₁s is the diagonal.
 
     Points with C ≤ 0 (noise) are left out.
+
+    Parameters
+    ----------
+    time : array_like
+        Lags s*.
+    vacf : array_like
+        C_vv*(s*).
+    omega1 : float
+        ω₁** of Eq. (14) (s*⁻¹), the x-axis scale.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure).
+    label : str, optional
+        Legend label (a legend is drawn when given).
+    enskog : bool
+        Draw the Enskog diagonal −ln C = ω₁**s*.
+    **kw
+        Passed to ``Axes.plot`` (``errorbar`` for :func:`plot_theory_comparison`).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        The Axes drawn on.
     """
     ax = _axes(ax)
     t, c = np.asarray(time, float), np.asarray(vacf, float)
@@ -61,7 +106,30 @@ def plot_log_vacf(time, vacf, omega1: float, ax=None, label=None, enskog: bool =
 
 
 def plot_msd(time, msd, ax=None, label=None, fit=None, error=None, **kw):
-    """MSD (ℓ²) vs s* (Fig. 2). ``fit`` = (slope, intercept) draws the fitted line dashed."""
+    """MSD (ℓ²) vs s* (Fig. 2). ``fit`` = (slope, intercept) draws the fitted line dashed.
+
+    Parameters
+    ----------
+    time : array_like
+        s*.
+    msd : array_like
+        Mean squared displacement (ℓ²).
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure).
+    label : str, optional
+        Legend label (a legend is drawn when given).
+    fit : (float, float), optional
+        (slope in ℓ²/s*, intercept in ℓ²) of the fitted line (slope = 2dD, Eq. 11).
+    error : array_like, optional
+        Standard error of the MSD (band).
+    **kw
+        Passed to ``Axes.plot`` (``errorbar`` for :func:`plot_theory_comparison`).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        The Axes drawn on.
+    """
     ax = _axes(ax)
     t, m = np.asarray(time, float), np.asarray(msd, float)
     (line,) = ax.plot(t, m, label=label, **kw)
@@ -82,9 +150,32 @@ def plot_theory_comparison(alpha, ratio, error=None, ax=None, label=None, theory
                            reference: float | None = 1.0, fmt: str = "o-", **kw):
     """D_MD/D_E (or any normalised D) vs α with error bars (Figs. 5, 8–11).
 
-    theory : optional (alpha_grid, values) drawn as a heavy line (e.g. the Enskog
-    α-dependence normalised at α = 1, Figs. 9–11). reference : a dotted horizontal
-    line (1 for D_MD/D_E); None for none.
+    Parameters
+    ----------
+    alpha : array_like
+        Restitution α.
+    ratio : array_like
+        D_MD/D_E (or another normalised D), dimensionless.
+    error : array_like, optional
+        Its standard errors.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure).
+    label : str, optional
+        Legend label (a legend is drawn when given).
+    theory : (array_like, array_like), optional
+        (α grid, values) drawn as a heavy line (e.g. the Enskog α-dependence
+        normalised at α = 1, Figs. 9–11).
+    reference : float or None
+        A dotted horizontal line (1 for D_MD/D_E); None for none.
+    fmt : str
+        Marker/line format of ``errorbar``.
+    **kw
+        Passed to ``Axes.plot`` (``errorbar`` for :func:`plot_theory_comparison`).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        The Axes drawn on.
     """
     ax = _axes(ax)
     a, r = np.asarray(alpha, float), np.asarray(ratio, float)
@@ -103,7 +194,28 @@ def plot_theory_comparison(alpha, ratio, error=None, ax=None, label=None, theory
 
 
 def plot_temperature(time, temperature, ax=None, label=None, steady=None, **kw):
-    """T**(s*) vs s* (Fig. 1); ``steady`` draws ⟨T**⟩ as a dashed line."""
+    """T**(s*) vs s* (Fig. 1); ``steady`` draws ⟨T**⟩ as a dashed line.
+
+    Parameters
+    ----------
+    time : array_like
+        s*.
+    temperature : array_like
+        T**(s*).
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure).
+    label : str, optional
+        Legend label (a legend is drawn when given).
+    steady : float, optional
+        ⟨T**⟩, drawn dashed.
+    **kw
+        Passed to ``Axes.plot`` (``errorbar`` for :func:`plot_theory_comparison`).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        The Axes drawn on.
+    """
     ax = _axes(ax)
     t, T = np.asarray(time, float), np.asarray(temperature, float)
     (line,) = ax.plot(t, T, label=label, **kw)

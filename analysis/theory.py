@@ -86,6 +86,18 @@ def packing_fraction(density, dimension):
     """Solid fraction φ = v_d n*/2^d (v_d: volume of the unit-radius ball).
 
     d = 3: φ = πn*/6; d = 2: φ = πn*/4. ``density`` is n* = nσ^d. Dimensionless.
+
+    Parameters
+    ----------
+    density : array_like
+        n* = nσ^d.
+    dimension : int
+        2 or 3 (static).
+
+    Returns
+    -------
+    jax.Array
+        φ, dimensionless.
     """
     d = _check_dimension(dimension)
     unit_ball = math.pi ** (d / 2) / math.gamma(d / 2 + 1)
@@ -99,6 +111,18 @@ def contact_value(density, dimension):
     d = 3: Carnahan–Starling χ = (1 − φ/2)/(1 − φ)³ (CS 1969; MFIX ``rdf_mod.f``).
     d = 2: Henderson χ = (1 − 7φ/16)/(1 − φ)² (from Z_H = (1 + φ²/8)/(1 − φ)² and
     Z = 1 + 2φχ). Dimensionless.
+
+    Parameters
+    ----------
+    density : array_like
+        n* = nσ^d.
+    dimension : int
+        2 or 3 (static).
+
+    Returns
+    -------
+    jax.Array
+        χ, dimensionless.
     """
     d = _check_dimension(dimension)
     phi = packing_fraction(density, d)
@@ -113,6 +137,18 @@ def sonine_a2(restitution, dimension):
 
     a2 = 16(1−α)(1−2α²)/[9 + 24d − α(41 − 8d) + 30α²(1−α)]; equals c*/2 of
     Garzó & Dufty 1999 (d = 3). Dimensionless; zero at α = 1 and at α = 1/√2.
+
+    Parameters
+    ----------
+    restitution : array_like
+        Coefficient of normal restitution α in (0, 1].
+    dimension : int
+        2 or 3 (static).
+
+    Returns
+    -------
+    jax.Array
+        a2, dimensionless.
     """
     d = _check_dimension(dimension)
     a = _f64(restitution)
@@ -127,6 +163,20 @@ def compressibility_enskog(density, restitution, dimension):
 
     d = 3: 1 + 2(1+α)φχ (GD99 / MFIX ``press_star``); at α = 1 the virial route
     Z = 1 + 2^{d−1}φχ (= Z_CS in d = 3). Dimensionless.
+
+    Parameters
+    ----------
+    density : array_like
+        n* = nσ^d.
+    restitution : array_like
+        Coefficient of normal restitution α in (0, 1].
+    dimension : int
+        2 or 3 (static).
+
+    Returns
+    -------
+    jax.Array
+        Z = p/(nT), dimensionless.
     """
     d = _check_dimension(dimension)
     phi = packing_fraction(density, d)
@@ -144,6 +194,22 @@ def enskog_cooling_rate(density, restitution, dimension, sonine=False):
     d = 3: (2/3)√(2π)(1 − α²)χ; d = 2: √(π/2)(1 − α²)χ. The Gaussian value
     (default) is "Eq. (74) of Ref. [1]" used by the paper (docs/theory.md §3).
     In ** units at temperature T**: ζ** = ζ*·√(2T**).
+
+    Parameters
+    ----------
+    density : array_like
+        n* = nσ^d.
+    restitution : array_like
+        Coefficient of normal restitution α in (0, 1].
+    dimension : int
+        2 or 3 (static).
+    sonine : bool
+        Include the first Sonine (a2) correction.
+
+    Returns
+    -------
+    jax.Array
+        ζ_E* per unit s (paper * units).
     """
     d = _check_dimension(dimension)
     a = _f64(restitution)
@@ -171,6 +237,22 @@ def default_w_star(density, restitution, dimension, temperature=INITIAL_TEMPERAT
     Sec. II: the run starts from an elastic fluid at T**(0) = ``temperature`` (½),
     and w* uses the Gaussian Enskog ζ_E* ("Eq. (74) of Ref. [1]"). Units of s*⁻¹.
     The run pipeline calls exactly this.
+
+    Parameters
+    ----------
+    density : array_like
+        n* = nσ^d.
+    restitution : array_like
+        Coefficient of normal restitution α in (0, 1].
+    dimension : int
+        2 or 3 (static).
+    temperature : array_like
+        T**(0), default ``INITIAL_TEMPERATURE`` = ½.
+
+    Returns
+    -------
+    jax.Array
+        w* in s*⁻¹ (Eq. 8).
     """
     return enskog_cooling_rate(density, restitution, dimension) * jnp.sqrt(2.0 * _f64(temperature))
 
@@ -183,6 +265,22 @@ def temperature_transient(s, w_star, cooling_rate_star, temperature0):
     Eq. (10) rearranged and stays finite at w* = 0 (Haff's law; constant T if also
     ζ* = 0). ``s`` is s*, ``cooling_rate_star`` the true ζ* (* units);
     T**(∞) = ½(w*/ζ*)².
+
+    Parameters
+    ----------
+    s : array_like
+        s*, time since the switch to the HCS dynamics.
+    w_star : array_like
+        w* (s*⁻¹).
+    cooling_rate_star : array_like
+        ζ* (* units).
+    temperature0 : array_like
+        T**(0).
+
+    Returns
+    -------
+    jax.Array
+        T**(s*) of Eq. (10).
     """
     s, w, zeta, t0 = _f64(s), _f64(w_star), _f64(cooling_rate_star), _f64(temperature0)
     x = 0.5 * w * s
@@ -200,6 +298,18 @@ def star_to_double_star(value_star, temperature):
 
     Both carry one factor w*/ζ* = √(2T**(∞)) (Eq. 6, Eq. 10, Eq. 11):
     X** = X*·√(2T**). Divide by the same factor for the way back.
+
+    Parameters
+    ----------
+    value_star : array_like
+        A frequency or a diffusion coefficient in * units.
+    temperature : array_like
+        T** (** units, m = 1).
+
+    Returns
+    -------
+    jax.Array
+        The same quantity in ** units.
     """
     return _f64(value_star) * jnp.sqrt(2.0 * _f64(temperature))
 
@@ -214,6 +324,24 @@ def collision_frequency(density, temperature, dimension, restitution=1.0, sonine
     Γ** = [2π^{(d−1)/2}/Γ(d/2)] χ √T**, times (1 − a2/16) if ``sonine``
     (a2 at ``restitution``; the Gaussian value does not depend on α).
     d = 3: Γ** = 4χ√(πT**); d = 2: 2χ√(πT**). Per unit s (* units): Γ* = Γ**(T** = ½).
+
+    Parameters
+    ----------
+    density : array_like
+        n* = nσ^d.
+    temperature : array_like
+        T** (** units, m = 1).
+    dimension : int
+        2 or 3 (static).
+    restitution : array_like
+        α, used only with ``sonine`` (for a2).
+    sonine : bool
+        Include the first Sonine (a2) correction.
+
+    Returns
+    -------
+    jax.Array
+        Γ** per particle per unit s*.
     """
     d = _check_dimension(dimension)
     rate = 2.0 * math.pi ** ((d - 1) / 2) / math.gamma(d / 2) * contact_value(density, d)
@@ -230,6 +358,24 @@ def velocity_relaxation_rate(density, restitution, temperature, dimension, sonin
     ν_D** = B_d(1 + α)χ√T** with B_d = 2π^{(d−1)/2}/(dΓ(d/2)) (d = 3:
     (4/3)(1+α)χ√(πT**)), i.e. (1+α)/2 times the elastic (kT/m)/D_E. With
     ``sonine``: ×(1 − a2/32) (docs/theory.md §4). The scaled VACF decays at ν_D − ζ/2.
+
+    Parameters
+    ----------
+    density : array_like
+        n* = nσ^d.
+    restitution : array_like
+        Coefficient of normal restitution α in (0, 1].
+    temperature : array_like
+        T** (** units, m = 1).
+    dimension : int
+        2 or 3 (static).
+    sonine : bool
+        Include the first Sonine (a2) correction.
+
+    Returns
+    -------
+    jax.Array
+        ν_D** per unit s*.
     """
     d = _check_dimension(dimension)
     a = _f64(restitution)
@@ -248,6 +394,24 @@ def vacf_decay_rate(density, restitution, temperature, dimension, sonine=False):
     d = 3: (2/3)(1 + α)²χ(πT**)^{1/2}, exactly Eq. (14). With ``sonine``: ν_D and
     ζ carry (1 − a2/32) and (1 + 3a2/16). Both rates use the Enskog ζ at T**
     (the paper's Fig. 5 convention), not the exact steady-state w*/2 (docs/theory.md §4).
+
+    Parameters
+    ----------
+    density : array_like
+        n* = nσ^d.
+    restitution : array_like
+        Coefficient of normal restitution α in (0, 1].
+    temperature : array_like
+        T** (** units, m = 1).
+    dimension : int
+        2 or 3 (static).
+    sonine : bool
+        Include the first Sonine (a2) correction.
+
+    Returns
+    -------
+    jax.Array
+        ω₁** per unit s* (Eq. 14).
     """
     d = _check_dimension(dimension)
     nu = velocity_relaxation_rate(density, restitution, temperature, d, sonine=sonine)
@@ -262,6 +426,22 @@ def diffusion_enskog(density, restitution, temperature, dimension):
     Units ℓ²/s*. NOT the paper's printed √2·T**/ω₁** (a misprint, docs/theory.md §4):
     at α = 1 this is exactly the classic 3/(8nσ²χ)√(kT/πm) in ** units (d = 3),
     and D_E** = [4/(1+α)²]·(3/(8χ))√(T**/π). Scales as √T**.
+
+    Parameters
+    ----------
+    density : array_like
+        n* = nσ^d.
+    restitution : array_like
+        Coefficient of normal restitution α in (0, 1].
+    temperature : array_like
+        T** (** units, m = 1).
+    dimension : int
+        2 or 3 (static).
+
+    Returns
+    -------
+    jax.Array
+        D_E** in ℓ²/s*.
     """
     return _f64(temperature) / vacf_decay_rate(density, restitution, temperature, dimension)
 
@@ -272,6 +452,22 @@ def diffusion_sonine(density, restitution, temperature, dimension):
 
     docs/theory.md §4: D/D_0 = 4/[(1+α)² − (1+α)(4 − 3α)a2/16] (D_0: elastic value);
     differs from D_E by < 0.6 % for 0.5 ≤ α ≤ 1. Units ℓ²/s*.
+
+    Parameters
+    ----------
+    density : array_like
+        n* = nσ^d.
+    restitution : array_like
+        Coefficient of normal restitution α in (0, 1].
+    temperature : array_like
+        T** (** units, m = 1).
+    dimension : int
+        2 or 3 (static).
+
+    Returns
+    -------
+    jax.Array
+        D** in ℓ²/s*.
     """
     rate = vacf_decay_rate(density, restitution, temperature, dimension, sonine=True)
     return _f64(temperature) / rate
@@ -323,6 +519,20 @@ def shear_viscosity(density, restitution, dimension=3):
     Garzó–Dufty 1999 first Sonine approximation (c* = 2a2 in ν_η*, ζ0*, κ*),
     converted by 5/(16√(2π)) for d = 3 (docs/theory.md §5). d = 2 uses the general-d form
     (verified at α = 1 and in the dilute limit only; docs/theory.md).
+
+    Parameters
+    ----------
+    density : array_like
+        n* = nσ^d.
+    restitution : array_like
+        Coefficient of normal restitution α in (0, 1].
+    dimension : int
+        2 or 3 (static), default 3.
+
+    Returns
+    -------
+    jax.Array
+        η* = η/(n m v(t) ℓ), dimensionless.
     """
     d = _check_dimension(dimension)
     eta, _ = _shear_viscosity_gd99(density, restitution, d)
@@ -339,6 +549,24 @@ def critical_length(density, restitution, dimension=3, sonine=True, cooling_rate
     value with the Sonine factor by default (``sonine=True``, the GD99 ζ0*; this
     reproduces the notes' α_c table), or ``cooling_rate_star`` if given (e.g. the
     measured w*/√(2T**(∞))). Infinite at α = 1. Units of ℓ.
+
+    Parameters
+    ----------
+    density : array_like
+        n* = nσ^d.
+    restitution : array_like
+        Coefficient of normal restitution α in (0, 1].
+    dimension : int
+        2 or 3 (static), default 3.
+    sonine : bool
+        Sonine ζ₀* of GD99 (default) or the Gaussian ζ_E*.
+    cooling_rate_star : array_like, optional
+        A measured ζ* (* units) instead of the Enskog one.
+
+    Returns
+    -------
+    jax.Array
+        L_c/ℓ (inf at α = 1).
     """
     d = _check_dimension(dimension)
     eta = shear_viscosity(density, restitution, d)
@@ -355,6 +583,20 @@ def box_length(n, density, dimension):
     """Side of the cubic (square) box of ``n`` particles, L/ℓ = n*(N/n*)^{1/d}.
 
     (L/σ = (N/n*)^{1/d}, and σ/ℓ = n*.)
+
+    Parameters
+    ----------
+    n : array_like
+        Number of particles N.
+    density : array_like
+        n* = nσ^d.
+    dimension : int
+        2 or 3 (static).
+
+    Returns
+    -------
+    jax.Array
+        L/ℓ.
     """
     d = _check_dimension(dimension)
     rho = _f64(density)
@@ -366,6 +608,24 @@ def box_over_critical(n, density, restitution, dimension=3, sonine=True):
     """L/L_c for ``n`` particles; > 1 means the Enskog shear mode is unstable.
 
     Treat values within ~20 % of 1 as near-critical (docs/theory.md §5, caveats).
+
+    Parameters
+    ----------
+    n : array_like
+        Number of particles N.
+    density : array_like
+        n* = nσ^d.
+    restitution : array_like
+        Coefficient of normal restitution α in (0, 1].
+    dimension : int
+        2 or 3 (static), default 3.
+    sonine : bool
+        As in :func:`critical_length`.
+
+    Returns
+    -------
+    jax.Array
+        L/L_c, dimensionless.
     """
     d = _check_dimension(dimension)
     return box_length(n, density, d) / critical_length(density, restitution, d, sonine=sonine)
@@ -383,6 +643,26 @@ def critical_restitution(
     (checked on a grid; below α ≈ 0.3 it turns over at low n*, so the bracket
     starts at ``lowest_restitution`` = 0.3). NaN where the box is stable for
     every α in the bracket. Broadcasts over ``n`` and ``density``.
+
+    Parameters
+    ----------
+    n : array_like
+        Number of particles N.
+    density : array_like
+        n* = nσ^d.
+    dimension : int
+        2 or 3 (static), default 3.
+    sonine : bool
+        As in :func:`critical_length`.
+    lowest_restitution : float
+        Lower end of the bisection bracket (0.3).
+    iterations : int
+        Bisection steps (static; 64 reach float64 resolution).
+
+    Returns
+    -------
+    jax.Array
+        α_c, NaN where the box is stable for all α in the bracket.
     """
     d = _check_dimension(dimension)
     n, rho = jnp.broadcast_arrays(_f64(n), _f64(density))
