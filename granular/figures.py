@@ -106,7 +106,18 @@ def _marker_kw(density, color=None):
 
 
 def enskog_alpha_dependence(alpha):
-    """D*_E(alpha)/D*_E(1) = 4/(1+alpha)^2 (Eq. 14 with T* = 1/2)."""
+    """D*_E(α)/D*_E(1) = 4/(1+α)² (Eq. 14 with T* = ½).
+
+    Parameters
+    ----------
+    alpha : array_like
+        Restitution α.
+
+    Returns
+    -------
+    numpy.ndarray
+        Dimensionless.
+    """
     a = np.asarray(alpha, float)
     return 4.0 / (1.0 + a) ** 2
 
@@ -141,15 +152,19 @@ class SweepData:
         return float(v)
 
     def sizes(self) -> List[int]:
+        """The system sizes N of the finished points, ascending."""
         return sorted({self._p(r, "n") for r in self.records})
 
     def densities(self, n=None) -> List[float]:
+        """The densities n* (at size ``n``, or all), ascending."""
         return sorted({self._p(r, "density") for r in self.records if n is None or self._p(r, "n") == n})
 
     def restitutions(self, n=None, density=None) -> List[float]:
+        """The restitutions α at (``n``, ``density``) (None: any), ascending."""
         return sorted({self._p(r, "restitution") for r in self.select(n=n, density=density)})
 
     def main_size(self, n=None) -> int:
+        """``n`` if the sweep has it, else (n None) the smallest N; raises MissingData."""
         sizes = self.sizes()
         if not sizes:
             raise MissingData(f"no finished points in {self.dir}")
@@ -160,6 +175,7 @@ class SweepData:
         return n
 
     def nearest_density(self, density, n=None):
+        """The sweep's n* closest to ``density`` (at size ``n``); raises MissingData."""
         have = self.densities(n)
         if not have:
             raise MissingData(f"no points with N={n}")
@@ -167,6 +183,7 @@ class SweepData:
         return best
 
     def select(self, n=None, density=None, restitution=None, dimension=None) -> List[dict]:
+        """Records matching every given value (n*, α within 1e-6), sorted by (α, replica)."""
         out = []
         for r in self.records:
             if n is not None and self._p(r, "n") != int(n):
@@ -202,7 +219,19 @@ class SweepData:
         return replica_value(self.select(n=n, density=density, restitution=restitution), key, error_key)
 
     def series(self, n, density, key, error_key=None, restitutions=None):
-        """alpha, value, error arrays over the restitutions available at (n, density)."""
+        """α, value, error arrays over the restitutions available at (n, density).
+
+        Parameters
+        ----------
+        n, density : the system size and n*.
+        key, error_key : result key and the key of its standard error (or None).
+        restitutions : the α to use (default: all at this point).
+
+        Returns
+        -------
+        (alpha, value, error) : numpy.ndarray
+            Points with a finite value only; replicas combined (:meth:`value`).
+        """
         alphas = self.restitutions(n=n, density=density) if restitutions is None else list(restitutions)
         a, v, e = [], [], []
         for alpha in alphas:
@@ -214,7 +243,7 @@ class SweepData:
         return np.array(a), np.array(v), np.array(e)
 
     def flagged(self, n, density, restitution) -> bool:
-        """True if the shear-mode diagnostic marks the point as not homogeneous."""
+        """True if the shear-mode diagnostic marks any replica of (N, n*, α) as not homogeneous."""
         for r in self.select(n=n, density=density, restitution=restitution):
             res = r.get("result") or {}
             if res.get("shear_mode_flagged") or (res.get("homogeneous") is False):
@@ -223,6 +252,7 @@ class SweepData:
 
     # ------------------------------------------------------------------- curves
     def curves(self, rec) -> dict:
+        """:func:`granular.report.curves` of a record's run file (cached); MissingData if unreadable."""
         key = rec.get("key")
         if key not in self._curves:
             from . import report, storage
@@ -261,9 +291,22 @@ def _alphas_present(data, n, density, wanted):
 
 
 def normalised_to_elastic(alpha, ratio, ratio_error):
-    """[D/D_E](alpha)/[D/D_E](1) x 4/(1+alpha)^2 = D*(alpha)/D*(1), with errors.
+    """[D/D_E](α)/[D/D_E](1) × 4/(1+α)² = D*(α)/D*(1), with errors.
 
-    Needs alpha = 1 among ``alpha``; raises MissingData otherwise.
+    Parameters
+    ----------
+    alpha, ratio, ratio_error : array_like
+        Restitutions (α = 1 among them), D/D_E and its standard errors.
+
+    Returns
+    -------
+    (numpy.ndarray, numpy.ndarray)
+        D*(α)/D*(1) and its errors (relative errors added in quadrature; 0 at α = 1).
+
+    Raises
+    ------
+    MissingData
+        Without an α = 1 point.
     """
     alpha, ratio, err = (np.asarray(x, float) for x in (alpha, ratio, ratio_error))
     i1 = [i for i, a in enumerate(alpha) if _close(a, 1.0, 1e-9)]
@@ -313,6 +356,30 @@ def fig01_temperature(data: SweepData, ax=None, n=None, density=0.5, alphas=(1.0
     The run files keep the production series only (the equilibration is not
     sampled), so the approach to the steady state is drawn from Eq. (10) with the
     measured zeta* (thin lines, before s* = 0), and the sampled T** after s* = 0.
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure of FIGSIZE).
+    n : int, optional
+        System size (default: the smallest N of the sweep).
+    density : float
+        n* (the nearest in the sweep is used, and the title says so).
+    alphas : tuple of float
+        Restitutions to draw.
+    transient : bool
+        Draw the Eq. (10) approach from T**(0) = ½ before s* = 0.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+
+    Raises
+    ------
+    MissingData
+        When the sweep lacks the points the figure needs.
     """
     from analysis import theory
 
@@ -348,7 +415,30 @@ def fig01_temperature(data: SweepData, ax=None, n=None, density=0.5, alphas=(1.0
 
 
 def fig02_msd(data: SweepData, ax=None, n=None, density=0.5, alphas=(1.0, 0.7, 0.5)):
-    """Fig. 2: single-origin MSD vs s* at n* = 0.5, with the Eq. (11) least-squares line."""
+    """Fig. 2: single-origin MSD vs s* at n* = 0.5, with the Eq. (11) least-squares line.
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure of FIGSIZE).
+    n : int, optional
+        System size (default: the smallest N of the sweep).
+    density : float
+        n* (the nearest in the sweep is used, and the title says so).
+    alphas : tuple of float
+        Restitutions to draw.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+
+    Raises
+    ------
+    MissingData
+        When the sweep lacks the points the figure needs.
+    """
     from analysis.plotting import plot_msd
 
     ax = _axes(ax)
@@ -377,7 +467,32 @@ def fig02_msd(data: SweepData, ax=None, n=None, density=0.5, alphas=(1.0, 0.7, 0
 
 
 def fig03_vacf(data: SweepData, ax=None, n=None, density=0.5, alphas=(1.0, 0.7, 0.5), s_max=15.0):
-    """Fig. 3: C_vv*(s*) at n* = 0.5 for alpha = 1, 0.7, 0.5 (raw velocities, 1-sigma band)."""
+    """Fig. 3: C_vv*(s*) at n* = 0.5 for alpha = 1, 0.7, 0.5 (raw velocities, 1-sigma band).
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure of FIGSIZE).
+    n : int, optional
+        System size (default: the smallest N of the sweep).
+    density : float
+        n* (the nearest in the sweep is used, and the title says so).
+    alphas : tuple of float
+        Restitutions to draw.
+    s_max : float
+        Largest lag drawn (s*).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+
+    Raises
+    ------
+    MissingData
+        When the sweep lacks the points the figure needs.
+    """
     from analysis.plotting import plot_vacf
 
     ax = _axes(ax)
@@ -403,7 +518,28 @@ def fig03_vacf(data: SweepData, ax=None, n=None, density=0.5, alphas=(1.0, 0.7, 
 
 def fig04_einstein_vs_green_kubo(data: SweepData, ax=None, n=None, densities=(0.1, 0.5)):
     """Fig. 4: Einstein (open) and Green-Kubo (full) D, each normalised to its alpha = 1 value
-    (as D*(alpha)/D*(1)), at n* = 0.1 (circles) and 0.5 (diamonds)."""
+    (as D*(alpha)/D*(1)), at n* = 0.1 (circles) and 0.5 (diamonds).
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure of FIGSIZE).
+    n : int, optional
+        System size (default: the smallest N of the sweep).
+    densities : tuple of float
+        n* values to draw.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+
+    Raises
+    ------
+    MissingData
+        When the sweep lacks the points the figure needs.
+    """
     from analysis.plotting import plot_theory_comparison
 
     ax = _axes(ax)
@@ -440,7 +576,31 @@ def fig04_einstein_vs_green_kubo(data: SweepData, ax=None, n=None, densities=(0.
 def fig05_theory_ratio(data: SweepData, ax=None, n=None, densities=(0.1, 0.25, 0.5, 0.75),
                        mark_flagged=True):
     """Fig. 5: D_MD/D_E vs alpha at the four densities (N = 108); x marks states the
-    shear-mode diagnostic flags as inhomogeneous."""
+    shear-mode diagnostic flags as inhomogeneous. Log y axis when the values span
+    more than LOG_AXIS_SPAN.
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure of FIGSIZE).
+    n : int, optional
+        System size (default: the smallest N of the sweep).
+    densities : tuple of float
+        n* values to draw.
+    mark_flagged : bool
+        Mark shear-flagged states with a red x.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+
+    Raises
+    ------
+    MissingData
+        When the sweep lacks the points the figure needs.
+    """
     from analysis.plotting import plot_theory_comparison
 
     ax = _axes(ax)
@@ -519,7 +679,28 @@ def _log_vacf(data, ax, n, alpha, densities, fits):
 
 def fig06_log_vacf_elastic(data: SweepData, ax=None, n=None, densities=(0.1, 0.25, 0.5, 0.75)):
     """Fig. 6: -ln C_vv* vs omega_1** s* at alpha = 1 for the four densities, with the
-    Enskog line (cut at ln C = -4)."""
+    Enskog line (cut at ln C = -4).
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure of FIGSIZE).
+    n : int, optional
+        System size (default: the smallest N of the sweep).
+    densities : tuple of float
+        n* values to draw.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+
+    Raises
+    ------
+    MissingData
+        When the sweep lacks the points the figure needs.
+    """
     ax = _axes(ax)
     n = data.main_size(n)
     _log_vacf(data, ax, n, 1.0, densities, fits=False)
@@ -530,7 +711,30 @@ def fig06_log_vacf_elastic(data: SweepData, ax=None, n=None, densities=(0.1, 0.2
 def fig07_log_vacf_inelastic(data: SweepData, ax=None, n=None, alpha=0.7,
                              densities=(0.1, 0.25, 0.5, 0.75)):
     """Fig. 7: as Fig. 6 at alpha = 0.7, lines: the exponential-memory fits (Eq. 16)
-    stored by the report (``memory_fit``)."""
+    stored by the report (``memory_fit``).
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure of FIGSIZE).
+    n : int, optional
+        System size (default: the smallest N of the sweep).
+    alpha : float
+        Restitution (the nearest inelastic one in the sweep if absent).
+    densities : tuple of float
+        n* values to draw.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+
+    Raises
+    ------
+    MissingData
+        When the sweep lacks the points the figure needs.
+    """
     ax = _axes(ax)
     n = data.main_size(n)
     have = data.restitutions(n=n)
@@ -546,7 +750,29 @@ def fig07_log_vacf_inelastic(data: SweepData, ax=None, n=None, alpha=0.7,
 
 def fig08_system_size(data: SweepData, ax=None, densities=(0.25, 0.5), sizes=None):
     """Fig. 8: D/D_E vs alpha for N = 108 (full) and N = 500 (open) at n* = 0.25 (circles)
-    and 0.5 (squares)."""
+    and 0.5 (squares). The y axis is logarithmic when the values span more than
+    LOG_AXIS_SPAN (the N = 500 shear-flow states reach D/D_E ~ 70).
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure of FIGSIZE).
+    densities : tuple of float
+        n* values to draw.
+    sizes : (int, int), optional
+        The two N to compare (default: the smallest and the largest).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+
+    Raises
+    ------
+    MissingData
+        When the sweep lacks the points the figure needs.
+    """
     from analysis.plotting import plot_theory_comparison
 
     ax = _axes(ax)
@@ -614,17 +840,74 @@ def _local_flow(data: SweepData, ax, density, n, number):
 
 def fig09_local_flow_025(data: SweepData, ax=None, n=None):
     """Fig. 9: n* = 0.25, Green-Kubo D (line, error bars), Fourier-mode subtraction
-    (diamonds), cell method (circles), all normalised to alpha = 1; heavy line: Enskog."""
+    (diamonds), cell method (circles), all normalised to alpha = 1; heavy line: Enskog.
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure of FIGSIZE).
+    n : int, optional
+        System size (default: the smallest N of the sweep).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+
+    Raises
+    ------
+    MissingData
+        When the sweep lacks the points the figure needs.
+    """
     return _local_flow(data, _axes(ax), 0.25, n, 9)
 
 
 def fig10_local_flow_050(data: SweepData, ax=None, n=None):
-    """Fig. 10: as Fig. 9 at n* = 0.5."""
+    """Fig. 10: as Fig. 9 at n* = 0.5.
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure of FIGSIZE).
+    n : int, optional
+        System size (default: the smallest N of the sweep).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+
+    Raises
+    ------
+    MissingData
+        When the sweep lacks the points the figure needs.
+    """
     return _local_flow(data, _axes(ax), 0.5, n, 10)
 
 
 def fig11_local_flow_075(data: SweepData, ax=None, n=None):
-    """Fig. 11: as Fig. 9 at n* = 0.75."""
+    """Fig. 11: as Fig. 9 at n* = 0.75.
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure of FIGSIZE).
+    n : int, optional
+        System size (default: the smallest N of the sweep).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+
+    Raises
+    ------
+    MissingData
+        When the sweep lacks the points the figure needs.
+    """
     return _local_flow(data, _axes(ax), 0.75, n, 11)
 
 

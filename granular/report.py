@@ -724,7 +724,15 @@ def compute_results(f: h5py.File) -> dict:
 
 
 def store_results(f: h5py.File, res: dict) -> None:
-    """Write the results dict to /analysis/results (attributes; memory_fit a subgroup)."""
+    """Write the results dict to /analysis/results (attributes; memory_fit a subgroup).
+
+    Parameters
+    ----------
+    f : h5py.File
+        The run file, open for writing.
+    res : dict
+        A results dict (:func:`compute_results`); ``complete`` and ``path`` are not stored.
+    """
     if "analysis/results" in f:
         del f["analysis/results"]
     g = f.create_group("analysis/results")
@@ -734,8 +742,22 @@ def store_results(f: h5py.File, res: dict) -> None:
 def results(path, require_complete: bool = True) -> dict:
     """Results of the run file at ``path`` (recomputed from the stored pools).
 
-    Raises storage.RunFileError for a missing, unreadable, foreign or (with
-    ``require_complete``) incomplete file.
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A run file written by ``granular run``.
+    require_complete : bool
+        Refuse a file whose run has not completed.
+
+    Returns
+    -------
+    dict
+        :func:`compute_results` plus ``complete`` (bool) and ``path``.
+
+    Raises
+    ------
+    storage.RunFileError
+        For a missing, unreadable, foreign or (with ``require_complete``) incomplete file.
     """
     with storage.open_run_file(path) as f:
         complete = storage.is_complete(f)
@@ -755,7 +777,17 @@ def results(path, require_complete: bool = True) -> dict:
 
 
 def to_json(res: dict) -> str:
-    """One-line JSON; NaN/inf become null."""
+    """One-line JSON of a results dict; NaN and inf become null (JSON has no NaN).
+
+    Parameters
+    ----------
+    res : dict
+        A results dict.
+
+    Returns
+    -------
+    str
+    """
     def clean(v):
         if isinstance(v, dict):
             return {k: clean(x) for k, x in v.items()}
@@ -781,7 +813,18 @@ def _pm(x, e=None, digits=5) -> str:
 
 
 def format_results(res: dict) -> str:
-    """Human-readable summary of a results dict."""
+    """Human-readable summary of a results dict (the text of ``granular analyze``).
+
+    Parameters
+    ----------
+    res : dict
+        A results dict (:func:`compute_results`).
+
+    Returns
+    -------
+    str
+        Several lines, in the paper's reduced units.
+    """
     r = res
     mf = r.get("memory_fit", {})
     lines = [
@@ -819,7 +862,14 @@ def format_results(res: dict) -> str:
 def curves(path) -> dict:
     """Curves for the figures, as NumPy arrays (reduced units).
 
-    Returns a dict:
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A run file.
+
+    Returns
+    -------
+    dict
       ``temperature``: time (s*), raw, cell, fourier (T** per sample; Fig. 1);
       ``msd``: time, single_origin (per sample; Fig. 2), lag (s*), multi_origin,
                multi_origin_error (pool mean and standard error);

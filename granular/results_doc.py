@@ -82,6 +82,23 @@ def estimate_full_sweep(data: SweepData, protocol=PAPER_PROTOCOL, workers: int =
     (median seconds per block over the points with the same N, which includes some JIT
     compilation, so it errs high). Blocks of the full run = samples per production
     collision of this run x production / block. Wall time = total / workers.
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep whose rates (``collisions_per_second``, ``analysis_seconds_per_block``) are used.
+    protocol : dict
+        Collisions of the melt, equilibration and production, and the block length (samples).
+    workers : int
+        Parallel workers.
+    calibration : dict, optional
+        Warm rates per N (``benchmarks/calibrate.py``), used instead of the sweep's where given.
+
+    Returns
+    -------
+    dict
+        ``core_seconds``, ``wall_seconds`` (s), ``workers``, ``source``, ``points``,
+        ``analysis_seconds_per_block`` per N, ``engine_core_seconds``, ``analysis_core_seconds``.
     """
     by_n: Dict[int, List[float]] = {}
     for r in data.records:
@@ -212,7 +229,20 @@ def _within(x, e, lo, hi, k=2.0):
 
 # -------------------------------------------------------------------- claims
 def claim_dilute_agreement(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
-    """n* = 0.1: Enskog and MD agree for all α (Fig. 5)."""
+    """n* = 0.1: Enskog and MD agree for all α (Fig. 5).
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ctx : ClaimContext
+        Main and largest N; the claim may add numbers to ``ctx.facts``.
+
+    Returns
+    -------
+    Claim or None
+        None when the sweep has none of the points the statement needs.
+    """
     n108 = ctx.n_main
     vals = [(a, *_ratio(data, n108, 0.1, a)) for a in data.restitutions(n108, 0.1)]
     vals = [v for v in vals if np.isfinite(v[1])]
@@ -228,7 +258,20 @@ def claim_dilute_agreement(data: SweepData, ctx: ClaimContext) -> Optional[Claim
 
 
 def claim_moderate_density(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
-    """n* = 0.25: below 10 % for α ≥ 0.9, about 25 % at α = 0.5 (Fig. 5)."""
+    """n* = 0.25: below 10 % for α ≥ 0.9, about 25 % at α = 0.5 (Fig. 5).
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ctx : ClaimContext
+        Main and largest N; the claim may add numbers to ``ctx.facts``.
+
+    Returns
+    -------
+    Claim or None
+        None when the sweep has none of the points the statement needs.
+    """
     n108 = ctx.n_main
     hi = [(a, *_ratio(data, n108, 0.25, a)) for a in (0.9, 1.0)]
     hi = [v for v in hi if np.isfinite(v[1])]
@@ -247,7 +290,20 @@ def claim_moderate_density(data: SweepData, ctx: ClaimContext) -> Optional[Claim
 
 
 def claim_dense_inelastic(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
-    """n* = 0.75, α = 0.5: MD almost an order of magnitude above Enskog (Fig. 5)."""
+    """n* = 0.75, α = 0.5: MD almost an order of magnitude above Enskog (Fig. 5).
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ctx : ClaimContext
+        Main and largest N; the claim may add numbers to ``ctx.facts``.
+
+    Returns
+    -------
+    Claim or None
+        None when the sweep has none of the points the statement needs.
+    """
     n108 = ctx.n_main
     facts = ctx.facts
     r, e = _ratio(data, n108, 0.75, 0.5)
@@ -269,7 +325,20 @@ def claim_dense_inelastic(data: SweepData, ctx: ClaimContext) -> Optional[Claim]
 
 
 def claim_elastic_density_dependence(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
-    """α = 1: largest D/D_E near n* = 0.5, crossing 1 near n* = 0.75."""
+    """α = 1: largest D/D_E near n* = 0.5, crossing 1 near n* = 0.75.
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ctx : ClaimContext
+        Main and largest N; the claim may add numbers to ``ctx.facts``.
+
+    Returns
+    -------
+    Claim or None
+        None when the sweep has none of the points the statement needs.
+    """
     n108 = ctx.n_main
     facts = ctx.facts
     el = _elastic(data, n108)
@@ -287,7 +356,20 @@ def claim_elastic_density_dependence(data: SweepData, ctx: ClaimContext) -> Opti
 
 
 def claim_einstein_vs_green_kubo(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
-    """Einstein and Green-Kubo agree to about 10 % (Fig. 4)."""
+    """Einstein and Green-Kubo agree to about 10 % (Fig. 4).
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ctx : ClaimContext
+        Main and largest N; the claim may add numbers to ``ctx.facts``.
+
+    Returns
+    -------
+    Claim or None
+        None when the sweep has none of the points the statement needs.
+    """
     n108 = ctx.n_main
     facts = ctx.facts
     rows = [r_ for r_ in results_table(data.dir) if r_["N"] == n108]
@@ -317,7 +399,20 @@ def claim_einstein_vs_green_kubo(data: SweepData, ctx: ClaimContext) -> Optional
 
 
 def claim_system_size(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
-    """n* = 0.25, α = 0.5: D(500) almost twice D(108) (Fig. 8)."""
+    """n* = 0.25, α = 0.5: D(500) almost twice D(108) (Fig. 8).
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ctx : ClaimContext
+        Main and largest N; the claim may add numbers to ``ctx.facts``.
+
+    Returns
+    -------
+    Claim or None
+        None when the sweep has none of the points the statement needs.
+    """
     n108 = ctx.n_main
     big = ctx.n_big
     facts = ctx.facts
@@ -352,7 +447,20 @@ def claim_system_size(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
 
 
 def claim_cell_method_shift(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
-    """The 3³-cell method lowers the elastic D by about 10 % at N = 108, not at 500."""
+    """The 3³-cell method lowers the elastic D by about 10 % at N = 108, not at 500.
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ctx : ClaimContext
+        Main and largest N; the claim may add numbers to ``ctx.facts``.
+
+    Returns
+    -------
+    Claim or None
+        None when the sweep has none of the points the statement needs.
+    """
     n108 = ctx.n_main
     big = ctx.n_big
     sh = []
@@ -386,7 +494,20 @@ def claim_cell_method_shift(data: SweepData, ctx: ClaimContext) -> Optional[Clai
 
 
 def claim_steady_temperature(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
-    """n* = 0.5, α = 0.5: steady T** ≈ 2T**(0), ≈ 1.5T**(0) with the cell method (Fig. 1)."""
+    """n* = 0.5, α = 0.5: steady T** ≈ 2T**(0), ≈ 1.5T**(0) with the cell method (Fig. 1).
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ctx : ClaimContext
+        Main and largest N; the claim may add numbers to ``ctx.facts``.
+
+    Returns
+    -------
+    Claim or None
+        None when the sweep has none of the points the statement needs.
+    """
     n108 = ctx.n_main
     T0 = INITIAL_TEMPERATURE
     t, te = data.value(n108, 0.5, 0.5, "temperature", "temperature_error")
@@ -403,7 +524,20 @@ def claim_steady_temperature(data: SweepData, ctx: ClaimContext) -> Optional[Cla
 
 
 def claim_elastic_literature(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
-    """α = 1: consistent with earlier elastic hard-sphere MD (the paper cites Boon & Yip)."""
+    """α = 1: consistent with earlier elastic hard-sphere MD (the paper cites Boon & Yip).
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ctx : ClaimContext
+        Main and largest N; the claim may add numbers to ``ctx.facts``.
+
+    Returns
+    -------
+    Claim or None
+        None when the sweep has none of the points the statement needs.
+    """
     from analysis import theory
 
     n108 = ctx.n_main
@@ -425,7 +559,20 @@ def claim_elastic_literature(data: SweepData, ctx: ClaimContext) -> Optional[Cla
 
 
 def claim_local_flow(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
-    """Figs. 9-11: subtracting the local flow brings D(α) close to Enskog."""
+    """Figs. 9-11: subtracting the local flow brings D(α) close to Enskog.
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ctx : ClaimContext
+        Main and largest N; the claim may add numbers to ``ctx.facts``.
+
+    Returns
+    -------
+    Claim or None
+        None when the sweep has none of the points the statement needs.
+    """
     n108 = ctx.n_main
     facts = ctx.facts
     lf = []
@@ -479,7 +626,20 @@ def claim_local_flow(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
 
 
 def claim_memory_kernel(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
-    """α = 0.7 (Fig. 7): the exponential memory kernel (Eq. 16) captures the slower decay."""
+    """α = 0.7 (Fig. 7): the exponential memory kernel (Eq. 16) captures the slower decay.
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ctx : ClaimContext
+        Main and largest N; the claim may add numbers to ``ctx.facts``.
+
+    Returns
+    -------
+    Claim or None
+        None when the sweep has none of the points the statement needs.
+    """
     n108 = ctx.n_main
     mk = []
     for rho in data.densities(n108):
@@ -521,7 +681,18 @@ CLAIMS: List[Callable[[SweepData, ClaimContext], Optional[Claim]]] = [
 
 
 def flagged_states(data: SweepData) -> list:
-    """(N, n*, α, shear R, L/L_c) of the states the shear diagnostic flags or beyond L_c."""
+    """(N, n*, α, shear R, L/L_c) of the states the shear diagnostic flags or beyond L_c.
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+
+    Returns
+    -------
+    list of tuple
+        One (N, n*, α, R, L/L_c) per state with the SHEAR flag or L/L_c > 1.
+    """
     return [(r_["N"], r_["density"], r_["restitution"], r_["shear_mode_energy"], r_["L_over_Lc"])
             for r_ in results_table(data.dir) if "SHEAR" in r_["flag"] or r_["L_over_Lc"] > 1]
 
@@ -584,7 +755,26 @@ def _table(data: SweepData) -> str:
 
 def write_results_md(sweep_dir, out="docs/results.md", figures_dir="docs/figures", dpi: int = 80,
                      log: Callable[[str], None] = print) -> Path:
-    """Render the figures into ``figures_dir`` and write the report to ``out``."""
+    """Render the figures into ``figures_dir`` and write the report to ``out``.
+
+    Parameters
+    ----------
+    sweep_dir : str or os.PathLike
+        A sweep directory (``granular sweep``).
+    out : str or os.PathLike
+        The Markdown file; ``<stem>_summary.json`` beside it gets the claims and facts.
+    figures_dir : str or os.PathLike
+        Folder for the PNG figures it embeds.
+    dpi : int
+        Resolution of those figures.
+    log : callable
+        Called with one line per figure.
+
+    Returns
+    -------
+    pathlib.Path
+        ``out``.
+    """
     sweep_dir = Path(sweep_dir)
     out = Path(out)
     figures_dir = Path(figures_dir)
