@@ -7,6 +7,14 @@ every number from what the file stores (/observables series, /analysis pools,
 figures (T**(s*), MSD(s*), C_vv*(s*) raw / cell / Fourier with errors, running
 Green-Kubo integrals).
 
+Each estimator is a frozen dataclass (:class:`RunInfo`, :class:`Temperatures`,
+:class:`CoolingRates`, :class:`CollisionStatistics`, :class:`Moments`,
+:class:`GreenKuboEstimate` per velocity kind, :class:`Einstein`, :class:`MemoryFit`,
+:class:`ShearModes`, :class:`Provenance`), composed into :class:`RunResults` by
+:func:`compute_typed_results`. The dict is built only at the JSON boundary
+(:meth:`RunResults.to_dict`); its keys are the public contract of
+``granular analyze --json``.
+
 Estimators (keys of the results dict):
 
 * ``temperature``: the exact time average of T** over production (the engine's
@@ -27,6 +35,10 @@ Estimators (keys of the results dict):
 * ``memory_fit``: analysis.memory_kernel fitted to the normalised raw VACF up to
   ln C ~ -4 with omega_1** = theory.vacf_decay_rate at the measured T**; weights
   1/sigma(C); errors by a delete-a-group jackknife over the blocks.
+* ``warnings``: plain-English sentences, empty when all is well (:func:`run_warnings`):
+  no samples or no full VACF block; a block shorter than the VACF's decay (ln C never
+  reaches LOG_CUT, so D is cut short); NaN or inf in a stored pool; a density above
+  the freezing point; a T** that drifts between the halves of production.
 """
 from __future__ import annotations
 
@@ -47,7 +59,12 @@ from analysis.correlation import normalized_vacf
 from analysis.diffusion import SingleOriginMSD, einstein_from_pool, green_kubo
 from analysis.local_flow import check_shear_modes
 from analysis.memory_kernel import fit_memory_kernel, truncation_mask
-from analysis.observables import VelocityMoments, cooling_rate as measured_cooling_rate
+from analysis.observables import VelocityMoments
+
+try:  # the measured rate's name says which it is; older trees call it cooling_rate
+    from analysis.observables import measured_cooling_rate
+except ImportError:  # pragma: no cover
+    from analysis.observables import cooling_rate as measured_cooling_rate
 from analysis.observables import steady_temperature
 
 from . import storage

@@ -16,7 +16,12 @@ from analysis.correlation import normalized_vacf
 from analysis.diffusion import SingleOriginMSD, einstein_from_pool, green_kubo
 from analysis.local_flow import check_shear_modes
 from analysis.memory_kernel import fit_memory_kernel, truncation_mask
-from analysis.observables import VelocityMoments, cooling_rate as measured_cooling_rate
+from analysis.observables import VelocityMoments
+
+try:  # the measured rate's name says which it is; older trees call it cooling_rate
+    from analysis.observables import measured_cooling_rate
+except ImportError:  # pragma: no cover
+    from analysis.observables import cooling_rate as measured_cooling_rate
 from analysis.observables import steady_temperature
 
 from granular import storage
