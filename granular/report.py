@@ -571,7 +571,7 @@ def _einstein(f, obs, dt, d) -> Einstein:
 def _drift(series) -> Optional[Tuple[float, float]]:
     """(relative change, significance in σ) of T** between the two halves of production."""
     t = np.asarray(series, np.float64)
-    if t.size < 64 or not np.all(np.isfinite(t)):
+    if t.size < DRIFT_MIN_SAMPLES or not np.all(np.isfinite(t)):
         return None
     a, b = t[: t.size // 2], t[t.size // 2:]
     sa, sb = steady_temperature(a), steady_temperature(b)
@@ -581,8 +581,14 @@ def _drift(series) -> Optional[Tuple[float, float]]:
     return (sb.mean - sa.mean) / sa.mean, abs(sb.mean - sa.mean) / err
 
 
-#: A T** drift between the halves of production is reported above both thresholds.
+#: A T** drift between the halves of production is reported above DRIFT_SIGMAS standard
+#: errors and a relative change of DRIFT_RELATIVE; series shorter than DRIFT_BLOCKING_SAMPLES
+#: have no reliable blocking error, so there only a change beyond DRIFT_SIGMAS times the
+#: relative fluctuation of one instantaneous T**, √(2/(dN)), counts (one independent
+#: sample per half: a gross drift such as the exponential heating of a run without
+#: dissipation).
 DRIFT_SIGMAS, DRIFT_RELATIVE = 5.0, 0.02
+DRIFT_MIN_SAMPLES, DRIFT_BLOCKING_SAMPLES = 16, 256
 
 
 def run_warnings(run: RunInfo, gk: Dict[str, GreenKuboEstimate], pools_finite: Dict[str, bool],
@@ -626,7 +632,10 @@ def run_warnings(run: RunInfo, gk: Dict[str, GreenKuboEstimate], pools_finite: D
                    f"{'sphere' if run.dimension == 3 else 'disk'} freezing point φ = {phi_f:g}: the state may be "
                    "a crystal or a glass, not the fluid the theory describes")
     drift = _drift(temperature_series)
-    if drift is not None and drift[1] > DRIFT_SIGMAS and abs(drift[0]) > DRIFT_RELATIVE:
+    relative = DRIFT_RELATIVE
+    if np.size(temperature_series) < DRIFT_BLOCKING_SAMPLES:
+        relative = max(relative, DRIFT_SIGMAS * math.sqrt(2.0 / (run.dimension * run.n)))
+    if drift is not None and drift[1] > DRIFT_SIGMAS and abs(drift[0]) > relative:
         out.append(f"not a steady state: T** changes by {100 * drift[0]:+.1f} % between the two halves of "
                    f"production ({drift[1]:.0f} standard errors); the steady-state estimators do not apply")
     return out

@@ -128,6 +128,11 @@ def test_warnings_each_case():
     heating = 0.5 * np.exp(np.linspace(0.0, math.log(2.0), 4096))
     assert any("not a steady state" in w for w in report.run_warnings(_info(), _gk(), {}, heating))
     assert any("NaN" in w for w in report.run_warnings(_info(), _gk(), {"msd": False}, steady))
+    # a short series: only a gross drift counts (N = 32: beyond 5 sqrt(2/96) = 72 %)
+    short = 0.5 * np.exp(np.linspace(0.0, 3.0, 40))
+    assert any("not a steady state" in w for w in report.run_warnings(_info(), _gk(), {}, short))
+    mild = 0.5 * np.linspace(1.0, 1.3, 40)
+    assert not report.run_warnings(_info(), _gk(), {}, mild)
 
 
 def test_empty_production_warns(tmp_path):
@@ -137,3 +142,11 @@ def test_empty_production_warns(tmp_path):
     res = report.results(path)
     assert res["vacf_blocks"] == 0
     assert any("no full VACF block" in w or "no samples" in w for w in res["warnings"]), res["warnings"]
+
+
+def test_heating_without_dissipation_is_not_a_steady_state(tmp_path):
+    # tc = 1e300: every collision elastic (TC model), so w* > 0 heats the system exponentially
+    p = granular_runs.tiny_params(equilibration=5000, production=30000, tc=1e300)
+    path = tmp_path / "tc.h5"
+    run(p, path, RunOptions(progress=False))
+    assert any("not a steady state" in w for w in report.results(path)["warnings"])
