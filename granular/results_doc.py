@@ -250,9 +250,9 @@ def claim_dilute_agreement(data: SweepData, ctx: ClaimContext) -> Optional[Claim
         dev = max(vals, key=lambda v: abs(v[1] - 1))
         ok = all(abs(r - 1) <= 0.05 or _within(r, e, 0.95, 1.05) for _, r, e in vals)
         return Claim("n* = 0.1: theory and simulation in excellent agreement for all α (Fig. 5)",
-              "D/D_E = " + ", ".join(f"{r:.3f}±{e:.3f} (α={a:g})" for a, r, e in vals),
-              HOLDS if ok else FAILS,
-              f"largest deviation {_pct(dev[1] - 1)} at α = {dev[0]:g}; tolerance ±5 % (or 2σ)")
+                     "D/D_E = " + ", ".join(f"{r:.3f}±{e:.3f} (α={a:g})" for a, r, e in vals),
+                     HOLDS if ok else FAILS,
+                     f"largest deviation {_pct(dev[1] - 1)} at α = {dev[0]:g}; tolerance ±5 % (or 2σ)")
     else:
         return Claim("n* = 0.1: excellent agreement for all α", "no data", NOT_TESTABLE, "no n* = 0.1 points")
 
@@ -280,13 +280,13 @@ def claim_moderate_density(data: SweepData, ctx: ClaimContext) -> Optional[Claim
         ok_hi = all(_within(r, e, 0.9, 1.1) for _, r, e in hi)
         ok_lo = _within(lo[0], lo[1], 1.15, 1.35)
         return Claim("n* = 0.25: deviations below 10 % for α ≥ 0.9, about 25 % at α = 0.5",
-              "; ".join(f"α={a:g}: {_pct(r - 1)} ± {100 * e:.1f} %" for a, r, e in hi)
-              + f"; α=0.5: {_pct(lo[0] - 1)} ± {100 * lo[1]:.1f} %",
-              HOLDS if ok_hi and ok_lo else (PARTLY if ok_hi or ok_lo else FAILS),
-              "tolerances: |D/D_E − 1| < 10 % at α ≥ 0.9; D/D_E − 1 in [15 %, 35 %] at α = 0.5 (2σ)")
+                     "; ".join(f"α={a:g}: {_pct(r - 1)} ± {100 * e:.1f} %" for a, r, e in hi)
+                     + f"; α=0.5: {_pct(lo[0] - 1)} ± {100 * lo[1]:.1f} %",
+                     HOLDS if ok_hi and ok_lo else (PARTLY if ok_hi or ok_lo else FAILS),
+                     "tolerances: |D/D_E − 1| < 10 % at α ≥ 0.9; D/D_E − 1 in [15 %, 35 %] at α = 0.5 (2σ)")
     else:
         return Claim("n* = 0.25: < 10 % for α ≥ 0.9, ≈ 25 % at α = 0.5", "no data", NOT_TESTABLE,
-              "points missing")
+                     "points missing")
 
 
 def claim_dense_inelastic(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
@@ -314,10 +314,10 @@ def claim_dense_inelastic(data: SweepData, ctx: ClaimContext) -> Optional[Claim]
         facts["n075_a05"] = (r, e, lc, shear)
         verdict = HOLDS if _within(r, e, 5.0, 12.0) else (PARTLY if r > 2.0 else FAILS)
         return Claim("n* = 0.75, α = 0.5: MD almost an order of magnitude above Enskog",
-              f"D/D_E = {_fmt(r, e, 2)}; L/L_c = {lc:.2f}; shear-mode energy {shear:.2f}× equipartition",
-              verdict, "'almost an order of magnitude' read as D/D_E in [5, 12]; the state is beyond the Enskog "
-              "L_c (L/L_c > 1), where the result depends on the fluctuating shear flow" if lc > 1 else
-              "'almost an order of magnitude' read as D/D_E in [5, 12]")
+                     f"D/D_E = {_fmt(r, e, 2)}; L/L_c = {lc:.2f}; shear-mode energy {shear:.2f}× equipartition",
+                     verdict, "'almost an order of magnitude' read as D/D_E in [5, 12]; the state is beyond the Enskog "
+                     "L_c (L/L_c > 1), where the result depends on the fluctuating shear flow" if lc > 1 else
+                     "'almost an order of magnitude' read as D/D_E in [5, 12]")
     else:
         why = next((f"{e_['error_type']}: {e_['message']}" for k, e_ in errors.items()
                     if "N108_n0.7500_a0.500" in k), "point missing")
@@ -349,10 +349,10 @@ def claim_elastic_density_dependence(data: SweepData, ctx: ClaimContext) -> Opti
         ok1 = top == 0.5 or (0.5 in el and _within(el[0.5][0], el[0.5][1], el[top][0], np.inf))
         ok2 = cross is not None and _within(cross[0], cross[1], 0.9, 1.1)
         return Claim("α = 1: Enskog underestimates D, most near n* = 0.5; D crosses the Enskog value near n* = 0.75",
-              ", ".join(f"n*={k:g}: {_fmt(v[0], v[1])}" for k, v in sorted(el.items())),
-              HOLDS if ok1 and ok2 else (PARTLY if ok1 or ok2 else FAILS),
-              f"largest D/D_E at n* = {top:g}; crossing read as |D/D_E − 1| ≤ 10 % (2σ) at n* = 0.75; "
-              "N = 108 values, see the literature comparison below for the size effect")
+                     ", ".join(f"n*={k:g}: {_fmt(v[0], v[1])}" for k, v in sorted(el.items())),
+                     HOLDS if ok1 and ok2 else (PARTLY if ok1 or ok2 else FAILS),
+                     f"largest D/D_E at n* = {top:g}; crossing read as |D/D_E − 1| ≤ 10 % (2σ) at n* = 0.75; "
+                     "N = 108 values, see the literature comparison below for the size effect")
 
 
 def claim_einstein_vs_green_kubo(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
@@ -387,15 +387,15 @@ def claim_einstein_vs_green_kubo(data: SweepData, ctx: ClaimContext) -> Optional
         facts["einstein"] = {"median_gk_rel": _median([p[1] for p in pairs]),
                              "median_ein_rel": _median([p[2] for p in pairs])}
         return Claim("Einstein and Green–Kubo agree qualitatively, differing by up to about 10 % (Fig. 4)",
-              f"{within}/{len(pairs)} points within 10 %, {within2}/{len(pairs)} within 2σ; worst Einstein/GK = "
-              f"{worst[0]:.3f} (n*={worst[3]:g}, α={worst[4]:g}); median standard error GK "
-              f"{100 * facts['einstein']['median_gk_rel']:.1f} %, Einstein (single origin) "
-              f"{100 * facts['einstein']['median_ein_rel']:.1f} %",
-              HOLDS if all_ok else (PARTLY if within2 >= 0.8 * len(pairs) else FAILS),
-              "tolerance per point: |Einstein/GK − 1| ≤ 10 % or ≤ 2σ (σ: both errors combined); "
-              f"{n_ok}/{len(pairs)} pass. The single-origin MSD error std(D_i)/√N omits the particles' common "
-              "fluctuations, so it is a lower bound; the paper quotes run-to-run variations of ~10 % for the "
-              "MSD estimate and < 1 % for the VACF one")
+                     f"{within}/{len(pairs)} points within 10 %, {within2}/{len(pairs)} within 2σ; worst Einstein/GK = "
+                     f"{worst[0]:.3f} (n*={worst[3]:g}, α={worst[4]:g}); median standard error GK "
+                     f"{100 * facts['einstein']['median_gk_rel']:.1f} %, Einstein (single origin) "
+                     f"{100 * facts['einstein']['median_ein_rel']:.1f} %",
+                     HOLDS if all_ok else (PARTLY if within2 >= 0.8 * len(pairs) else FAILS),
+                     "tolerance per point: |Einstein/GK − 1| ≤ 10 % or ≤ 2σ (σ: both errors combined); "
+                     f"{n_ok}/{len(pairs)} pass. The single-origin MSD error std(D_i)/√N omits the particles' common "
+                     "fluctuations, so it is a lower bound; the paper quotes run-to-run variations of ~10 % for the "
+                     "MSD estimate and < 1 % for the VACF one")
 
 
 def claim_system_size(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
@@ -431,17 +431,17 @@ def claim_system_size(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
             lc_big = data.value(big, 0.25, 0.5, "L_over_Lc")[0]
             shear_big = data.value(big, 0.25, 0.5, "shear_mode_energy")[0]
             return Claim(f"n* = 0.25, α = 0.5: D({big}) almost twice D(108) (Fig. 8)",
-                  f"in D/D_E (the Fig. 8 normalisation, i.e. D* = D**/√(2T**)): {_fmt(q_de, q_de_e, 2)}; in D**: "
-                  f"{q_d:.2f} (T** = {t1:.3f} for N = {n108}, {t2:.3f} for N = {big})",
-                  HOLDS if _within(q_de, q_de_e, 1.6, 2.4) else
-                  (PARTLY if (1.6 <= q_d <= 2.4 or q_de > 1.2) else FAILS),
-                  "'almost twice' read as a ratio in [1.6, 2.4] (2σ). "
-                  + ("It holds for D** but not for D/D_E: the larger system also runs hotter (T** above), and "
-                     "D_E ∝ √T**; if the paper's Enskog normalisation of Fig. 8 did not use each system's own "
-                     "T**, its 'factor 2' is the D** ratio. " if (1.6 <= q_d <= 2.4 and not
-                                                                  _within(q_de, q_de_e, 1.6, 2.4)) else "")
-                  + f"L/L_c at N = {big}: {lc_big:.2f}, shear-mode energy {shear_big:.1f}× equipartition"
-                  + (": beyond the Enskog instability, as the paper half-suspects for n* = 0.5" if lc_big > 1 else ""))
+                         f"in D/D_E (the Fig. 8 normalisation, i.e. D* = D**/√(2T**)): {_fmt(q_de, q_de_e, 2)}; in D**: "
+                         f"{q_d:.2f} (T** = {t1:.3f} for N = {n108}, {t2:.3f} for N = {big})",
+                         HOLDS if _within(q_de, q_de_e, 1.6, 2.4) else
+                         (PARTLY if (1.6 <= q_d <= 2.4 or q_de > 1.2) else FAILS),
+                         "'almost twice' read as a ratio in [1.6, 2.4] (2σ). "
+                         + ("It holds for D** but not for D/D_E: the larger system also runs hotter (T** above), and "
+                            "D_E ∝ √T**; if the paper's Enskog normalisation of Fig. 8 did not use each system's own "
+                            "T**, its 'factor 2' is the D** ratio. " if (1.6 <= q_d <= 2.4 and not
+                                                                         _within(q_de, q_de_e, 1.6, 2.4)) else "")
+                         + f"L/L_c at N = {big}: {lc_big:.2f}, shear-mode energy {shear_big:.1f}× equipartition"
+                         + (": beyond the Enskog instability, as the paper half-suspects for n* = 0.5" if lc_big > 1 else ""))
     else:
         return Claim("n* = 0.25, α = 0.5: D(500) ≈ 2 D(108)", "one system size only", NOT_TESTABLE, "")
 
@@ -481,16 +481,16 @@ def claim_cell_method_shift(data: SweepData, ctx: ClaimContext) -> Optional[Clai
         ok = -0.15 <= mean <= -0.05
         okb = all(abs(s) < 0.03 for _, s in shb) if shb else None
         return Claim("Cell method (3³ cells): lowers the equilibrium (α = 1) D by about 10 % for N = 108, "
-              "negligible for 500",
-              "D_cell/D − 1 at α = 1: " + ", ".join(f"n*={rho:g}: {_pct(s)}" for rho, s in sh)
-              + (f"; N = {big}: " + ", ".join(f"n*={rho:g}: {_pct(s)}" for rho, s in shb) if shb else ""),
-              HOLDS if ok and okb is not False else (PARTLY if ok or okb else FAILS),
-              "tolerance: a mean shift in [−15 %, −5 %] at N = 108 and |shift| < 3 % at N = 500. Our cell flow is "
-              "the mean velocity of the particles in the cell, the particle itself included "
-              "(analysis.local_flow): with 4 particles per cell at N = 108 the static loss alone is 27/N = 25 % of "
-              "T, and D loses more because the particle's own velocity is in the subtracted mean. A 10 % loss is "
-              "not reachable with this definition at N = 108; the paper must have defined the cell flow "
-              "differently (not stated). The normalised Figs. 9–11 divide this constant shift out")
+                     "negligible for 500",
+                     "D_cell/D − 1 at α = 1: " + ", ".join(f"n*={rho:g}: {_pct(s)}" for rho, s in sh)
+                     + (f"; N = {big}: " + ", ".join(f"n*={rho:g}: {_pct(s)}" for rho, s in shb) if shb else ""),
+                     HOLDS if ok and okb is not False else (PARTLY if ok or okb else FAILS),
+                     "tolerance: a mean shift in [−15 %, −5 %] at N = 108 and |shift| < 3 % at N = 500. Our cell flow is "
+                     "the mean velocity of the particles in the cell, the particle itself included "
+                     "(analysis.local_flow): with 4 particles per cell at N = 108 the static loss alone is 27/N = 25 % of "
+                     "T, and D loses more because the particle's own velocity is in the subtracted mean. A 10 % loss is "
+                     "not reachable with this definition at N = 108; the paper must have defined the cell flow "
+                     "differently (not stated). The normalised Figs. 9–11 divide this constant shift out")
 
 
 def claim_steady_temperature(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
@@ -514,13 +514,13 @@ def claim_steady_temperature(data: SweepData, ctx: ClaimContext) -> Optional[Cla
     tc, tce = data.value(n108, 0.5, 0.5, "temperature_cell", "temperature_cell_error")
     if np.isfinite(t) and np.isfinite(tc):
         return Claim("n* = 0.5 (α = 0.5, Fig. 1 upper curve): steady T** nearly twice T**(0); the cell method "
-              "reduces it to about 1.5 T**(0)",
-              f"T**/T**(0) = {t / T0:.3f} raw, {tc / T0:.3f} cell",
-              HOLDS if (1.8 <= t / T0 <= 2.2 and 1.35 <= tc / T0 <= 1.65) else
-              (PARTLY if (1.8 <= t / T0 <= 2.2 or 1.35 <= tc / T0 <= 1.65) else FAILS),
-              "tolerances [1.8, 2.2] and [1.35, 1.65]; T**(∞) = ½(w*/ζ*)², so T** > ½ means the true cooling "
-              "rate is below Enskog's. The cell value inherits the definition difference of the previous row "
-              "(25 % thermal loss at N = 108 plus the removed collective flow)")
+                     "reduces it to about 1.5 T**(0)",
+                     f"T**/T**(0) = {t / T0:.3f} raw, {tc / T0:.3f} cell",
+                     HOLDS if (1.8 <= t / T0 <= 2.2 and 1.35 <= tc / T0 <= 1.65) else
+                     (PARTLY if (1.8 <= t / T0 <= 2.2 or 1.35 <= tc / T0 <= 1.65) else FAILS),
+                     "tolerances [1.8, 2.2] and [1.35, 1.65]; T**(∞) = ½(w*/ζ*)², so T** > ½ means the true cooling "
+                     "rate is below Enskog's. The cell value inherits the definition difference of the previous row "
+                     "(25 % thermal loss at N = 108 plus the removed collective flow)")
 
 
 def claim_elastic_literature(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
@@ -549,13 +549,13 @@ def claim_elastic_literature(data: SweepData, ctx: ClaimContext) -> Optional[Cla
     if not lit:
         return None
     return Claim("α = 1: 'quite consistent with previous studies of elastic hard spheres' [Boon & Yip]",
-                 "; ".join(f"n*={x[0]:g}: N={n108} {x[1]:.3f} ± {x[2]:.3f}, with the hydrodynamic size "
-                           f"correction {x[4]:.3f}" for x in lit),
-                 NOT_TESTABLE,
-                 "no published table of elastic hard-sphere D (Alder, Gass & Wainwright, J. Chem. Phys. 53, 3813 "
-                 "(1970); Erpenbeck & Wood, Phys. Rev. A 43, 4254 (1991)) is reproduced in this project, so there is "
-                 "no reference value to test against. The size correction ξkT/(6πηL) (Yeh & Hummer 2004, "
-                 "ξ = 2.837297) uses the Enskog η, which is below the MD viscosity at n* ≥ 0.5: an upper bound there")
+                        "; ".join(f"n*={x[0]:g}: N={n108} {x[1]:.3f} ± {x[2]:.3f}, with the hydrodynamic size "
+                                  f"correction {x[4]:.3f}" for x in lit),
+                        NOT_TESTABLE,
+                        "no published table of elastic hard-sphere D (Alder, Gass & Wainwright, J. Chem. Phys. 53, 3813 "
+                        "(1970); Erpenbeck & Wood, Phys. Rev. A 43, 4254 (1991)) is reproduced in this project, so there is "
+                        "no reference value to test against. The size correction ξkT/(6πηL) (Yeh & Hummer 2004, "
+                        "ξ = 2.837297) uses the Enskog η, which is below the MD viscosity at n* ≥ 0.5: an upper bound there")
 
 
 def claim_local_flow(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
@@ -618,11 +618,11 @@ def claim_local_flow(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
             parts.append(f"n*={rho:g}, α={amin:g}: raw {raw:.2f}, cell {cell:.2f}, Fourier {four:.2f}, "
                          f"Enskog {ens:.2f}; cell vs Fourier for 0.5 < α < 1: ≤ {100 * spread:.0f} %")
         return Claim("Figs. 9–11: subtracting the local flow (cells or Fourier modes) brings the α dependence much "
-              "closer to Enskog; the two methods are mutually consistent",
-              "; ".join(parts) + " (D*(α)/D*(1))",
-              HOLDS if good == len(lf) and consistent == len(lf) else (PARTLY if good or consistent else FAILS),
-              f"closer to Enskog than the raw D at the smallest α at {good}/{len(lf)} densities; cell and Fourier "
-              f"within 10 % of each other over 0.5 < α < 1 (the paper's range) at {consistent}/{len(lf)}")
+                     "closer to Enskog; the two methods are mutually consistent",
+                     "; ".join(parts) + " (D*(α)/D*(1))",
+                     HOLDS if good == len(lf) and consistent == len(lf) else (PARTLY if good or consistent else FAILS),
+                     f"closer to Enskog than the raw D at the smallest α at {good}/{len(lf)} densities; cell and Fourier "
+                     f"within 10 % of each other over 0.5 < α < 1 (the paper's range) at {consistent}/{len(lf)}")
 
 
 def claim_memory_kernel(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
@@ -654,14 +654,14 @@ def claim_memory_kernel(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
                    rec["result"].get("D_green_kubo", np.nan), mf.get("memory_amplitude", np.nan)))
     if mk:
         return Claim("α = 0.7 (Fig. 7): the exponential memory-function model (Eq. 16) captures the crossover from "
-              "the Enskog decay to a slower one",
-              "; ".join(f"n*={x[0]:g}: χ²/dof {x[1]:.2f}, M(0) = {x[4]:.3g}, D_model/D_GK = {x[2] / x[3]:.3f}"
-                        for x in mk),
-              HOLDS if all(abs(x[2] / x[3] - 1) < 0.05 for x in mk) else PARTLY,
-              "the paper's claim is qualitative; test: the fitted model's integral within 5 % of the Green–Kubo "
-              "D at every density. Fit up to ln C = −4 with 1/σ weights; χ²/dof ≫ 1 means systematic deviations "
-              "above the (per-lag, correlated) noise, so the two-parameter kernel is an approximation; M(0) < 0 "
-              "is the enhanced, slower decay")
+                     "the Enskog decay to a slower one",
+                     "; ".join(f"n*={x[0]:g}: χ²/dof {x[1]:.2f}, M(0) = {x[4]:.3g}, D_model/D_GK = {x[2] / x[3]:.3f}"
+                               for x in mk),
+                     HOLDS if all(abs(x[2] / x[3] - 1) < 0.05 for x in mk) else PARTLY,
+                     "the paper's claim is qualitative; test: the fitted model's integral within 5 % of the Green–Kubo "
+                     "D at every density. Fit up to ln C = −4 with 1/σ weights; χ²/dof ≫ 1 means systematic deviations "
+                     "above the (per-lag, correlated) noise, so the two-parameter kernel is an approximation; M(0) < 0 "
+                     "is the enhanced, slower decay")
 
 
 #: The paper's quantitative statements, in the order of the report's table.
