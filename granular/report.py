@@ -588,7 +588,7 @@ def _drift(series) -> Optional[Tuple[float, float]]:
 #: sample per half: a gross drift such as the exponential heating of a run without
 #: dissipation).
 DRIFT_SIGMAS, DRIFT_RELATIVE = 5.0, 0.02
-DRIFT_MIN_SAMPLES, DRIFT_BLOCKING_SAMPLES = 16, 256
+DRIFT_MIN_SAMPLES, DRIFT_BLOCKING_SAMPLES = 32, 256  # steady_temperature needs 16 per half
 
 
 def run_warnings(run: RunInfo, gk: Dict[str, GreenKuboEstimate], pools_finite: Dict[str, bool],

@@ -133,6 +133,8 @@ def test_warnings_each_case():
     assert any("not a steady state" in w for w in report.run_warnings(_info(), _gk(), {}, short))
     mild = 0.5 * np.linspace(1.0, 1.3, 40)
     assert not report.run_warnings(_info(), _gk(), {}, mild)
+    for size in range(0, 40):  # any length, too short for blocking or not, gives an answer
+        report.run_warnings(_info(samples=size), _gk(), {}, heating[:size])
 
 
 def test_empty_production_warns(tmp_path):
