@@ -6,7 +6,6 @@ GRANULAR_SWEEP. Whole module: about a minute on 2 cores.
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
