@@ -697,6 +697,27 @@ def flagged_states(data: SweepData) -> list:
             for r_ in results_table(data.dir) if "SHEAR" in r_["flag"] or r_["L_over_Lc"] > 1]
 
 
+def point_warnings(data: SweepData) -> List[Tuple[str, List[str]]]:
+    """(record key, warnings) of every finished point whose results carry warnings.
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+
+    Returns
+    -------
+    list of (str, list of str)
+        In the sweep's order; records written before the ``warnings`` key existed count as none.
+    """
+    out = []
+    for rec in data.records:
+        texts = list((rec.get("result") or {}).get("warnings") or [])
+        if texts:
+            out.append((str(rec.get("key")), texts))
+    return out
+
+
 def summarize(data: SweepData) -> Tuple[_Claims, dict]:
     """The paper's quantitative statements, our numbers and verdicts.
 
@@ -874,6 +895,12 @@ def write_results_md(sweep_dir, out="docs/results.md", figures_dir="docs/figures
              "equipartition (1 = homogeneous; flag SHEAR above 3, shear+ above 1.5); L/L_c from the Enskog "
              "(GD99) η* and ζ* (> 1: beyond the shear instability, flag L>Lc).\n")
     L.append(_table(data) + "\n")
+    warned = point_warnings(data)
+    if warned:
+        L.append("Points whose results carry a warning (`granular analyze` prints the same):\n")
+        for key, texts in warned:
+            L.append(f"* `{key}`: " + "; ".join(texts))
+        L.append("")
     if errors:
         L.append("Failed points:\n")
         for k, e in errors.items():

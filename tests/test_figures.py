@@ -185,3 +185,14 @@ def test_log_axis_where_values_span_decades(tmp_path):
     F.fig08_system_size(narrow, ax=ax)
     assert ax.get_yscale() == "linear"
     plt.close("all")
+
+
+def test_report_lists_the_points_with_warnings(tmp_path):
+    data = _sweep(tmp_path / "s")
+    assert R.point_warnings(data) == []
+    rec = data.records[0]
+    rec["result"]["warnings"] = ["the VACF block is shorter than the VACF's decay"]
+    (tmp_path / "s" / "results" / f"{rec['key']}.json").write_text(json.dumps(rec))
+    assert R.point_warnings(F.SweepData(tmp_path / "s")) == [(rec["key"], rec["result"]["warnings"])]
+    md = R.write_results_md(tmp_path / "s", tmp_path / "r.md", tmp_path / "f", log=lambda s: None).read_text()
+    assert f"* `{rec['key']}`: the VACF block is shorter" in md
