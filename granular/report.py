@@ -462,6 +462,67 @@ class RunResults:
     provenance: Provenance
     warnings: Tuple[str, ...] = ()
 
+    @classmethod
+    def from_dict(cls, res: dict) -> "RunResults":
+        """The typed results of a results dict (:meth:`to_dict`, or its JSON with null for NaN).
+
+        Parameters
+        ----------
+        res : dict
+            A results dict, e.g. ``rec["result"]`` of a sweep record. Records written before
+            the ``warnings`` key existed read as no warnings.
+
+        Returns
+        -------
+        RunResults
+            ``from_dict(d).to_dict() == d`` key by key (NaN for null). What the dict does not
+            hold (the block counts and cut-offs of the cell/Fourier pools) takes neutral values.
+
+        Raises
+        ------
+        KeyError
+            If a key of the contract is missing.
+        """
+        def num(key, src=res):
+            v = src[key]
+            return _NAN if v is None else float(v)
+
+        run = RunInfo(**{f.name: res[f.name] for f in dataclasses.fields(RunInfo)})
+        temps = Temperatures(num("temperature"), num("temperature_error"), num("temperature_sampled"),
+                             num("temperature_cell"), num("temperature_cell_error"),
+                             num("temperature_fourier"), num("temperature_fourier_error"))
+        cooling = CoolingRates(num("cooling_rate"), num("cooling_rate_error"), num("cooling_rate_enskog"),
+                               num("cooling_rate_enskog_sonine"))
+        coll = CollisionStatistics(num("compressibility"), num("compressibility_enskog"), num("collision_rate"),
+                                   num("collision_rate_enskog"), int(res["tc_elastic_collisions"]))
+        moments = Moments(num("a2"), num("a2_error"), num("a2_sonine"))
+        gk = {}
+        for k in VELOCITY_KINDS:
+            sfx = "" if k == "raw" else f"_{k}"
+            raw = k == "raw"
+            gk[k] = GreenKuboEstimate(
+                k, num(f"D_green_kubo{sfx}"), num(f"D_green_kubo{sfx}_error"), num(f"D_green_kubo_truncated{sfx}"),
+                num(f"D_green_kubo_truncated{sfx}_error"), num(f"D_enskog{sfx}"),
+                int(res["vacf_blocks"]) if raw else 0, bool(res["green_kubo_truncated_reached"]) if raw else False,
+                num("green_kubo_cut_time") if raw else _NAN, num("green_kubo_truncated_time") if raw else _NAN)
+        window = res.get("D_einstein_multi_origin_window")
+        einstein = Einstein(num("D_einstein"), num("D_einstein_error"), num("D_einstein_multi_origin"),
+                            num("D_einstein_multi_origin_error"), None if window is None else tuple(window))
+        m = res["memory_fit"]
+        if m.get("note") is not None:
+            mf = MemoryFit(num("omega1", m), {}, {}, n_points=m.get("n_points"), note=m["note"])
+        else:
+            mf = MemoryFit(num("omega1", m), {k: num(k, m) for k in MEMORY_FIT_KEYS},
+                           {k: num(k + "_error", m) for k in MEMORY_FIT_KEYS}, n_points=m.get("n_points"),
+                           temperature=temps.temperature, chi2=num("chi2", m), dof=num("dof", m),
+                           converged=bool(m["converged"]), error_method=m["error_method"], weights=m["weights"])
+        shear = ShearModes(num("L_over_Lc"), num("shear_mode_energy"), bool(res["shear_mode_flagged"]),
+                           res["shear_mode_label"])
+        prov = Provenance(num("collisions_per_second"), num("analysis_seconds_per_block"),
+                          res["software_version"], res["git_commit"])
+        return cls(run, temps, cooling, coll, moments, gk, num("D_sonine"), einstein, mf, shear, prov,
+                   tuple(res.get("warnings") or ()))
+
     def to_dict(self) -> dict:
         """The results dict (JSON keys of ``granular analyze --json``; a public contract)."""
         res = {**self.run.to_dict(), **self.temperatures.to_dict(), **self.cooling.to_dict(),

@@ -152,3 +152,17 @@ def test_heating_without_dissipation_is_not_a_steady_state(tmp_path):
     path = tmp_path / "tc.h5"
     run(p, path, RunOptions(progress=False))
     assert any("not a steady state" in w for w in report.results(path)["warnings"])
+
+
+@pytest.mark.parametrize("which", ["tiny", "short_block"])
+def test_from_dict_round_trip(which, request):
+    import json
+
+    path = request.getfixturevalue(which)
+    with h5py.File(path, "r") as f:
+        d = report.compute_results(f)
+    _same(report.RunResults.from_dict(d).to_dict(), d)
+    # through the JSON of a sweep record (NaN written as null)
+    back = report.RunResults.from_dict(json.loads(report.to_json(d)))
+    assert report.to_json(back.to_dict()) == report.to_json(d)
+    assert back.green_kubo["raw"].ratio == d["D_over_D_enskog"]
