@@ -19,12 +19,14 @@ from __future__ import annotations
 
 import functools
 import math
+import warnings
 
 import jax
 import jax.numpy as jnp
 from jax import lax
 
 from . import require_x64
+from .constants import INITIAL_TEMPERATURE
 
 require_x64()
 
@@ -32,6 +34,7 @@ __all__ = [
     "packing_fraction",
     "contact_value",
     "sonine_a2",
+    "enskog_cooling_rate",
     "cooling_rate",
     "default_w_star",
     "temperature_transient",
@@ -47,6 +50,8 @@ __all__ = [
     "box_length",
     "box_over_critical",
     "critical_restitution",
+    "CUBIC_HYDRODYNAMIC_XI",
+    "finite_size_shift",
 ]
 
 _jit_d = functools.partial(jax.jit, static_argnames=("dimension",))
@@ -67,7 +72,7 @@ def _enskog_rate_prefactor(dimension: int) -> float:
 
     d = 3: 4√π/3; d = 2: √π. The Gaussian Enskog cooling rate, the tagged-particle
     friction ν_D = B_d(1+α)χ nσ^{d−1}√(T/m) and ω₁ = (B_d/2)(1+α)²χ nσ^{d−1}√(T/m)
-    all carry it (notes §3–4).
+    all carry it (docs/theory.md §3–§4).
     """
     d = dimension
     return 2.0 * math.pi ** ((d - 1) / 2) / (d * math.gamma(d / 2))
@@ -81,6 +86,18 @@ def packing_fraction(density, dimension):
     """Solid fraction φ = v_d n*/2^d (v_d: volume of the unit-radius ball).
 
     d = 3: φ = πn*/6; d = 2: φ = πn*/4. ``density`` is n* = nσ^d. Dimensionless.
+
+    Parameters
+    ----------
+    density : array_like
+        n* = nσ^d.
+    dimension : int
+        2 or 3 (static).
+
+    Returns
+    -------
+    jax.Array
+        φ, dimensionless.
     """
     d = _check_dimension(dimension)
     unit_ball = math.pi ** (d / 2) / math.gamma(d / 2 + 1)
@@ -94,6 +111,18 @@ def contact_value(density, dimension):
     d = 3: Carnahan–Starling χ = (1 − φ/2)/(1 − φ)³ (CS 1969; MFIX ``rdf_mod.f``).
     d = 2: Henderson χ = (1 − 7φ/16)/(1 − φ)² (from Z_H = (1 + φ²/8)/(1 − φ)² and
     Z = 1 + 2φχ). Dimensionless.
+
+    Parameters
+    ----------
+    density : array_like
+        n* = nσ^d.
+    dimension : int
+        2 or 3 (static).
+
+    Returns
+    -------
+    jax.Array
+        χ, dimensionless.
     """
     d = _check_dimension(dimension)
     phi = packing_fraction(density, d)
@@ -108,6 +137,18 @@ def sonine_a2(restitution, dimension):
 
     a2 = 16(1−α)(1−2α²)/[9 + 24d − α(41 − 8d) + 30α²(1−α)]; equals c*/2 of
     Garzó & Dufty 1999 (d = 3). Dimensionless; zero at α = 1 and at α = 1/√2.
+
+    Parameters
+    ----------
+    restitution : array_like
+        Coefficient of normal restitution α in (0, 1].
+    dimension : int
+        2 or 3 (static).
+
+    Returns
+    -------
+    jax.Array
+        a2, dimensionless.
     """
     d = _check_dimension(dimension)
     a = _f64(restitution)
@@ -122,6 +163,20 @@ def compressibility_enskog(density, restitution, dimension):
 
     d = 3: 1 + 2(1+α)φχ (GD99 / MFIX ``press_star``); at α = 1 the virial route
     Z = 1 + 2^{d−1}φχ (= Z_CS in d = 3). Dimensionless.
+
+    Parameters
+    ----------
+    density : array_like
+        n* = nσ^d.
+    restitution : array_like
+        Coefficient of normal restitution α in (0, 1].
+    dimension : int
+        2 or 3 (static).
+
+    Returns
+    -------
+    jax.Array
+        Z = p/(nT), dimensionless.
     """
     d = _check_dimension(dimension)
     phi = packing_fraction(density, d)
@@ -132,13 +187,29 @@ def compressibility_enskog(density, restitution, dimension):
 
 
 @functools.partial(jax.jit, static_argnames=("dimension", "sonine"))
-def cooling_rate(density, restitution, dimension, sonine=False):
+def enskog_cooling_rate(density, restitution, dimension, sonine=False):
     """Enskog cooling rate ζ_E* = ℓζ/v(t), paper * units (T* = ½).
 
     ζ_E* = [√2 π^{(d−1)/2}/(dΓ(d/2))](1 − α²)χ, times (1 + 3a2/16) if ``sonine``.
     d = 3: (2/3)√(2π)(1 − α²)χ; d = 2: √(π/2)(1 − α²)χ. The Gaussian value
-    (default) is "Eq. (74) of Ref. [1]" used by the paper (notes §3).
+    (default) is "Eq. (74) of Ref. [1]" used by the paper (docs/theory.md §3).
     In ** units at temperature T**: ζ** = ζ*·√(2T**).
+
+    Parameters
+    ----------
+    density : array_like
+        n* = nσ^d.
+    restitution : array_like
+        Coefficient of normal restitution α in (0, 1].
+    dimension : int
+        2 or 3 (static).
+    sonine : bool
+        Include the first Sonine (a2) correction.
+
+    Returns
+    -------
+    jax.Array
+        ζ_E* per unit s (paper * units).
     """
     d = _check_dimension(dimension)
     a = _f64(restitution)
@@ -148,15 +219,42 @@ def cooling_rate(density, restitution, dimension, sonine=False):
     return zeta
 
 
+def cooling_rate(density, restitution, dimension, sonine=False):
+    """Deprecated alias of :func:`enskog_cooling_rate` (the name now says which rate).
+
+    Parameters and Returns as :func:`enskog_cooling_rate`. Warns with
+    DeprecationWarning; the measured rate is analysis.observables.cooling_rate.
+    """
+    warnings.warn("analysis.theory.cooling_rate is deprecated: use analysis.theory.enskog_cooling_rate",
+                  DeprecationWarning, stacklevel=2)
+    return enskog_cooling_rate(density, restitution, dimension, sonine=sonine)
+
+
 @_jit_d
-def default_w_star(density, restitution, dimension, temperature=0.5):
+def default_w_star(density, restitution, dimension, temperature=INITIAL_TEMPERATURE):
     """The paper's protocol for the scaling frequency, w* = ζ_E*(α)·√(2T**(0)).
 
     Sec. II: the run starts from an elastic fluid at T**(0) = ``temperature`` (½),
     and w* uses the Gaussian Enskog ζ_E* ("Eq. (74) of Ref. [1]"). Units of s*⁻¹.
     The run pipeline calls exactly this.
+
+    Parameters
+    ----------
+    density : array_like
+        n* = nσ^d.
+    restitution : array_like
+        Coefficient of normal restitution α in (0, 1].
+    dimension : int
+        2 or 3 (static).
+    temperature : array_like
+        T**(0), default ``INITIAL_TEMPERATURE`` = ½.
+
+    Returns
+    -------
+    jax.Array
+        w* in s*⁻¹ (Eq. 8).
     """
-    return cooling_rate(density, restitution, dimension) * jnp.sqrt(2.0 * _f64(temperature))
+    return enskog_cooling_rate(density, restitution, dimension) * jnp.sqrt(2.0 * _f64(temperature))
 
 
 @jax.jit
@@ -167,6 +265,22 @@ def temperature_transient(s, w_star, cooling_rate_star, temperature0):
     Eq. (10) rearranged and stays finite at w* = 0 (Haff's law; constant T if also
     ζ* = 0). ``s`` is s*, ``cooling_rate_star`` the true ζ* (* units);
     T**(∞) = ½(w*/ζ*)².
+
+    Parameters
+    ----------
+    s : array_like
+        s*, time since the switch to the HCS dynamics.
+    w_star : array_like
+        w* (s*⁻¹).
+    cooling_rate_star : array_like
+        ζ* (* units).
+    temperature0 : array_like
+        T**(0).
+
+    Returns
+    -------
+    jax.Array
+        T**(s*) of Eq. (10).
     """
     s, w, zeta, t0 = _f64(s), _f64(w_star), _f64(cooling_rate_star), _f64(temperature0)
     x = 0.5 * w * s
@@ -184,6 +298,18 @@ def star_to_double_star(value_star, temperature):
 
     Both carry one factor w*/ζ* = √(2T**(∞)) (Eq. 6, Eq. 10, Eq. 11):
     X** = X*·√(2T**). Divide by the same factor for the way back.
+
+    Parameters
+    ----------
+    value_star : array_like
+        A frequency or a diffusion coefficient in * units.
+    temperature : array_like
+        T** (** units, m = 1).
+
+    Returns
+    -------
+    jax.Array
+        The same quantity in ** units.
     """
     return _f64(value_star) * jnp.sqrt(2.0 * _f64(temperature))
 
@@ -198,6 +324,24 @@ def collision_frequency(density, temperature, dimension, restitution=1.0, sonine
     Γ** = [2π^{(d−1)/2}/Γ(d/2)] χ √T**, times (1 − a2/16) if ``sonine``
     (a2 at ``restitution``; the Gaussian value does not depend on α).
     d = 3: Γ** = 4χ√(πT**); d = 2: 2χ√(πT**). Per unit s (* units): Γ* = Γ**(T** = ½).
+
+    Parameters
+    ----------
+    density : array_like
+        n* = nσ^d.
+    temperature : array_like
+        T** (** units, m = 1).
+    dimension : int
+        2 or 3 (static).
+    restitution : array_like
+        α, used only with ``sonine`` (for a2).
+    sonine : bool
+        Include the first Sonine (a2) correction.
+
+    Returns
+    -------
+    jax.Array
+        Γ** per particle per unit s*.
     """
     d = _check_dimension(dimension)
     rate = 2.0 * math.pi ** ((d - 1) / 2) / math.gamma(d / 2) * contact_value(density, d)
@@ -213,7 +357,25 @@ def velocity_relaxation_rate(density, restitution, temperature, dimension, sonin
 
     ν_D** = B_d(1 + α)χ√T** with B_d = 2π^{(d−1)/2}/(dΓ(d/2)) (d = 3:
     (4/3)(1+α)χ√(πT**)), i.e. (1+α)/2 times the elastic (kT/m)/D_E. With
-    ``sonine``: ×(1 − a2/32) (notes §4). The scaled VACF decays at ν_D − ζ/2.
+    ``sonine``: ×(1 − a2/32) (docs/theory.md §4). The scaled VACF decays at ν_D − ζ/2.
+
+    Parameters
+    ----------
+    density : array_like
+        n* = nσ^d.
+    restitution : array_like
+        Coefficient of normal restitution α in (0, 1].
+    temperature : array_like
+        T** (** units, m = 1).
+    dimension : int
+        2 or 3 (static).
+    sonine : bool
+        Include the first Sonine (a2) correction.
+
+    Returns
+    -------
+    jax.Array
+        ν_D** per unit s*.
     """
     d = _check_dimension(dimension)
     a = _f64(restitution)
@@ -231,11 +393,29 @@ def vacf_decay_rate(density, restitution, temperature, dimension, sonine=False):
     Gaussian (default, the paper): ω₁** = [π^{(d−1)/2}/(dΓ(d/2))](1 + α)²χ√T**;
     d = 3: (2/3)(1 + α)²χ(πT**)^{1/2}, exactly Eq. (14). With ``sonine``: ν_D and
     ζ carry (1 − a2/32) and (1 + 3a2/16). Both rates use the Enskog ζ at T**
-    (the paper's Fig. 5 convention), not the exact steady-state w*/2 (notes §4).
+    (the paper's Fig. 5 convention), not the exact steady-state w*/2 (docs/theory.md §4).
+
+    Parameters
+    ----------
+    density : array_like
+        n* = nσ^d.
+    restitution : array_like
+        Coefficient of normal restitution α in (0, 1].
+    temperature : array_like
+        T** (** units, m = 1).
+    dimension : int
+        2 or 3 (static).
+    sonine : bool
+        Include the first Sonine (a2) correction.
+
+    Returns
+    -------
+    jax.Array
+        ω₁** per unit s* (Eq. 14).
     """
     d = _check_dimension(dimension)
     nu = velocity_relaxation_rate(density, restitution, temperature, d, sonine=sonine)
-    zeta = cooling_rate(density, restitution, d, sonine=sonine)
+    zeta = enskog_cooling_rate(density, restitution, d, sonine=sonine)
     return nu - 0.5 * star_to_double_star(zeta, temperature)
 
 
@@ -243,9 +423,25 @@ def vacf_decay_rate(density, restitution, temperature, dimension, sonine=False):
 def diffusion_enskog(density, restitution, temperature, dimension):
     """Enskog self-diffusion D_E** = T**/ω₁** (Eqs. 12 and 14 with C = e^{−ω₁** s*}).
 
-    Units ℓ²/s*. NOT the paper's printed √2·T**/ω₁** (a misprint, notes §4):
+    Units ℓ²/s*. NOT the paper's printed √2·T**/ω₁** (a misprint, docs/theory.md §4):
     at α = 1 this is exactly the classic 3/(8nσ²χ)√(kT/πm) in ** units (d = 3),
     and D_E** = [4/(1+α)²]·(3/(8χ))√(T**/π). Scales as √T**.
+
+    Parameters
+    ----------
+    density : array_like
+        n* = nσ^d.
+    restitution : array_like
+        Coefficient of normal restitution α in (0, 1].
+    temperature : array_like
+        T** (** units, m = 1).
+    dimension : int
+        2 or 3 (static).
+
+    Returns
+    -------
+    jax.Array
+        D_E** in ℓ²/s*.
     """
     return _f64(temperature) / vacf_decay_rate(density, restitution, temperature, dimension)
 
@@ -254,8 +450,24 @@ def diffusion_enskog(density, restitution, temperature, dimension):
 def diffusion_sonine(density, restitution, temperature, dimension):
     """First-Sonine Chapman–Enskog D** = T**/(ν_D(1 − a2/32) − ζ(1 + 3a2/16)/2).
 
-    Notes §4: D/D_0 = 4/[(1+α)² − (1+α)(4 − 3α)a2/16] (D_0: elastic value);
+    docs/theory.md §4: D/D_0 = 4/[(1+α)² − (1+α)(4 − 3α)a2/16] (D_0: elastic value);
     differs from D_E by < 0.6 % for 0.5 ≤ α ≤ 1. Units ℓ²/s*.
+
+    Parameters
+    ----------
+    density : array_like
+        n* = nσ^d.
+    restitution : array_like
+        Coefficient of normal restitution α in (0, 1].
+    temperature : array_like
+        T** (** units, m = 1).
+    dimension : int
+        2 or 3 (static).
+
+    Returns
+    -------
+    jax.Array
+        D** in ℓ²/s*.
     """
     rate = vacf_decay_rate(density, restitution, temperature, dimension, sonine=True)
     return _f64(temperature) / rate
@@ -294,7 +506,7 @@ def _shear_viscosity_gd99(density, restitution, dimension):
 def _gd99_to_paper(dimension: int) -> float:
     """η*_paper = η/(n m v(t) ℓ) = η*_GD99 × (d+2)Γ(d/2)/(8√2 π^{(d−1)/2}).
 
-    d = 3: 5/(16√(2π)) = 0.124669 (notes §5).
+    d = 3: 5/(16√(2π)) = 0.124669 (docs/theory.md §5).
     """
     d = dimension
     return (d + 2.0) * math.gamma(d / 2) / (8.0 * math.sqrt(2.0) * math.pi ** ((d - 1) / 2))
@@ -305,8 +517,22 @@ def shear_viscosity(density, restitution, dimension=3):
     """Enskog shear viscosity η* = η/(n m v(t) ℓ), the paper's units (Sec. II).
 
     Garzó–Dufty 1999 first Sonine approximation (c* = 2a2 in ν_η*, ζ0*, κ*),
-    converted by 5/(16√(2π)) for d = 3 (notes §5). d = 2 uses the general-d form
+    converted by 5/(16√(2π)) for d = 3 (docs/theory.md §5). d = 2 uses the general-d form
     (verified at α = 1 and in the dilute limit only; docs/theory.md).
+
+    Parameters
+    ----------
+    density : array_like
+        n* = nσ^d.
+    restitution : array_like
+        Coefficient of normal restitution α in (0, 1].
+    dimension : int
+        2 or 3 (static), default 3.
+
+    Returns
+    -------
+    jax.Array
+        η* = η/(n m v(t) ℓ), dimensionless.
     """
     d = _check_dimension(dimension)
     eta, _ = _shear_viscosity_gd99(density, restitution, d)
@@ -319,15 +545,33 @@ def critical_length(density, restitution, dimension=3, sonine=True, cooling_rate
 
     The transverse mode of wave number k* = kℓ decays at η*k*² − ζ*/2 (Sec. IV),
     unstable for k* < √(ζ*/(2η*)). NOT the paper's printed 2πℓ/√(2η*/ζ*), which
-    vanishes as α → 1 (notes §5). η* is GD99 (``shear_viscosity``); ζ* is the Enskog
+    vanishes as α → 1 (docs/theory.md §5). η* is GD99 (``shear_viscosity``); ζ* is the Enskog
     value with the Sonine factor by default (``sonine=True``, the GD99 ζ0*; this
     reproduces the notes' α_c table), or ``cooling_rate_star`` if given (e.g. the
     measured w*/√(2T**(∞))). Infinite at α = 1. Units of ℓ.
+
+    Parameters
+    ----------
+    density : array_like
+        n* = nσ^d.
+    restitution : array_like
+        Coefficient of normal restitution α in (0, 1].
+    dimension : int
+        2 or 3 (static), default 3.
+    sonine : bool
+        Sonine ζ₀* of GD99 (default) or the Gaussian ζ_E*.
+    cooling_rate_star : array_like, optional
+        A measured ζ* (* units) instead of the Enskog one.
+
+    Returns
+    -------
+    jax.Array
+        L_c/ℓ (inf at α = 1).
     """
     d = _check_dimension(dimension)
     eta = shear_viscosity(density, restitution, d)
     if cooling_rate_star is None:
-        zeta = cooling_rate(density, restitution, d, sonine=sonine)
+        zeta = enskog_cooling_rate(density, restitution, d, sonine=sonine)
     else:
         zeta = _f64(cooling_rate_star)
     zeta_safe = jnp.where(zeta > 0.0, zeta, 1.0)
@@ -339,6 +583,20 @@ def box_length(n, density, dimension):
     """Side of the cubic (square) box of ``n`` particles, L/ℓ = n*(N/n*)^{1/d}.
 
     (L/σ = (N/n*)^{1/d}, and σ/ℓ = n*.)
+
+    Parameters
+    ----------
+    n : array_like
+        Number of particles N.
+    density : array_like
+        n* = nσ^d.
+    dimension : int
+        2 or 3 (static).
+
+    Returns
+    -------
+    jax.Array
+        L/ℓ.
     """
     d = _check_dimension(dimension)
     rho = _f64(density)
@@ -349,7 +607,25 @@ def box_length(n, density, dimension):
 def box_over_critical(n, density, restitution, dimension=3, sonine=True):
     """L/L_c for ``n`` particles; > 1 means the Enskog shear mode is unstable.
 
-    Treat values within ~20 % of 1 as near-critical (notes §5, caveats).
+    Treat values within ~20 % of 1 as near-critical (docs/theory.md §5, caveats).
+
+    Parameters
+    ----------
+    n : array_like
+        Number of particles N.
+    density : array_like
+        n* = nσ^d.
+    restitution : array_like
+        Coefficient of normal restitution α in (0, 1].
+    dimension : int
+        2 or 3 (static), default 3.
+    sonine : bool
+        As in :func:`critical_length`.
+
+    Returns
+    -------
+    jax.Array
+        L/L_c, dimensionless.
     """
     d = _check_dimension(dimension)
     return box_length(n, density, d) / critical_length(density, restitution, d, sonine=sonine)
@@ -367,6 +643,26 @@ def critical_restitution(
     (checked on a grid; below α ≈ 0.3 it turns over at low n*, so the bracket
     starts at ``lowest_restitution`` = 0.3). NaN where the box is stable for
     every α in the bracket. Broadcasts over ``n`` and ``density``.
+
+    Parameters
+    ----------
+    n : array_like
+        Number of particles N.
+    density : array_like
+        n* = nσ^d.
+    dimension : int
+        2 or 3 (static), default 3.
+    sonine : bool
+        As in :func:`critical_length`.
+    lowest_restitution : float
+        Lower end of the bisection bracket (0.3).
+    iterations : int
+        Bisection steps (static; 64 reach float64 resolution).
+
+    Returns
+    -------
+    jax.Array
+        α_c, NaN where the box is stable for all α in the bracket.
     """
     d = _check_dimension(dimension)
     n, rho = jnp.broadcast_arrays(_f64(n), _f64(density))
@@ -384,3 +680,44 @@ def critical_restitution(
 
     lo_final, hi_final = lax.fori_loop(0, iterations, bisect, (lo, hi))
     return jnp.where(excess(lo) > 0.0, 0.5 * (lo_final + hi_final), jnp.nan)
+
+
+#: ξ of the hydrodynamic finite-size correction of D in a periodic cube,
+#: D_∞ = D_L + ξ kT/(6πηL): the value stated by Yeh & Hummer, J. Phys. Chem. B 108,
+#: 15873 (2004), Eq. (2) (after Dünweg & Kremer, J. Chem. Phys. 99, 6983 (1993)).
+#: It is minus the Ewald-summed Madelung constant of the simple cubic lattice of
+#: point sources in a neutralising background (tests/test_theory.py sums it).
+CUBIC_HYDRODYNAMIC_XI = 2.837297
+
+
+@jax.jit
+def finite_size_shift(n, density):
+    """Hydrodynamic finite-size shift of the elastic D, (D_∞ − D_N)/D_E, d = 3.
+
+    ΔD = ξ k_BT/(6πηL) (Yeh & Hummer 2004, Eq. 2; ξ = ``CUBIC_HYDRODYNAMIC_XI``)
+    with the Enskog shear viscosity η (:func:`shear_viscosity`, α = 1), the box
+    side L (:func:`box_length`) and D_E of :func:`diffusion_enskog` (α = 1).
+
+    In ** units with ℓ = m = 1 and k_BT = T**: σ = n*, the number density is
+    1/n*², and η = η*·(1/n*²)·√(2T**) (η* = η/(n m v(t) ℓ), v(t) = √(2T**)),
+    so ΔD** = ξT**/(6πηL) and the ratio to D_E** ∝ √T** does not depend on T**.
+    The Enskog η underestimates the MD viscosity at n* ≳ 0.5, so the shift is
+    then an upper bound (docs/theory.md §5).
+
+    Parameters
+    ----------
+    n : array_like
+        Number of particles N.
+    density : array_like
+        n* = nσ³.
+
+    Returns
+    -------
+    jax.Array
+        ΔD/D_E, dimensionless; add it to D_N/D_E for the N → ∞ estimate.
+    """
+    rho = _f64(density)
+    t = INITIAL_TEMPERATURE  # any T**: the ratio is independent of it
+    eta = shear_viscosity(rho, 1.0, 3) * jnp.sqrt(2.0 * t) / rho**2
+    shift = CUBIC_HYDRODYNAMIC_XI * t / (6.0 * math.pi * eta * box_length(n, rho, 3))
+    return shift / diffusion_enskog(rho, 1.0, t, 3)

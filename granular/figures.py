@@ -34,6 +34,10 @@ from typing import Dict, Iterable, List, Optional, Sequence
 
 import numpy as np
 
+from analysis.constants import INITIAL_TEMPERATURE, LOG_CUT
+
+from .replicas import replica_value
+
 os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ.setdefault("JAX_ENABLE_X64", "1")
 
@@ -60,7 +64,13 @@ __all__ = [
 #: Paper densities and their Fig. 5 symbols: (marker, filled).
 DENSITY_STYLE = {0.1: ("o", True), 0.25: ("^", True), 0.5: ("o", False), 0.75: ("^", False)}
 ALPHA_COLORS = {1.0: "C0", 0.9: "C5", 0.8: "C4", 0.7: "C1", 0.6: "C6", 0.5: "C3"}
-FIGSIZE = (4.6, 3.5)
+#: Default size of one figure (inches): a single journal column at full width.
+FIGSIZE = (6.4, 4.8)
+#: Output formats of :func:`render_figures` (matplotlib backends that need nothing extra).
+FORMATS = ("png", "pdf", "svg")
+#: A D/D_E axis turns logarithmic when its largest value exceeds its smallest by this factor.
+LOG_AXIS_SPAN = 5.0
+TITLE_SIZE, LEGEND_SIZE = 10, 8
 
 
 class MissingData(LookupError):
@@ -96,7 +106,18 @@ def _marker_kw(density, color=None):
 
 
 def enskog_alpha_dependence(alpha):
-    """D*_E(alpha)/D*_E(1) = 4/(1+alpha)^2 (Eq. 14 with T* = 1/2)."""
+    """D*_E(α)/D*_E(1) = 4/(1+α)² (Eq. 14 with T* = ½).
+
+    Parameters
+    ----------
+    alpha : array_like
+        Restitution α.
+
+    Returns
+    -------
+    numpy.ndarray
+        Dimensionless.
+    """
     a = np.asarray(alpha, float)
     return 4.0 / (1.0 + a) ** 2
 
@@ -131,15 +152,19 @@ class SweepData:
         return float(v)
 
     def sizes(self) -> List[int]:
+        """The system sizes N of the finished points, ascending."""
         return sorted({self._p(r, "n") for r in self.records})
 
     def densities(self, n=None) -> List[float]:
+        """The densities n* (at size ``n``, or all), ascending."""
         return sorted({self._p(r, "density") for r in self.records if n is None or self._p(r, "n") == n})
 
     def restitutions(self, n=None, density=None) -> List[float]:
+        """The restitutions α at (``n``, ``density``) (None: any), ascending."""
         return sorted({self._p(r, "restitution") for r in self.select(n=n, density=density)})
 
     def main_size(self, n=None) -> int:
+        """``n`` if the sweep has it, else (n None) the smallest N; raises MissingData."""
         sizes = self.sizes()
         if not sizes:
             raise MissingData(f"no finished points in {self.dir}")
@@ -150,6 +175,7 @@ class SweepData:
         return n
 
     def nearest_density(self, density, n=None):
+        """The sweep's n* closest to ``density`` (at size ``n``); raises MissingData."""
         have = self.densities(n)
         if not have:
             raise MissingData(f"no points with N={n}")
@@ -157,6 +183,7 @@ class SweepData:
         return best
 
     def select(self, n=None, density=None, restitution=None, dimension=None) -> List[dict]:
+        """Records matching every given value (n*, α within 1e-6), sorted by (α, replica)."""
         out = []
         for r in self.records:
             if n is not None and self._p(r, "n") != int(n):
@@ -177,29 +204,34 @@ class SweepData:
 
     # ------------------------------------------------------------------- values
     def value(self, n, density, restitution, key, error_key=None):
-        """(mean, error) of a result over the replicas of a point; (nan, nan) if absent."""
-        recs = self.select(n=n, density=density, restitution=restitution)
-        vals, errs = [], []
-        for r in recs:
-            res = r.get("result") or {}
-            v = res.get(key)
-            if v is None:
-                continue
-            vals.append(float(v))
-            e = res.get(error_key) if error_key else None
-            errs.append(float(e) if e is not None else float("nan"))
-        if not vals:
-            return float("nan"), float("nan")
-        k = len(vals)
-        mean = float(np.mean(vals))
-        err = float(np.sqrt(np.nansum(np.square(errs))) / k) if errs and np.any(np.isfinite(errs)) else float("nan")
-        if k > 1:
-            spread = float(np.std(vals, ddof=1) / np.sqrt(k))
-            err = max(err, spread) if np.isfinite(err) else spread
-        return mean, err
+        """(mean, error) of a result over the replicas of a point; (nan, nan) if absent.
+
+        Parameters
+        ----------
+        n, density, restitution : the state point (N, n*, α).
+        key, error_key : result key and the key of its standard error (or None).
+
+        Returns
+        -------
+        (mean, error) : float, float
+            :func:`granular.replicas.combine_replicas` over the replicas.
+        """
+        return replica_value(self.select(n=n, density=density, restitution=restitution), key, error_key)
 
     def series(self, n, density, key, error_key=None, restitutions=None):
-        """alpha, value, error arrays over the restitutions available at (n, density)."""
+        """α, value, error arrays over the restitutions available at (n, density).
+
+        Parameters
+        ----------
+        n, density : the system size and n*.
+        key, error_key : result key and the key of its standard error (or None).
+        restitutions : the α to use (default: all at this point).
+
+        Returns
+        -------
+        (alpha, value, error) : numpy.ndarray
+            Points with a finite value only; replicas combined (:meth:`value`).
+        """
         alphas = self.restitutions(n=n, density=density) if restitutions is None else list(restitutions)
         a, v, e = [], [], []
         for alpha in alphas:
@@ -211,7 +243,7 @@ class SweepData:
         return np.array(a), np.array(v), np.array(e)
 
     def flagged(self, n, density, restitution) -> bool:
-        """True if the shear-mode diagnostic marks the point as not homogeneous."""
+        """True if the shear-mode diagnostic marks any replica of (N, n*, α) as not homogeneous."""
         for r in self.select(n=n, density=density, restitution=restitution):
             res = r.get("result") or {}
             if res.get("shear_mode_flagged") or (res.get("homogeneous") is False):
@@ -220,14 +252,16 @@ class SweepData:
 
     # ------------------------------------------------------------------- curves
     def curves(self, rec) -> dict:
+        """:func:`granular.report.curves` of a record's run file (cached); MissingData if unreadable."""
         key = rec.get("key")
         if key not in self._curves:
-            from . import report
+            from . import report, storage
 
             path = self.dir / rec.get("file", f"runs/{key}.h5")
             try:
                 self._curves[key] = report.curves(path)
-            except Exception as exc:  # noqa: BLE001 - a damaged file must not stop the figures
+            except (storage.RunFileError, OSError, KeyError) as exc:
+                # the run file is absent, unreadable or lacks a series: no data for this figure
                 raise MissingData(f"cannot read the curves of {key} from {path}: {exc}") from None
         return self._curves[key]
 
@@ -257,9 +291,22 @@ def _alphas_present(data, n, density, wanted):
 
 
 def normalised_to_elastic(alpha, ratio, ratio_error):
-    """[D/D_E](alpha)/[D/D_E](1) x 4/(1+alpha)^2 = D*(alpha)/D*(1), with errors.
+    """[D/D_E](α)/[D/D_E](1) × 4/(1+α)² = D*(α)/D*(1), with errors.
 
-    Needs alpha = 1 among ``alpha``; raises MissingData otherwise.
+    Parameters
+    ----------
+    alpha, ratio, ratio_error : array_like
+        Restitutions (α = 1 among them), D/D_E and its standard errors.
+
+    Returns
+    -------
+    (numpy.ndarray, numpy.ndarray)
+        D*(α)/D*(1) and its errors (relative errors added in quadrature; 0 at α = 1).
+
+    Raises
+    ------
+    MissingData
+        Without an α = 1 point.
     """
     alpha, ratio, err = (np.asarray(x, float) for x in (alpha, ratio, ratio_error))
     i1 = [i for i, a in enumerate(alpha) if _close(a, 1.0, 1e-9)]
@@ -288,7 +335,17 @@ def _ratio_series(data, n, density, key, error_key):
 def _legend(ax, **kw):
     handles, labels = ax.get_legend_handles_labels()
     if handles:
-        ax.legend(fontsize=7, frameon=False, **kw)
+        ax.legend(fontsize=LEGEND_SIZE, frameon=False, **kw)
+
+
+def _log_axis_if_wide(ax, values) -> bool:
+    """Log y axis when the positive ``values`` span more than LOG_AXIS_SPAN (e.g. the
+    shear-flow states of Fig. 8 reach D/D_E ~ 70 beside ~1); returns whether it did."""
+    v = np.asarray([x for x in np.ravel(values) if np.isfinite(x) and x > 0], float)
+    if v.size >= 2 and v.max() / v.min() > LOG_AXIS_SPAN:
+        ax.set_yscale("log")
+        return True
+    return False
 
 
 # ------------------------------------------------------------------ figures
@@ -299,6 +356,30 @@ def fig01_temperature(data: SweepData, ax=None, n=None, density=0.5, alphas=(1.0
     The run files keep the production series only (the equilibration is not
     sampled), so the approach to the steady state is drawn from Eq. (10) with the
     measured zeta* (thin lines, before s* = 0), and the sampled T** after s* = 0.
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure of FIGSIZE).
+    n : int, optional
+        System size (default: the smallest N of the sweep).
+    density : float
+        n* (the nearest in the sweep is used, and the title says so).
+    alphas : tuple of float
+        Restitutions to draw.
+    transient : bool
+        Draw the Eq. (10) approach from T**(0) = ½ before s* = 0.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+
+    Raises
+    ------
+    MissingData
+        When the sweep lacks the points the figure needs.
     """
     from analysis import theory
 
@@ -320,7 +401,7 @@ def fig01_temperature(data: SweepData, ax=None, n=None, density=0.5, alphas=(1.0
             w = res["w_star"]
             span = min(8.0 / w, float(t[-1]) if t[-1] > 0 else 8.0 / w)
             s = np.linspace(0.0, span, 200)
-            Ts = np.asarray(theory.temperature_transient(s, w, res["cooling_rate"], 0.5))
+            Ts = np.asarray(theory.temperature_transient(s, w, res["cooling_rate"], INITIAL_TEMPERATURE))
             ax.plot(s - span, Ts, color=col, lw=1.2, alpha=0.7)
         drawn += 1
     if not drawn:
@@ -328,13 +409,36 @@ def fig01_temperature(data: SweepData, ax=None, n=None, density=0.5, alphas=(1.0
     ax.axvline(0.0, color="0.6", lw=0.6, ls=":")
     ax.set_xlabel(r"$s^*$ (production from 0; before 0: Eq. (10) transient)")
     ax.set_ylabel(r"$T^{**}$")
-    ax.set_title(f"Fig. 1  N={n}, n*={rho:g}{_density_note(density, rho)}", fontsize=8)
+    ax.set_title(f"Fig. 1  N={n}, n*={rho:g}{_density_note(density, rho)}", fontsize=TITLE_SIZE)
     _legend(ax)
     return ax
 
 
 def fig02_msd(data: SweepData, ax=None, n=None, density=0.5, alphas=(1.0, 0.7, 0.5)):
-    """Fig. 2: single-origin MSD vs s* at n* = 0.5, with the Eq. (11) least-squares line."""
+    """Fig. 2: single-origin MSD vs s* at n* = 0.5, with the Eq. (11) least-squares line.
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure of FIGSIZE).
+    n : int, optional
+        System size (default: the smallest N of the sweep).
+    density : float
+        n* (the nearest in the sweep is used, and the title says so).
+    alphas : tuple of float
+        Restitutions to draw.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+
+    Raises
+    ------
+    MissingData
+        When the sweep lacks the points the figure needs.
+    """
     from analysis.plotting import plot_msd
 
     ax = _axes(ax)
@@ -357,13 +461,38 @@ def fig02_msd(data: SweepData, ax=None, n=None, density=0.5, alphas=(1.0, 0.7, 0
         drawn += 1
     if not drawn:
         raise MissingData("no MSD series")
-    ax.set_title(f"Fig. 2  N={n}, n*={rho:g}{_density_note(density, rho)}", fontsize=8)
+    ax.set_title(f"Fig. 2  N={n}, n*={rho:g}{_density_note(density, rho)}", fontsize=TITLE_SIZE)
     _legend(ax)
     return ax
 
 
 def fig03_vacf(data: SweepData, ax=None, n=None, density=0.5, alphas=(1.0, 0.7, 0.5), s_max=15.0):
-    """Fig. 3: C_vv*(s*) at n* = 0.5 for alpha = 1, 0.7, 0.5 (raw velocities, 1-sigma band)."""
+    """Fig. 3: C_vv*(s*) at n* = 0.5 for alpha = 1, 0.7, 0.5 (raw velocities, 1-sigma band).
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure of FIGSIZE).
+    n : int, optional
+        System size (default: the smallest N of the sweep).
+    density : float
+        n* (the nearest in the sweep is used, and the title says so).
+    alphas : tuple of float
+        Restitutions to draw.
+    s_max : float
+        Largest lag drawn (s*).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+
+    Raises
+    ------
+    MissingData
+        When the sweep lacks the points the figure needs.
+    """
     from analysis.plotting import plot_vacf
 
     ax = _axes(ax)
@@ -382,14 +511,35 @@ def fig03_vacf(data: SweepData, ax=None, n=None, density=0.5, alphas=(1.0, 0.7, 
     if not drawn:
         raise MissingData("no VACF pools (runs shorter than one block of samples?)")
     ax.axhline(0.0, color="0.6", lw=0.6)
-    ax.set_title(f"Fig. 3  N={n}, n*={rho:g}{_density_note(density, rho)}", fontsize=8)
+    ax.set_title(f"Fig. 3  N={n}, n*={rho:g}{_density_note(density, rho)}", fontsize=TITLE_SIZE)
     _legend(ax)
     return ax
 
 
 def fig04_einstein_vs_green_kubo(data: SweepData, ax=None, n=None, densities=(0.1, 0.5)):
     """Fig. 4: Einstein (open) and Green-Kubo (full) D, each normalised to its alpha = 1 value
-    (as D*(alpha)/D*(1)), at n* = 0.1 (circles) and 0.5 (diamonds)."""
+    (as D*(alpha)/D*(1)), at n* = 0.1 (circles) and 0.5 (diamonds).
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure of FIGSIZE).
+    n : int, optional
+        System size (default: the smallest N of the sweep).
+    densities : tuple of float
+        n* values to draw.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+
+    Raises
+    ------
+    MissingData
+        When the sweep lacks the points the figure needs.
+    """
     from analysis.plotting import plot_theory_comparison
 
     ax = _axes(ax)
@@ -418,7 +568,7 @@ def fig04_einstein_vs_green_kubo(data: SweepData, ax=None, n=None, densities=(0.
     al = np.linspace(0.5, 1.0, 51)
     ax.plot(al, enskog_alpha_dependence(al), "k-", lw=1.5, label=r"Enskog $4/(1+\alpha)^2$")
     ax.set_ylabel(r"$D^*(\alpha)/D^*(1)$")
-    ax.set_title(f"Fig. 4  Einstein (open) vs Green-Kubo (full), N={n}", fontsize=8)
+    ax.set_title(f"Fig. 4  Einstein (open) vs Green-Kubo (full), N={n}", fontsize=TITLE_SIZE)
     _legend(ax)
     return ax
 
@@ -426,12 +576,37 @@ def fig04_einstein_vs_green_kubo(data: SweepData, ax=None, n=None, densities=(0.
 def fig05_theory_ratio(data: SweepData, ax=None, n=None, densities=(0.1, 0.25, 0.5, 0.75),
                        mark_flagged=True):
     """Fig. 5: D_MD/D_E vs alpha at the four densities (N = 108); x marks states the
-    shear-mode diagnostic flags as inhomogeneous."""
+    shear-mode diagnostic flags as inhomogeneous. Log y axis when the values span
+    more than LOG_AXIS_SPAN.
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure of FIGSIZE).
+    n : int, optional
+        System size (default: the smallest N of the sweep).
+    densities : tuple of float
+        n* values to draw.
+    mark_flagged : bool
+        Mark shear-flagged states with a red x.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+
+    Raises
+    ------
+    MissingData
+        When the sweep lacks the points the figure needs.
+    """
     from analysis.plotting import plot_theory_comparison
 
     ax = _axes(ax)
     n = data.main_size(n)
     drawn = 0
+    shown: list = []
     for rho in data.densities(n):
         if not any(_close(rho, x, 1e-6) for x in densities):
             continue
@@ -440,6 +615,7 @@ def fig05_theory_ratio(data: SweepData, ax=None, n=None, densities=(0.1, 0.25, 0
             continue
         plot_theory_comparison(a, v, e, ax=ax, fmt="-", lw=0.8, label=f"n*={rho:g}",
                                reference=1.0, **_marker_kw(rho, "k"))
+        shown.extend(v)
         if mark_flagged:
             for alpha, y in zip(a, v):
                 if data.flagged(n, rho, alpha):
@@ -447,8 +623,9 @@ def fig05_theory_ratio(data: SweepData, ax=None, n=None, densities=(0.1, 0.25, 0
         drawn += 1
     if not drawn:
         raise MissingData(f"no Green-Kubo D at N={n}")
+    _log_axis_if_wide(ax, shown)
     ax.set_ylabel(r"$D_{MD}/D_E$")
-    ax.set_title(f"Fig. 5  N={n} (red x: shear-mode flagged)", fontsize=8)
+    ax.set_title(f"Fig. 5  N={n} (red x: shear-mode flagged)", fontsize=TITLE_SIZE)
     _legend(ax)
     return ax
 
@@ -469,7 +646,7 @@ def _log_vacf(data, ax, n, alpha, densities, fits):
             continue
         lag, C = np.asarray(c["lag"]), np.asarray(c["raw"]["C"])
         omega = float(rec["result"].get("omega1_enskog", c.get("omega1", np.nan)))
-        below = np.nonzero(C <= math.exp(-4.0))[0]
+        below = np.nonzero(C <= math.exp(LOG_CUT))[0]
         stop = int(below[0]) + 1 if below.size else C.size
         x, y = omega * lag[:stop], C[:stop]
         ok = y > 0
@@ -502,18 +679,62 @@ def _log_vacf(data, ax, n, alpha, densities, fits):
 
 def fig06_log_vacf_elastic(data: SweepData, ax=None, n=None, densities=(0.1, 0.25, 0.5, 0.75)):
     """Fig. 6: -ln C_vv* vs omega_1** s* at alpha = 1 for the four densities, with the
-    Enskog line (cut at ln C = -4)."""
+    Enskog line (cut at ln C = -4).
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure of FIGSIZE).
+    n : int, optional
+        System size (default: the smallest N of the sweep).
+    densities : tuple of float
+        n* values to draw.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+
+    Raises
+    ------
+    MissingData
+        When the sweep lacks the points the figure needs.
+    """
     ax = _axes(ax)
     n = data.main_size(n)
     _log_vacf(data, ax, n, 1.0, densities, fits=False)
-    ax.set_title(fr"Fig. 6  $\alpha=1$, N={n}", fontsize=8)
+    ax.set_title(fr"Fig. 6  $\alpha=1$, N={n}", fontsize=TITLE_SIZE)
     return ax
 
 
 def fig07_log_vacf_inelastic(data: SweepData, ax=None, n=None, alpha=0.7,
                              densities=(0.1, 0.25, 0.5, 0.75)):
     """Fig. 7: as Fig. 6 at alpha = 0.7, lines: the exponential-memory fits (Eq. 16)
-    stored by the report (``memory_fit``)."""
+    stored by the report (``memory_fit``).
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure of FIGSIZE).
+    n : int, optional
+        System size (default: the smallest N of the sweep).
+    alpha : float
+        Restitution (the nearest inelastic one in the sweep if absent).
+    densities : tuple of float
+        n* values to draw.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+
+    Raises
+    ------
+    MissingData
+        When the sweep lacks the points the figure needs.
+    """
     ax = _axes(ax)
     n = data.main_size(n)
     have = data.restitutions(n=n)
@@ -523,13 +744,35 @@ def fig07_log_vacf_inelastic(data: SweepData, ax=None, n=None, alpha=0.7,
             raise MissingData(f"no inelastic points at N={n}")
         alpha = min(inel, key=lambda h: abs(h - alpha))
     _log_vacf(data, ax, n, alpha, densities, fits=True)
-    ax.set_title(fr"Fig. 7  $\alpha={alpha:g}$, N={n}", fontsize=8)
+    ax.set_title(fr"Fig. 7  $\alpha={alpha:g}$, N={n}", fontsize=TITLE_SIZE)
     return ax
 
 
 def fig08_system_size(data: SweepData, ax=None, densities=(0.25, 0.5), sizes=None):
     """Fig. 8: D/D_E vs alpha for N = 108 (full) and N = 500 (open) at n* = 0.25 (circles)
-    and 0.5 (squares)."""
+    and 0.5 (squares). The y axis is logarithmic when the values span more than
+    LOG_AXIS_SPAN (the N = 500 shear-flow states reach D/D_E ~ 70).
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure of FIGSIZE).
+    densities : tuple of float
+        n* values to draw.
+    sizes : (int, int), optional
+        The two N to compare (default: the smallest and the largest).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+
+    Raises
+    ------
+    MissingData
+        When the sweep lacks the points the figure needs.
+    """
     from analysis.plotting import plot_theory_comparison
 
     ax = _axes(ax)
@@ -539,6 +782,7 @@ def fig08_system_size(data: SweepData, ax=None, densities=(0.25, 0.5), sizes=Non
             raise MissingData(f"needs two system sizes (have N={all_sizes})")
         sizes = (all_sizes[0], all_sizes[-1])
     drawn = 0
+    shown: list = []
     for rho, marker in zip(densities, ("o", "s")):
         for n, filled in zip(sizes, (True, False)):
             if not any(_close(rho, x, 1e-6) for x in data.densities(n)):
@@ -550,11 +794,13 @@ def fig08_system_size(data: SweepData, ax=None, densities=(0.25, 0.5), sizes=Non
             if not filled:
                 kw["markerfacecolor"] = "none"
             plot_theory_comparison(a, v, e, ax=ax, fmt="-", lw=0.8, label=f"n*={rho:g}, N={n}", **kw)
+            shown.extend(v)
             drawn += 1
     if drawn < 2:
         raise MissingData(f"needs both sizes {sizes} at one of n* = {densities}")
+    _log_axis_if_wide(ax, shown)
     ax.set_ylabel(r"$D_{MD}/D_E$")
-    ax.set_title(f"Fig. 8  N={sizes[0]} (full) vs N={sizes[1]} (open)", fontsize=8)
+    ax.set_title(f"Fig. 8  N={sizes[0]} (full) vs N={sizes[1]} (open)", fontsize=TITLE_SIZE)
     _legend(ax)
     return ax
 
@@ -587,24 +833,81 @@ def _local_flow(data: SweepData, ax, density, n, number):
     al = np.linspace(0.5, 1.0, 51)
     ax.plot(al, enskog_alpha_dependence(al), "k-", lw=3.0, alpha=0.6, label="Enskog")
     ax.set_ylabel(r"$D^*(\alpha)/D^*(1)$")
-    ax.set_title(f"Fig. {number}  n*={density:g}, N={n}", fontsize=8)
+    ax.set_title(f"Fig. {number}  n*={density:g}, N={n}", fontsize=TITLE_SIZE)
     _legend(ax)
     return ax
 
 
 def fig09_local_flow_025(data: SweepData, ax=None, n=None):
     """Fig. 9: n* = 0.25, Green-Kubo D (line, error bars), Fourier-mode subtraction
-    (diamonds), cell method (circles), all normalised to alpha = 1; heavy line: Enskog."""
+    (diamonds), cell method (circles), all normalised to alpha = 1; heavy line: Enskog.
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure of FIGSIZE).
+    n : int, optional
+        System size (default: the smallest N of the sweep).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+
+    Raises
+    ------
+    MissingData
+        When the sweep lacks the points the figure needs.
+    """
     return _local_flow(data, _axes(ax), 0.25, n, 9)
 
 
 def fig10_local_flow_050(data: SweepData, ax=None, n=None):
-    """Fig. 10: as Fig. 9 at n* = 0.5."""
+    """Fig. 10: as Fig. 9 at n* = 0.5.
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure of FIGSIZE).
+    n : int, optional
+        System size (default: the smallest N of the sweep).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+
+    Raises
+    ------
+    MissingData
+        When the sweep lacks the points the figure needs.
+    """
     return _local_flow(data, _axes(ax), 0.5, n, 10)
 
 
 def fig11_local_flow_075(data: SweepData, ax=None, n=None):
-    """Fig. 11: as Fig. 9 at n* = 0.75."""
+    """Fig. 11: as Fig. 9 at n* = 0.75.
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    ax : matplotlib.axes.Axes, optional
+        Axes to draw on (default: a new figure of FIGSIZE).
+    n : int, optional
+        System size (default: the smallest N of the sweep).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+
+    Raises
+    ------
+    MissingData
+        When the sweep lacks the points the figure needs.
+    """
     return _local_flow(data, _axes(ax), 0.75, n, 11)
 
 
@@ -645,13 +948,39 @@ def _selected(only: Optional[Iterable]) -> List[str]:
     return out
 
 
-def render_figures(sweep_dir, out_dir=None, only: Optional[Sequence] = None, dpi: int = 110,
-                   figsize=FIGSIZE, log=print) -> Dict[str, Optional[str]]:
-    """Render the paper's Figures 1-11 as PNG files; returns {name: path or None}.
+def render_figures(sweep_dir, out_dir=None, only: Optional[Sequence] = None, dpi: int = 150,
+                   figsize=FIGSIZE, log=print, fmt: str = "png") -> Dict[str, Optional[str]]:
+    """Render the paper's Figures 1-11; returns {name: path or None}.
 
-    ``only``: figure numbers or names; ``log``: called with one line per figure
-    (written / skipped and why). Never raises for missing data.
+    Parameters
+    ----------
+    sweep_dir : a sweep directory (``granular sweep``).
+    out_dir : folder for the files (default ``SWEEP_DIR/figures``).
+    only : figure numbers or names (default: all eleven).
+    dpi : resolution in dots per inch (raster formats; PDF/SVG embed it for markers only).
+    figsize : (width, height) in inches.
+    log : called with one line per figure (written / skipped and why).
+    fmt : ``"png"``, ``"pdf"`` or ``"svg"``.
+
+    Returns
+    -------
+    dict
+        {figure name: path written, or None where the sweep lacks its data}.
+
+    Raises
+    ------
+    ValueError
+        For an unknown figure, format or a dpi below 1, before anything is drawn. A figure
+        without data (:class:`MissingData`) is skipped with a message; any other error is
+        a bug and propagates.
     """
+    fmt = str(fmt).lower().lstrip(".")
+    if fmt not in FORMATS:
+        raise ValueError(f"format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+    if not (isinstance(dpi, (int, float)) and math.isfinite(dpi) and dpi >= 1):
+        raise ValueError(f"dpi must be a number >= 1, got {dpi!r}")
+    names = _selected(only)
+
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -661,7 +990,7 @@ def render_figures(sweep_dir, out_dir=None, only: Optional[Sequence] = None, dpi
     out_dir = Path(out_dir) if out_dir is not None else Path(sweep_dir) / "figures"
     out_dir.mkdir(parents=True, exist_ok=True)
     done: Dict[str, Optional[str]] = {}
-    for name in _selected(only):
+    for name in names:
         fig, ax = plt.subplots(figsize=figsize, layout="constrained")
         try:
             FIGURES[name](data, ax=ax)
@@ -670,13 +999,8 @@ def render_figures(sweep_dir, out_dir=None, only: Optional[Sequence] = None, dpi
             done[name] = None
             log(f"skipped {name}: {exc}")
             continue
-        except Exception as exc:  # noqa: BLE001 - one broken figure must not stop the rest
-            plt.close(fig)
-            done[name] = None
-            log(f"skipped {name}: {type(exc).__name__}: {exc}")
-            continue
-        path = out_dir / f"{name}.png"
-        fig.savefig(path, dpi=dpi)
+        path = out_dir / f"{name}.{fmt}"
+        fig.savefig(path, dpi=dpi, format=fmt)
         plt.close(fig)
         done[name] = str(path)
         log(f"wrote {path}")
