@@ -149,16 +149,17 @@ def figures_command(
     sweep_dir: Path = typer.Argument(..., help="Sweep directory."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output folder (default SWEEP_DIR/figures)."),
     only: Optional[str] = typer.Option(None, "--only", help="Comma-separated figure numbers, e.g. 1,5,9."),
-    dpi: int = typer.Option(110, "--dpi", min=20, help="PNG resolution."),
+    fmt: str = typer.Option("png", "--format", help="png, pdf or svg."),
+    dpi: int = typer.Option(150, "--dpi", min=20, help="Resolution (dots per inch) of raster output."),
 ):
-    """Render the paper's Figures 1-11 as PNG (a figure without data is skipped with a message)."""
+    """Render the paper's Figures 1-11 as PNG, PDF or SVG (a figure without data is skipped with a message)."""
     from .figures import render_figures
 
     if not sweep_dir.is_dir():
         _fail(f"{sweep_dir} is not a directory")
     try:
-        done = render_figures(sweep_dir, out, only=only.split(",") if only else None, dpi=dpi,
-                              log=typer.echo)
+        done = render_figures(sweep_dir, out, only=only.split(",") if only else None, fmt=fmt,
+                              dpi=dpi, log=typer.echo)
     except ValueError as exc:
         _fail(str(exc))
     typer.echo(f"{sum(v is not None for v in done.values())} of {len(done)} figures written")
