@@ -1,0 +1,218 @@
+"""Transverse and longitudinal current correlations of the box's smallest wave vectors.
+
+Units: positions in ℓ (wrapped into [0, L)^d or not: k is a reciprocal-lattice
+vector of the box, so e^{−ik·r} is periodic), velocities in v**, lag times in
+sampling intervals Δ** (s* = lag·Δ**). Correlations are in v**², like the VACF.
+
+Definitions (docs/theory.md, "Beyond the paper: shear modes and mode coupling").
+For a wave vector k = (2π/L)m with integer m ≠ 0, the momentum density (m = 1) is
+
+    j(k, s) = Σ_i v_i(s) e^{−ik·r_i(s)},   j_∥ = k̂·j,   j_⊥ = j − k̂ j_∥,
+
+and the normalised current correlations are
+
+    C_⊥(k, s) = Re⟨j_⊥(k, s)·j_⊥(k, 0)*⟩ / ((d − 1)N),
+    C_∥(k, s) = Re⟨j_∥(k, s) j_∥(k, 0)*⟩ / N,
+
+so both equal T** at s = 0 for uncorrelated velocities (equipartition per
+polarisation): C_⊥(k, 0)/T** is the mode energy over equipartition, the ratio
+R of :func:`analysis.local_flow.shear_mode_energy` resolved by shell. Taking the
+real part is the average over the ±k pair, since j(−k) = j(k)*; the sum over the
+d − 1 transverse polarisations divided by d − 1 is their average.
+
+Shells: the vectors with |m|² = 1, 2, 3, 4 (d = 3; |m|² = 3 does not exist for
+d = 2), i.e. |k| = (2π/L)·{1, √2, √3, 2}, one of each ±pair, all directions.
+
+Block estimate (as the VACF's, :mod:`analysis.correlation`): for a block of nb
+samples Δ** apart, Σ_t z(t + lag) z(t)* over all nb − lag origins by a
+zero-padded FFT along time (no wrap-around), divided by the number of origins,
+then averaged over the vectors of each shell. One block gives one pool row;
+the rows of independent blocks form the pool, whose spread gives the error.
+Shapes depend only on (nb, N, d), so the function joins one jit'd per-block
+program.
+
+Pool paths in the run file's /analysis (:data:`CURRENT_POOL_PATHS`):
+
+* ``transverse``  (n_shells, nb)  C_⊥(k, lag) of the block;
+* ``longitudinal`` (n_shells, nb) C_∥(k, lag);
+* ``transverse_directions`` (d,)  block mean of |j_⊥(k)|²/((d − 1)N) for each
+  of the d vectors of the smallest shell (which direction carries a shear flow);
+* ``wavenumber`` (n_shells,)      |k| of each shell in 1/ℓ (the same every row).
+"""
+from __future__ import annotations
+
+import itertools
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import require_x64
+from .correlation import fft_length
+
+require_x64()
+
+__all__ = [
+    "MAX_INDEX_SQUARED",
+    "CURRENT_POOL_PATHS",
+    "current_wavevectors",
+    "shell_wavenumbers",
+    "block_current_correlations",
+    "current_pool_rows",
+    "mode_amplitudes",
+]
+
+#: Largest |m|² of the shells: |k| = (2π/L)·{1, √2, √3, 2} (issue 10, item 1).
+MAX_INDEX_SQUARED = 4
+
+#: Where each pool of :func:`block_current_correlations` lives in a run file.
+CURRENT_POOL_PATHS = {
+    "transverse": "/analysis/currents/transverse_pool",
+    "longitudinal": "/analysis/currents/longitudinal_pool",
+    "transverse_directions": "/analysis/currents/transverse_directions_pool",
+    "wavenumber": "/analysis/currents/wavenumber_pool",
+}
+
+
+def current_wavevectors(dimension: int, max_index_squared: int = MAX_INDEX_SQUARED):
+    """Integer vectors m (k = 2πm/L), one of each ±pair, grouped in shells of |m|².
+
+    Returns NumPy arrays ``(m, shell, index_squared)``: m (n_k, d) int, the shell
+    number of each vector (n_k,), and the |m|² of each shell (n_shells,),
+    ascending. A vector is kept when its first non-zero component is positive.
+    d = 3, |m|² ≤ 4: 3 + 6 + 4 + 3 = 16 vectors in 4 shells; d = 2: 2 + 2 + 2 in 3.
+    """
+    if dimension not in (2, 3):
+        raise ValueError(f"dimension must be 2 or 3, got {dimension!r}")
+    if int(max_index_squared) < 1:
+        raise ValueError(f"max_index_squared must be an integer >= 1, got {max_index_squared!r}")
+    r = int(np.floor(np.sqrt(max_index_squared)))
+    vecs = []
+    for m in itertools.product(range(-r, r + 1), repeat=dimension):
+        m = np.array(m)
+        m2 = int(m @ m)
+        if m2 == 0 or m2 > max_index_squared:
+            continue
+        if m[np.nonzero(m)[0][0]] < 0:
+            continue
+        vecs.append(m)
+    vecs = np.array(vecs, dtype=np.int64)
+    m2 = np.sum(vecs * vecs, axis=1)
+    order = np.lexsort(tuple(vecs.T[::-1]) + (m2,))
+    vecs, m2 = vecs[order], m2[order]
+    shells = np.unique(m2)
+    return vecs, np.searchsorted(shells, m2), shells
+
+
+def shell_wavenumbers(box: float, dimension: int, max_index_squared: int = MAX_INDEX_SQUARED) -> np.ndarray:
+    """|k| = (2π/L)√|m|² of each shell, in 1/ℓ (``box`` is L/ℓ)."""
+    _, _, shells = current_wavevectors(dimension, max_index_squared)
+    return 2.0 * np.pi / float(box) * np.sqrt(shells)
+
+
+def _momentum_density(position, velocity, kvec):
+    """j(k, t) = Σ_i v_i e^{−ik·r_i}: (nb, N, d) → real, imaginary parts (nb, n_k, d).
+
+    lax.map over the samples keeps the memory at O(N·n_k), whatever nb.
+    """
+    def one(pv):
+        p, v = pv
+        phase = p @ kvec.T  # (N, n_k)
+        return jnp.cos(phase).T @ v, -(jnp.sin(phase).T @ v)
+
+    return jax.lax.map(one, (position, velocity))
+
+
+def _time_correlation(re, im):
+    """Re Σ_t z(t+lag) z(t)* / (nb − lag) for z = re + i·im along axis 0, lags 0..nb−1.
+
+    Zero-padded FFT (no wrap-around); the power is summed over the trailing axis
+    (the components) before the inverse transform, which is linear.
+    """
+    nb = re.shape[0]
+    nfft = fft_length(nb)
+    f = jnp.fft.fft(re + 1j * im, n=nfft, axis=0)
+    power = jnp.sum(f.real**2 + f.imag**2, axis=-1)  # (nfft, n_k)
+    acf = jnp.fft.ifft(power, axis=0).real[:nb]
+    origins = nb - jnp.arange(nb, dtype=jnp.float64)
+    return acf / origins[:, None]  # (nb, n_k)
+
+
+@partial(jax.jit, static_argnames=("dimension", "max_index_squared"))
+def _block_currents(position, velocity, box, dimension, max_index_squared):
+    m, shell, shells = current_wavevectors(dimension, max_index_squared)
+    n_shells = len(shells)
+    n = velocity.shape[-2]
+    kvec = (2.0 * jnp.pi / box) * jnp.asarray(m, jnp.float64)
+    khat = jnp.asarray(m / np.linalg.norm(m, axis=1, keepdims=True), jnp.float64)
+    re, im = _momentum_density(position, velocity, kvec)  # (nb, n_k, d)
+    par_re = jnp.sum(re * khat, axis=-1, keepdims=True)
+    par_im = jnp.sum(im * khat, axis=-1, keepdims=True)
+    trans = _time_correlation(re - par_re * khat, im - par_im * khat) / ((dimension - 1) * n)
+    longi = _time_correlation(par_re, par_im) / n
+    counts = np.bincount(shell, minlength=n_shells).astype(np.float64)
+    onehot = jnp.asarray((shell[:, None] == np.arange(n_shells)[None, :]) / counts, jnp.float64)
+    first = np.nonzero(shell == 0)[0]
+    return {
+        "transverse": (trans @ onehot).T,  # (n_shells, nb)
+        "longitudinal": (longi @ onehot).T,
+        "transverse_directions": trans[0, first],  # (n_vectors of shell 0,) = (d,)
+        "wavenumber": (2.0 * jnp.pi / box) * jnp.sqrt(jnp.asarray(shells, jnp.float64)),
+    }
+
+
+def block_current_correlations(position, velocity, box, dimension: int,
+                               max_index_squared: int = MAX_INDEX_SQUARED) -> dict:
+    """One pool row of each current correlation of a block (module docstring).
+
+    Parameters
+    ----------
+    position : (nb, N, d) positions in ℓ of the block's samples (Δ** apart).
+    velocity : (nb, N, d) velocities v**.
+    box : L/ℓ, the side of the periodic box.
+    dimension : d, 2 or 3 (static).
+    max_index_squared : largest |m|² of the shells (static; default 4).
+
+    Returns
+    -------
+    dict of JAX float64 arrays, one pool row each (keys of :data:`CURRENT_POOL_PATHS`):
+    ``transverse`` (n_shells, nb) C_⊥(k, lag) and ``longitudinal`` (n_shells, nb)
+    C_∥(k, lag) in v**², ``transverse_directions`` (d,) and ``wavenumber``
+    (n_shells,) in 1/ℓ.
+    """
+    pos = jnp.asarray(position, jnp.float64)
+    vel = jnp.asarray(velocity, jnp.float64)
+    if vel.ndim != 3 or vel.shape[-1] != dimension or pos.shape != vel.shape:
+        raise ValueError(f"position and velocity must both be (nb, N, {dimension}), "
+                         f"got {pos.shape} and {vel.shape}")
+    return _block_currents(pos, vel, jnp.float64(box), int(dimension), int(max_index_squared))
+
+
+def current_pool_rows(position, velocity, box, dimension: int) -> dict:
+    """{run-file path: NumPy row with a leading axis of 1} for a full block (the streaming hook).
+
+    ``rows.update(current_pool_rows(x, v, box, d))`` appends one row to each pool
+    of :data:`CURRENT_POOL_PATHS`.
+    """
+    out = block_current_correlations(position, velocity, box, dimension)
+    return {CURRENT_POOL_PATHS[k]: np.asarray(v)[None] for k, v in out.items()}
+
+
+@partial(jax.jit, static_argnames=("dimension", "max_index_squared"))
+def _amplitudes(position, velocity, box, dimension, max_index_squared):
+    m, _, _ = current_wavevectors(dimension, max_index_squared)
+    kvec = (2.0 * jnp.pi / box) * jnp.asarray(m, jnp.float64)
+    phase = position @ kvec.T
+    return jnp.cos(phase).T @ velocity, -(jnp.sin(phase).T @ velocity)
+
+
+def mode_amplitudes(position, velocity, box, dimension: int, max_index_squared: int = MAX_INDEX_SQUARED):
+    """Direct j(k) = Σ_i v_i e^{−ik·r_i} of one sample, (N, d) → complex (n_k, d) NumPy.
+
+    The independent reference of the tests (no FFT, no shell average); the vectors
+    are those of :func:`current_wavevectors`.
+    """
+    re, im = _amplitudes(jnp.asarray(position, jnp.float64), jnp.asarray(velocity, jnp.float64),
+                         jnp.float64(box), int(dimension), int(max_index_squared))
+    return np.asarray(re) + 1j * np.asarray(im)

@@ -1,0 +1,236 @@
+"""Decay rates of the current correlations and the effective shear viscosity.
+
+Units: lag times s* (sampling interval Δ** given by the caller), correlations in
+v**², rates Γ per unit s*, wave numbers k in 1/ℓ; η* in the paper's units
+(ℓ v(t), i.e. kinematic, docs/theory.md "Beyond the paper").
+
+Fit of one C_⊥(k, s) (docs/theory.md, "Beyond the paper", §2):
+
+* the pool (n_blocks, n_lag) — rows are independent blocks — gives the mean
+  C(s) and its standard error σ(s) = std(ddof=1)/√n_blocks;
+* window, chosen from the data: it starts at the first lag s > 0 where
+  C(s) ≤ e^{−start_drop}C(0) (the short, kinetic part of the decay is left out)
+  and ends before the first later lag where C(s) < n_sigma·σ(s) (lost in the
+  noise) or ln(C/C(0)) < log_cut, and at most at max_fraction of the block
+  (few origins beyond);
+* weighted least squares of ln C = ln A − Γs, weights (C/σ)² (the delta method
+  for σ(ln C)); chi2/dof from the same diagonal weights (the lags are
+  correlated, so chi2/dof ≫ 1 flags a non-exponential decay, not a bad error);
+* error of Γ: delete-a-group jackknife over the blocks (≤ ``groups`` groups),
+  with the window of the full data, so the correlation in s is accounted for.
+
+Everything is pure JAX (float64) on fixed shapes; a pool with a shell axis
+(n_blocks, n_shells, n_lag) is fitted shell by shell by one vmap.
+
+Effective viscosity: Γ(k) = η_eff**·k² − ζ**/2 with ζ** = w* (the steady state,
+Eq. 10: T** constant means ζ** = w*); η_eff* = η_eff**/√(2T**) in the paper's
+units (:func:`effective_viscosity`), fitted through the shells with ζ fixed.
+"""
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from . import require_x64
+
+require_x64()
+
+__all__ = [
+    "ShearModeFit",
+    "fit_window",
+    "fit_decay_rate",
+    "EffectiveViscosity",
+    "effective_viscosity",
+    "DEFAULT_N_SIGMA",
+    "DEFAULT_START_DROP",
+    "DEFAULT_LOG_CUT",
+    "DEFAULT_MAX_FRACTION",
+    "JACKKNIFE_GROUPS",
+]
+
+#: The window ends where C falls below this many standard errors.
+DEFAULT_N_SIGMA = 3.0
+#: The window starts once C has fallen by this much in ln C (the kinetic start left out).
+DEFAULT_START_DROP = 0.05
+#: ... and ends at ln(C/C(0)) = DEFAULT_LOG_CUT at the latest (VACF analogue: ln C ~ −4).
+DEFAULT_LOG_CUT = -3.0
+#: ... and at this fraction of the block length at the latest.
+DEFAULT_MAX_FRACTION = 0.5
+#: Groups of blocks of the delete-a-group jackknife.
+JACKKNIFE_GROUPS = 20
+
+
+class ShearModeFit(NamedTuple):
+    """Exponential fit C(s) = A e^{−Γs} of a current correlation (leading shell axes if any).
+
+    rate, rate_error : Γ and its jackknife error, per s*.
+    amplitude : A in v**² (C(0) itself is ``initial``).
+    initial, initial_error : C(0) of the pool and its standard error (mode energy·T**).
+    window_start, window_stop : fit window in s* (inclusive start, exclusive stop).
+    n_points : lags in the window; chi2_dof : reduced χ² of the weighted fit.
+    n_blocks : pool rows used; ok : a window of at least 3 lags and a finite Γ.
+    """
+
+    rate: jnp.ndarray
+    rate_error: jnp.ndarray
+    amplitude: jnp.ndarray
+    initial: jnp.ndarray
+    initial_error: jnp.ndarray
+    window_start: jnp.ndarray
+    window_stop: jnp.ndarray
+    n_points: jnp.ndarray
+    chi2_dof: jnp.ndarray
+    n_blocks: int
+    ok: jnp.ndarray
+
+
+def _mean_error(pool):
+    n = pool.shape[0]
+    mean = jnp.mean(pool, axis=0)
+    err = jnp.std(pool, axis=0, ddof=1) / jnp.sqrt(n) if n > 1 else jnp.full_like(mean, jnp.nan)
+    return mean, err
+
+
+def _window(c, err, n_sigma, start_drop, log_cut, max_fraction):
+    """(start, stop) lag indices of the fit window of one curve c (n_lag,) with errors err."""
+    n_lag = c.shape[-1]
+    lag = jnp.arange(n_lag)
+    cap = jnp.maximum(jnp.floor(max_fraction * n_lag).astype(jnp.int32), 2)
+    ratio = c / c[0]
+    began = (ratio <= jnp.exp(-start_drop)) & (lag >= 1)
+    start = jnp.where(jnp.any(began), jnp.argmax(began), 1)
+    noise = jnp.where(jnp.isfinite(err), c < n_sigma * err, False)
+    low = (ratio <= 0.0) | (jnp.log(jnp.maximum(ratio, 1e-300)) < log_cut) | noise
+    ended = low & (lag > start)
+    stop = jnp.where(jnp.any(ended), jnp.argmax(ended), n_lag)
+    return start, jnp.minimum(stop, cap)
+
+
+def fit_window(c, err, n_sigma=DEFAULT_N_SIGMA, start_drop=DEFAULT_START_DROP,
+               log_cut=DEFAULT_LOG_CUT, max_fraction=DEFAULT_MAX_FRACTION):
+    """Lag indices (start, stop) of the fit window of a mean curve c (n_lag,) and its errors."""
+    start, stop = _window(jnp.asarray(c, jnp.float64), jnp.asarray(err, jnp.float64),
+                          n_sigma, start_drop, log_cut, max_fraction)
+    return int(start), int(stop)
+
+
+def _line(s, y, w):
+    """Weighted least squares y = a − Γs: (a, Γ)."""
+    sw = jnp.sum(w)
+    sm = jnp.sum(w * s) / sw
+    ym = jnp.sum(w * y) / sw
+    stt = jnp.sum(w * (s - sm) ** 2)
+    slope = jnp.sum(w * (s - sm) * (y - ym)) / stt
+    return ym - slope * sm, -slope
+
+
+def _fit_one(pool, dt, n_sigma, start_drop, log_cut, max_fraction, groups):
+    """pool (n_blocks, n_lag) → the ShearModeFit fields of one curve (all scalars)."""
+    n_blocks, n_lag = pool.shape
+    s = dt * jnp.arange(n_lag, dtype=jnp.float64)
+    c, err = _mean_error(pool)
+    start, stop = _window(c, err, n_sigma, start_drop, log_cut, max_fraction)
+    lag = jnp.arange(n_lag)
+    inside = (lag >= start) & (lag < stop) & (c > 0)
+    sig = jnp.where(jnp.isfinite(err) & (err > 0), err / jnp.where(c > 0, c, 1.0), 1.0)
+    w = jnp.where(inside, 1.0 / sig**2, 0.0)
+    y = jnp.log(jnp.where(c > 0, c, 1.0))
+    a, rate = _line(s, y, w)
+    n_points = jnp.sum(inside)
+    chi2 = jnp.sum(w * (y - a + rate * s) ** 2)
+    chi2_dof = chi2 / jnp.maximum(n_points - 2, 1)
+    if groups >= 2:
+        labels = jnp.arange(n_blocks) * groups // n_blocks
+        total = jnp.sum(pool, axis=0)
+
+        def deleted(g):
+            keep = labels != g
+            m = (total - jnp.sum(jnp.where(keep[:, None], 0.0, pool), axis=0)) / jnp.sum(keep)
+            yg = jnp.log(jnp.where(m > 0, m, 1e-300))
+            wg = jnp.where(m > 0, w, 0.0)
+            return _line(s, yg, wg)[1]
+
+        jk = jax.vmap(deleted)(jnp.arange(groups))
+        rate_error = jnp.sqrt((groups - 1) / groups * jnp.sum((jk - jnp.mean(jk)) ** 2))
+    else:
+        rate_error = jnp.nan
+    ok = (n_points >= 3) & jnp.isfinite(rate)
+    return (rate, rate_error, jnp.exp(a), c[0], err[0], dt * start, dt * stop, n_points, chi2_dof, ok)
+
+
+@partial(jax.jit, static_argnames=("groups",))
+def _fit(pool, dt, n_sigma, start_drop, log_cut, max_fraction, groups):
+    # pool (n_blocks, n_curves, n_lag): one vmap over the curves
+    return jax.vmap(lambda p: _fit_one(p, dt, n_sigma, start_drop, log_cut, max_fraction, groups),
+                    in_axes=1)(pool)
+
+
+def fit_decay_rate(pool, dt, n_sigma=DEFAULT_N_SIGMA, start_drop=DEFAULT_START_DROP,
+                   log_cut=DEFAULT_LOG_CUT, max_fraction=DEFAULT_MAX_FRACTION,
+                   groups=JACKKNIFE_GROUPS) -> ShearModeFit:
+    """Fit C(s) = A e^{−Γs} to a pool of current correlations (module docstring).
+
+    Parameters
+    ----------
+    pool : (n_blocks, n_lag) or (n_blocks, n_shells, n_lag) block estimates of
+        C_⊥(k, s) (or C_∥), e.g. /analysis/currents/transverse_pool; ≥ 2 blocks
+        for errors (with 1 block the errors are NaN).
+    dt : sampling interval Δ** in s*.
+    n_sigma, start_drop, log_cut, max_fraction : the window rules (defaults
+        :data:`DEFAULT_N_SIGMA` etc.).
+    groups : at most this many jackknife groups (fewer if there are fewer blocks).
+
+    Returns
+    -------
+    :class:`ShearModeFit` with scalar fields, or (n_shells,) fields for a shell axis.
+    """
+    p = jnp.asarray(pool, jnp.float64)
+    if p.ndim not in (2, 3) or p.shape[0] < 1 or p.shape[-1] < 4:
+        raise ValueError(f"pool must be (n_blocks >= 1, [n_shells,] n_lag >= 4), got shape {p.shape}")
+    if not (float(dt) > 0):
+        raise ValueError(f"dt must be > 0 (the sampling interval in s*), got {dt!r}")
+    single = p.ndim == 2
+    if single:
+        p = p[:, None, :]
+    g = min(int(groups), p.shape[0]) if p.shape[0] >= 3 else 0
+    out = _fit(p, jnp.float64(dt), float(n_sigma), float(start_drop), float(log_cut),
+               float(max_fraction), g)
+    if single:
+        out = tuple(x[0] for x in out)
+    r, re, amp, c0, c0e, t0, t1, npts, chi, ok = out
+    return ShearModeFit(r, re, amp, c0, c0e, t0, t1, npts, chi, int(p.shape[0]), ok)
+
+
+class EffectiveViscosity(NamedTuple):
+    """η_eff* from Γ(k) = η_eff*√(2T**)k² − w*/2 (paper units), with per-shell values."""
+
+    viscosity: jnp.ndarray        # η_eff*, all shells (weighted, through the origin)
+    viscosity_error: jnp.ndarray
+    per_shell: jnp.ndarray        # (n_shells,) (Γ + w*/2)/(k²√(2T**))
+    per_shell_error: jnp.ndarray
+
+
+@jax.jit
+def effective_viscosity(wavenumber, rate, rate_error, w_star, temperature) -> EffectiveViscosity:
+    """Effective shear viscosity η_eff* (paper units) from measured decay rates.
+
+    Γ** = η**k² − ζ**/2 with ζ** = w* in the steady state and η** = η*√(2T**)
+    (docs/theory.md "Beyond the paper", Eq. G1). Each shell gives
+    η(k) = (Γ + w*/2)/(k²√(2T**)); the combined value is the weighted mean of
+    the shells' η(k) with weights 1/σ(η(k))² (a least-squares line through the
+    origin in k², ζ fixed). Non-finite shells are skipped. ``wavenumber`` k in
+    1/ℓ, ``rate`` Γ per s*, ``temperature`` T**.
+    """
+    k = jnp.asarray(wavenumber, jnp.float64)
+    scale = k**2 * jnp.sqrt(2.0 * jnp.asarray(temperature, jnp.float64))
+    eta = (jnp.asarray(rate, jnp.float64) + 0.5 * jnp.asarray(w_star, jnp.float64)) / scale
+    err = jnp.asarray(rate_error, jnp.float64) / scale
+    good = jnp.isfinite(eta) & jnp.isfinite(err) & (err > 0)
+    w = jnp.where(good, 1.0 / jnp.where(good, err, 1.0) ** 2, 0.0)
+    sw = jnp.sum(w)
+    mean = jnp.where(sw > 0, jnp.sum(w * jnp.where(good, eta, 0.0)) / jnp.where(sw > 0, sw, 1.0), jnp.nan)
+    return EffectiveViscosity(mean, jnp.where(sw > 0, 1.0 / jnp.sqrt(jnp.where(sw > 0, sw, 1.0)), jnp.nan),
+                              eta, err)

@@ -1,0 +1,99 @@
+"""Current correlations of the smallest wave vectors (analysis.currents)."""
+import numpy as np
+import pytest
+
+from analysis.correlation import vacf_direct_components  # noqa: F401  (float64 check on import)
+from analysis.currents import (
+    CURRENT_POOL_PATHS,
+    block_current_correlations,
+    current_pool_rows,
+    current_wavevectors,
+    mode_amplitudes,
+    shell_wavenumbers,
+)
+
+
+def test_wavevectors_one_per_pair_and_shells():
+    m, shell, m2 = current_wavevectors(3)
+    assert m2.tolist() == [1, 2, 3, 4]
+    # |m|^2 = 1, 2, 3, 4 hold 6, 12, 8, 6 vectors; one of each +-pair
+    assert np.bincount(shell).tolist() == [3, 6, 4, 3]
+    as_set = {tuple(v) for v in m}
+    assert not any(tuple(-v) in as_set for v in m)
+    assert np.all(np.sum(m * m, axis=1) == m2[shell])
+    m2d, shell2d, s2 = current_wavevectors(2)
+    assert s2.tolist() == [1, 2, 4] and np.bincount(shell2d).tolist() == [2, 2, 2]
+    np.testing.assert_allclose(shell_wavenumbers(5.0, 3), 2 * np.pi / 5.0 * np.sqrt([1, 2, 3, 4]))
+
+
+def _random_block(rng, nb=64, n=120, box=5.0, d=3):
+    x = rng.uniform(0, box, (nb, n, d))
+    v = rng.normal(0, 0.8, (nb, n, d))
+    return x, v
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_lag_zero_equals_mode_energy_computed_directly(d):
+    rng = np.random.default_rng(1)
+    box = 5.0
+    x, v = _random_block(rng, d=d, box=box)
+    out = block_current_correlations(x, v, box, d)
+    m, shell, shells = current_wavevectors(d)
+    khat = m / np.linalg.norm(m, axis=1, keepdims=True)
+    trans, longi = [], []
+    for t in range(x.shape[0]):
+        j = mode_amplitudes(x[t], v[t], box, d)  # (n_k, d), independent of the FFT route
+        jpar = np.sum(j * khat, axis=1)
+        jt = j - jpar[:, None] * khat
+        trans.append(np.sum(np.abs(jt) ** 2, axis=1) / ((d - 1) * x.shape[1]))
+        longi.append(np.abs(jpar) ** 2 / x.shape[1])
+    trans, longi = np.mean(trans, axis=0), np.mean(longi, axis=0)
+    for s in range(len(shells)):
+        np.testing.assert_allclose(out["transverse"][s, 0], trans[shell == s].mean(), rtol=1e-12)
+        np.testing.assert_allclose(out["longitudinal"][s, 0], longi[shell == s].mean(), rtol=1e-12)
+    np.testing.assert_allclose(out["transverse_directions"], trans[shell == 0], rtol=1e-12)
+    # equipartition for uncorrelated velocities: C(k, 0) ~ T** = 0.64 (sampling noise ~ 1/sqrt(nb * n_k))
+    assert np.all(np.abs(np.asarray(out["transverse"][:, 0]) / 0.64 - 1) < 0.35)
+
+
+def test_fft_lags_equal_direct_sum_over_origins():
+    rng = np.random.default_rng(2)
+    box = 4.0
+    x, v = _random_block(rng, nb=32, n=40, box=box)
+    out = block_current_correlations(x, v, box, 3)
+    m, shell, _ = current_wavevectors(3)
+    khat = m / np.linalg.norm(m, axis=1, keepdims=True)
+    j = np.stack([mode_amplitudes(x[t], v[t], box, 3) for t in range(32)])  # (nb, n_k, d)
+    jt = j - np.sum(j * khat, axis=2, keepdims=True) * khat
+    for lag in (1, 5, 31):
+        direct = np.mean([np.real(np.sum(jt[t + lag] * np.conj(jt[t]), axis=-1)) for t in range(32 - lag)], axis=0)
+        np.testing.assert_allclose(out["transverse"][0, lag], direct[shell == 0].mean() / (2 * 40), rtol=1e-10)
+
+
+def test_shear_wave_on_a_lattice_has_the_exact_amplitude():
+    # v_x = A sin(2 pi y / L) on a cubic lattice: j_perp(k_y) = -i N A/2 exactly, nothing longitudinal
+    n_side, box, amp = 6, 6.0, 0.9
+    g = (np.arange(n_side) + 0.37) * box / n_side
+    r = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    v = np.zeros_like(r)
+    v[:, 0] = amp * np.sin(2 * np.pi * r[:, 1] / box)
+    out = block_current_correlations(np.stack([r] * 8), np.stack([v] * 8), box, 3)
+    n = len(r)
+    # shell 0 has 3 vectors x, y, z with 2 polarisations each: only (k_y, x) carries N^2 A^2/4
+    expect = (n * amp / 2) ** 2 / (2 * n) / 3
+    np.testing.assert_allclose(np.asarray(out["transverse"][0]), expect, rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(out["longitudinal"][0]), 0.0, atol=1e-20)
+    dirs = np.asarray(out["transverse_directions"])
+    np.testing.assert_allclose(dirs, [0.0, 3 * expect, 0.0], atol=1e-12)
+
+
+def test_pool_rows_use_the_module_paths_and_reject_bad_shapes():
+    rng = np.random.default_rng(3)
+    x, v = _random_block(rng, nb=16, n=30)
+    rows = current_pool_rows(x, v, 5.0, 3)
+    assert set(rows) == set(CURRENT_POOL_PATHS.values())
+    assert rows[CURRENT_POOL_PATHS["transverse"]].shape == (1, 4, 16)
+    with pytest.raises(ValueError, match="position and velocity"):
+        block_current_correlations(x[0], v[0], 5.0, 3)
+    with pytest.raises(ValueError, match="dimension"):
+        current_wavevectors(4)
