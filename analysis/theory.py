@@ -384,3 +384,70 @@ def critical_restitution(
 
     lo_final, hi_final = lax.fori_loop(0, iterations, bisect, (lo, hi))
     return jnp.where(excess(lo) > 0.0, 0.5 * (lo_final + hi_final), jnp.nan)
+
+
+# ======================================================================
+# Beyond the paper: shear modes and mode coupling (docs/theory.md, section
+# "Beyond the paper: shear modes and mode coupling"). Appended section; the
+# functions above are not changed by it.
+# ======================================================================
+from . import mode_coupling as _mode_coupling  # noqa: E402  (no cycle: it imports nothing of theory)
+
+__all__ += ["shear_mode_decay_rate_enskog", "mode_coupling_enhancement", "mode_coupling_terms"]
+
+
+@functools.partial(jax.jit, static_argnames=("dimension",))
+def shear_mode_decay_rate_enskog(k, density, restitution, temperature, dimension=3, cooling_rate_star=None):
+    """Enskog decay rate of the transverse current, Γ_E** = (η*k² − ζ*/2)√(2T**), per s*.
+
+    docs/theory.md "Beyond the paper", Eq. G1: in the paper's * units the scaled
+    transverse velocity field decays at η*k² − ζ*/2 (Sec. IV; η* = η/(nmvℓ) is
+    kinematic, ``shear_viscosity``); a rate converts to s* by √(2T**) (Eq. 11).
+    ``k`` in 1/ℓ; ``temperature`` T**; ζ* is ``cooling_rate_star`` if given (the
+    measured w*/√(2T**), which makes ζ** = w* exactly), else the Enskog value
+    with the Sonine factor (the ζ of ``critical_length``), so Γ_E(2π/L) changes
+    sign exactly at L = critical_length. Broadcasts over all array arguments.
+    """
+    d = _check_dimension(dimension)
+    eta = shear_viscosity(density, restitution, d)
+    if cooling_rate_star is None:
+        zeta = cooling_rate(density, restitution, d, sonine=True)
+    else:
+        zeta = _f64(cooling_rate_star)
+    return (eta * _f64(k) ** 2 - 0.5 * zeta) * jnp.sqrt(2.0 * _f64(temperature))
+
+
+@functools.partial(jax.jit, static_argnames=("dimension", "max_index"))
+def mode_coupling_terms(density, restitution, n, dimension=3, max_index=_mode_coupling.DEFAULT_MAX_INDEX):
+    """(D/D_E, ΔD_HCS/D_E, ΔD_elastic/D_E) of Eq. M4 from Enskog inputs alone (* units).
+
+    η* = ``shear_viscosity``, ζ* = ``cooling_rate(sonine=True)`` (the ζ of L_c),
+    D_E* = ``diffusion_enskog`` at T* = ½, L = ``box_length``; no fitted
+    parameter. D/D_E = 1 + ΔD_HCS/D_E + ΔD_elastic/D_E; +inf for L ≥ L_c.
+    d = 3 only (ValueError otherwise). Broadcasts over (density, restitution, n).
+    """
+    d = _check_dimension(dimension)
+    if d != 3:
+        raise ValueError(f"dimension must be 3 for the mode-coupling sum, got {dimension!r} "
+                         "(in d = 2 the bulk D diverges with L)")
+    rho, a, nn = jnp.broadcast_arrays(_f64(density), _f64(restitution), _f64(n))
+    eta = shear_viscosity(rho, a, d)
+    zeta = cooling_rate(rho, a, d, sonine=True)
+    de = diffusion_enskog(rho, a, 0.5, d)
+    box = box_length(nn, rho, d)
+    _, hcs, el = _mode_coupling.mode_coupling_excess(eta, zeta, de, 0.5, nn, box, d, max_index)
+    return 1.0 + (hcs + el) / de, hcs / de, el / de
+
+
+def mode_coupling_enhancement(density, restitution, n, dimension=3):
+    """Predicted D/D_E of the N-particle HCS box by mode coupling, Eq. M4 (docs/theory.md).
+
+    D/D_E = 1 + [ΔD_HCS + ΔD_elastic]/D_E: the Enskog D plus the box's slow
+    transverse modes (relaxing at η*k² − ζ*/2 + D_E k², amplitude
+    η*k²/(η*k² − ζ*/2) × equipartition) in excess of the infinite elastic fluid,
+    whose elastic part is −ξT/(6πn(η+D)L). Enskog inputs only (GD99 η*, Sonine ζ*,
+    D_E); +inf where the box is beyond L_c. It does not hold the kinetic
+    (ring/correlated-collision) part of the bulk D/D_E at α = 1. Dimensionless;
+    pure JAX, broadcasts over arrays of (density, restitution, n); d = 3.
+    """
+    return mode_coupling_terms(density, restitution, n, dimension)[0]
