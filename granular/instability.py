@@ -1,0 +1,243 @@
+"""The shear instability measured: α_c(n*, N), state classification, map figure, table.
+
+Input: *records*, one dict per state point with at least ``n``, ``density``,
+``restitution`` and the shear-mode keys of granular.shear_report
+(``shear_mode_decay_rate``, ``shear_mode_decay_rate_error``, ``shear_modes``
+[first entry: the smallest |k|, with ``mode_energy``], ``shear_mode_dominance``);
+e.g. the ``granular analyze --json`` dicts of a sweep, or :func:`record_from_run`.
+Units: rates per s*, energies over equipartition (docs/theory.md, "Beyond the
+paper", §5).
+
+States (:func:`classify_state`; R the mode energy of the smallest shell,
+C_⊥(k_min, 0)/T**, and the dominance q = ⟨max_a E_a/Σ_a E_a⟩ of the d
+directions of that shell):
+
+* ``homogeneous``: R < 1.5. Linear hydrodynamics gives R = 1/(1 − (L/L_c)²)
+  (docs/theory.md Eq. M3), so 1.5 is L ≈ 0.58 L_c; below it the fluctuations are
+  within ~50 % of equipartition (the shear-mode flag of granular.report uses the
+  same value).
+* ``enhanced shear fluctuations``: 1.5 ≤ R ≤ 3 (L up to ≈ 0.82 L_c, the
+  SHEAR_WARN_RATIO of analysis.local_flow): long-lived but still linear,
+  decaying modes.
+* R > 3, the modes are strongly populated: ``shear flow`` if one direction
+  carries the shear energy (q ≥ :data:`SHEAR_FLOW_DOMINANCE` = 0.6; isotropic
+  fluctuations give q ≈ 1/d plus sampling scatter, a single shear wave q → 1),
+  or if Γ is not significantly positive (Γ < 2σ: the flow persists over the
+  block); otherwise ``vortices`` (several directions share it, and it decays).
+
+α_c (:func:`measured_critical_restitution`): along α at fixed (n*, N), the
+first sign change of Γ(k_min) going down from α = 1, linear interpolation
+between the two bracketing points, error by linear propagation of both points'
+errors. Without a sign change: linear extrapolation from the two lowest-α
+points if the root lies within one grid step below them (method
+'extrapolated'), else a bound.
+"""
+from __future__ import annotations
+
+import math
+import os
+from typing import Iterable, NamedTuple, Optional, Sequence
+
+import numpy as np
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+__all__ = [
+    "HOMOGENEOUS_MAX_ENERGY",
+    "ENHANCED_MAX_ENERGY",
+    "SHEAR_FLOW_DOMINANCE",
+    "STATES",
+    "classify_state",
+    "AlphaC",
+    "measured_critical_restitution",
+    "critical_table",
+    "format_critical_table",
+    "plot_instability_map",
+    "record_from_run",
+]
+
+#: R below this: homogeneous (L ≲ 0.58 L_c by Eq. M3).
+HOMOGENEOUS_MAX_ENERGY = 1.5
+#: R above this: vortices or shear flow (L ≳ 0.82 L_c; analysis.local_flow.SHEAR_WARN_RATIO).
+ENHANCED_MAX_ENERGY = 3.0
+#: One direction of the smallest shell carrying at least this share: a shear flow.
+SHEAR_FLOW_DOMINANCE = 0.6
+STATES = ("homogeneous", "enhanced shear fluctuations", "vortices", "shear flow")
+
+
+def classify_state(mode_energy: float, decay_rate: float = float("nan"), decay_rate_error: float = float("nan"),
+                   dominance: float = float("nan")) -> str:
+    """One of :data:`STATES` (or 'unknown' for a NaN energy), by the rules of the module docstring.
+
+    mode_energy : R = C_⊥(k_min, 0)/T** (1 at equipartition); decay_rate,
+    decay_rate_error : Γ(k_min) and its error (per s*); dominance : q in [1/d, 1].
+    """
+    r = float(mode_energy)
+    if not math.isfinite(r):
+        return "unknown"
+    if r < HOMOGENEOUS_MAX_ENERGY:
+        return "homogeneous"
+    if r <= ENHANCED_MAX_ENERGY:
+        return "enhanced shear fluctuations"
+    q, g, e = float(dominance), float(decay_rate), float(decay_rate_error)
+    if math.isfinite(q) and q >= SHEAR_FLOW_DOMINANCE:
+        return "shear flow"
+    if math.isfinite(g) and (not math.isfinite(e) or g < 2.0 * e):
+        return "shear flow"
+    return "vortices"
+
+
+class AlphaC(NamedTuple):
+    """Measured α_c at one (n*, N): value, error, how it was found, and the bracket."""
+
+    n: int
+    density: float
+    value: float
+    error: float
+    method: str  # 'interpolated' | 'extrapolated' | 'below range' | 'above range' | 'no data'
+    bracket: tuple
+
+
+def _field(rec, key):
+    v = rec.get(key)
+    return float("nan") if v is None else float(v)
+
+
+def measured_critical_restitution(records: Iterable[dict], n: int, density: float) -> AlphaC:
+    """α_c(n*, N) where the measured Γ(k_min) crosses zero (module docstring)."""
+    pts = sorted(
+        (float(r["restitution"]), _field(r, "shear_mode_decay_rate"), _field(r, "shear_mode_decay_rate_error"))
+        for r in records
+        if int(r["n"]) == int(n) and abs(float(r["density"]) - float(density)) < 1e-9)
+    pts = [p for p in pts if math.isfinite(p[1])]
+    if not pts:
+        return AlphaC(int(n), float(density), float("nan"), float("nan"), "no data", ())
+    a = np.array([p[0] for p in pts])
+    g = np.array([p[1] for p in pts])
+    e = np.array([p[2] if math.isfinite(p[2]) else 0.0 for p in pts])
+    # from the highest alpha down, the first point at or below zero
+    for i in range(len(a) - 2, -1, -1):
+        if g[i] <= 0.0 < g[i + 1]:
+            h, dg = a[i + 1] - a[i], g[i + 1] - g[i]
+            value = a[i] - g[i] * h / dg
+            err = h * math.sqrt((g[i + 1] * e[i]) ** 2 + (g[i] * e[i + 1]) ** 2) / dg**2
+            return AlphaC(int(n), float(density), float(value), float(err), "interpolated",
+                          (float(a[i]), float(a[i + 1])))
+    if np.all(g <= 0.0):
+        return AlphaC(int(n), float(density), float("nan"), float("nan"), "above range", (float(a[-1]), 1.0))
+    if len(a) >= 2 and g[1] > g[0] > 0.0:
+        h = a[1] - a[0]
+        value = a[0] - g[0] * h / (g[1] - g[0])
+        if value >= a[0] - h:
+            dg = g[1] - g[0]
+            err = h * math.sqrt((g[1] * e[0]) ** 2 + (g[0] * e[1]) ** 2) / dg**2
+            return AlphaC(int(n), float(density), float(value), float(err), "extrapolated",
+                          (float(a[0] - h), float(a[0])))
+    return AlphaC(int(n), float(density), float("nan"), float("nan"), "below range", (0.0, float(a[0])))
+
+
+def critical_table(records: Sequence[dict]) -> list:
+    """One row per (N, n*) of the records: measured α_c (AlphaC) and the Enskog α_c."""
+    from analysis import theory
+
+    keys = sorted({(int(r["n"]), float(r["density"])) for r in records})
+    rows = []
+    for n, rho in keys:
+        meas = measured_critical_restitution(records, n, rho)
+        enskog = float(theory.critical_restitution(n, rho))
+        rows.append({"n": n, "density": rho, "measured": meas, "enskog": enskog})
+    return rows
+
+
+def _fmt_alpha(m: AlphaC) -> str:
+    if m.method in ("interpolated", "extrapolated"):
+        tag = "" if m.method == "interpolated" else " (extrap.)"
+        return f"{m.value:.3f} ± {m.error:.3f}{tag}"
+    if m.method == "below range":
+        return f"< {m.bracket[1]:g}"
+    if m.method == "above range":
+        return f"> {m.bracket[0]:g}"
+    return "n/a"
+
+
+def format_critical_table(rows: Sequence[dict]) -> str:
+    """Markdown table: N, n*, measured α_c (± error, method), Enskog α_c (L = L_c)."""
+    out = ["| N | n* | measured α_c | Enskog α_c (L = L_c) |", "|---|---|---|---|"]
+    for r in rows:
+        e = r["enskog"]
+        out.append(f"| {r['n']} | {r['density']:g} | {_fmt_alpha(r['measured'])} | "
+                   f"{'stable for all α ≥ 0.3' if not math.isfinite(e) else f'{e:.3f}'} |")
+    return "\n".join(out)
+
+
+def record_state(rec: dict) -> str:
+    """The state of a record: its ``shear_state`` if present, else :func:`classify_state`."""
+    if rec.get("shear_state") in STATES:
+        return rec["shear_state"]
+    modes = rec.get("shear_modes") or [{}]
+    return classify_state(_field(modes[0], "mode_energy"), _field(rec, "shear_mode_decay_rate"),
+                          _field(rec, "shear_mode_decay_rate_error"), _field(rec, "shear_mode_dominance"))
+
+
+_STATE_STYLE = {
+    "homogeneous": dict(marker="o", color="tab:green", label="homogeneous"),
+    "enhanced shear fluctuations": dict(marker="s", color="tab:orange", label="enhanced shear fluctuations"),
+    "vortices": dict(marker="^", color="tab:purple", label="vortices"),
+    "shear flow": dict(marker="X", color="tab:red", label="shear flow"),
+    "unknown": dict(marker=".", color="0.5", label="unknown"),
+}
+
+
+def plot_instability_map(records: Sequence[dict], n: int, ax=None):
+    """The (n*, α) plane for N = ``n``: states, the measured α_c (± error) and Enskog's L = L_c line."""
+    from analysis import theory
+
+    if ax is None:
+        import matplotlib.pyplot as plt
+
+        _, ax = plt.subplots(figsize=(5.5, 4.2))
+    recs = [r for r in records if int(r["n"]) == int(n)]
+    if not recs:
+        raise ValueError(f"no records with n = {n}")
+    seen = set()
+    for r in recs:
+        st = record_state(r)
+        style = dict(_STATE_STYLE[st])
+        label = style.pop("label")
+        ax.scatter([float(r["density"])], [float(r["restitution"])], s=36,
+                   label=None if st in seen else label, **style)
+        seen.add(st)
+    rho = np.linspace(0.05, 0.8, 76)
+    ac = np.asarray(theory.critical_restitution(n, rho))
+    ax.plot(rho, ac, "k-", lw=1.2, label="Enskog $L = L_c$")
+    for row in critical_table(recs):
+        m = row["measured"]
+        if m.method in ("interpolated", "extrapolated"):
+            ax.errorbar([m.density], [m.value], yerr=[m.error], fmt="D", color="k", mfc="w", ms=6, capsize=3,
+                        label="measured $\\alpha_c$" if "ac" not in seen else None)
+            seen.add("ac")
+    ax.set_xlabel(r"$n^*$")
+    ax.set_ylabel(r"$\alpha$")
+    ax.set_title(f"shear instability, N = {n}")
+    ax.set_ylim(0.45, 1.02)
+    ax.legend(fontsize=7, loc="lower right")
+    return ax
+
+
+def record_from_run(path) -> dict:
+    """A record (state point + shear-mode keys) from a run file, without the full report."""
+    from . import storage
+    from .shear_report import shear_mode_results
+
+    with storage.open_run_file(path) as f:
+        p = storage.read_params(f)
+        rec = {"n": p.n, "density": p.density, "restitution": p.restitution, "dimension": p.dimension}
+        rec.update(shear_mode_results(f).to_json())
+    return rec
+
+
+def records_from_sweep(results: Sequence[dict], keep: Optional[Sequence[str]] = None) -> list:
+    """Records from report dicts (e.g. a sweep's results): the keys this module uses."""
+    keys = keep or ("n", "density", "restitution", "shear_mode_decay_rate", "shear_mode_decay_rate_error",
+                    "shear_mode_decay_rate_enskog", "shear_modes", "shear_mode_dominance", "shear_state")
+    return [{k: r.get(k) for k in keys} for r in results]

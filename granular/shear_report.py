@@ -1,0 +1,213 @@
+"""Shear modes of a run file: decay rates, Enskog rates, η_eff, mode energies, mode-coupling D.
+
+Reads the current-correlation pools that the streaming analysis stores in
+/analysis (paths: analysis.currents.CURRENT_POOL_PATHS) and the run's
+/parameters and /analysis/engine, and returns a :class:`ShearModeResults`.
+Units are the paper's (report.UNITS_NOTE): rates per s*, k in 1/ℓ, D** in
+ℓ²/s*, η* in the paper's units (ℓ v(t)), energies over equipartition.
+
+Wiring (one line in granular/report.py ``compute_results``)::
+
+    res.update(shear_report.shear_mode_results(f).to_json())
+
+``to_json()`` gives the ``granular analyze --json`` keys: ``shear_mode_decay_rate``,
+``shear_mode_decay_rate_error``, ``shear_mode_decay_rate_enskog`` (smallest |k|),
+``shear_viscosity_measured`` (η_eff*, all shells), ``shear_viscosity_measured_error``,
+``shear_viscosity_enskog``, ``D_mode_coupling`` (D** of Eq. M4 with the run's
+measured Γ(k) and mode energies), ``D_mode_coupling_error``,
+``D_mode_coupling_enskog`` (Eq. M4 from Enskog inputs alone, D_E** × D/D_E),
+``shear_state`` (granular.instability.classify_state), ``shear_mode_dominance``
+and ``shear_modes``: a list, one dict per |k| shell (wavenumber, index_squared,
+decay_rate, decay_rate_error, decay_rate_enskog, mode_energy, mode_energy_error,
+longitudinal_energy, window [start, stop] in s*, chi2_dof, n_points, viscosity).
+``to_attrs()`` is the same with ``shear_modes`` as a dict of per-shell arrays
+(what storage.write_attrs can store in /analysis/results).
+
+A run without the pools (older files) gives NaN numbers, an empty
+``shear_modes`` and ``shear_state`` "no current pools".
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import h5py
+import jax
+import numpy as np
+
+import analysis  # noqa: F401  (float64 check)
+from analysis import theory
+from analysis.currents import CURRENT_POOL_PATHS, current_wavevectors
+from analysis.mode_coupling import mode_coupling_excess_measured
+from analysis.shear_modes import effective_viscosity, fit_decay_rate
+
+from . import storage
+from .instability import classify_state
+
+
+def _nan() -> float:
+    return float("nan")
+
+
+@dataclass(frozen=True)
+class ShearModeShell:
+    """One |k| shell: fit of C_⊥ and its Enskog counterpart (units: module docstring)."""
+
+    wavenumber: float
+    index_squared: int
+    decay_rate: float
+    decay_rate_error: float
+    decay_rate_enskog: float
+    mode_energy: float
+    mode_energy_error: float
+    longitudinal_energy: float
+    window: tuple
+    chi2_dof: float
+    n_points: int
+    viscosity: float
+
+    def to_json(self) -> dict:
+        return {"wavenumber": self.wavenumber, "index_squared": self.index_squared,
+                "decay_rate": self.decay_rate, "decay_rate_error": self.decay_rate_error,
+                "decay_rate_enskog": self.decay_rate_enskog, "mode_energy": self.mode_energy,
+                "mode_energy_error": self.mode_energy_error, "longitudinal_energy": self.longitudinal_energy,
+                "window": list(self.window), "chi2_dof": self.chi2_dof, "n_points": self.n_points,
+                "viscosity": self.viscosity}
+
+
+@dataclass(frozen=True)
+class ShearModeResults:
+    """Shear-mode results of a run (the smallest shell first in ``shells``)."""
+
+    shells: tuple = ()
+    decay_rate: float = field(default_factory=_nan)
+    decay_rate_error: float = field(default_factory=_nan)
+    decay_rate_enskog: float = field(default_factory=_nan)
+    viscosity: float = field(default_factory=_nan)
+    viscosity_error: float = field(default_factory=_nan)
+    viscosity_enskog: float = field(default_factory=_nan)
+    D_mode_coupling: float = field(default_factory=_nan)
+    D_mode_coupling_error: float = field(default_factory=_nan)
+    D_mode_coupling_enskog: float = field(default_factory=_nan)
+    D_enskog: float = field(default_factory=_nan)
+    dominance: float = field(default_factory=_nan)
+    state: str = "no current pools"
+    n_blocks: int = 0
+
+    def to_json(self) -> dict:
+        """The ``granular analyze --json`` keys (module docstring); NaN where not available."""
+        return {
+            "shear_mode_decay_rate": self.decay_rate,
+            "shear_mode_decay_rate_error": self.decay_rate_error,
+            "shear_mode_decay_rate_enskog": self.decay_rate_enskog,
+            "shear_viscosity_measured": self.viscosity,
+            "shear_viscosity_measured_error": self.viscosity_error,
+            "shear_viscosity_enskog": self.viscosity_enskog,
+            "D_mode_coupling": self.D_mode_coupling,
+            "D_mode_coupling_error": self.D_mode_coupling_error,
+            "D_mode_coupling_enskog": self.D_mode_coupling_enskog,
+            "shear_mode_dominance": self.dominance,
+            "shear_state": self.state,
+            "shear_mode_blocks": self.n_blocks,
+            "shear_modes": [s.to_json() for s in self.shells],
+        }
+
+    def to_attrs(self) -> dict:
+        """As :meth:`to_json`, with ``shear_modes`` a dict of per-shell lists (HDF5 attributes)."""
+        out = self.to_json()
+        rows = out.pop("shear_modes")
+        keys = [k for k in ShearModeShell.__dataclass_fields__]
+        out["shear_modes"] = {k: [r[k] for r in rows] for k in keys} if rows else {}
+        return out
+
+
+def _pool(f, key):
+    path = CURRENT_POOL_PATHS[key].lstrip("/")
+    if path not in f or f[path].shape[0] == 0:
+        return None
+    return f[path][()]
+
+
+def shear_mode_results(f: h5py.File) -> ShearModeResults:
+    """Shear-mode results of an open run file (production finished: /analysis/engine present).
+
+    Fits every shell of /analysis/currents/transverse_pool
+    (analysis.shear_modes.fit_decay_rate), compares with Γ_E** =
+    theory.shear_mode_decay_rate_enskog at the measured T** and ζ* = w*/√(2T**),
+    fits η_eff* (analysis.shear_modes.effective_viscosity) and evaluates the
+    mode-coupling D** (analysis.mode_coupling.mode_coupling_excess_measured) with
+    the measured Γ and mode energies of every shell, the Enskog η**, ζ** = w*
+    and D_E** elsewhere. Errors: jackknife over blocks for Γ, block spread for
+    the energies, linear propagation of both for D_mode_coupling.
+    """
+    if "analysis/engine" not in f:
+        raise storage.RunFileError(f"{f.filename}: production has not finished (no /analysis/engine)")
+    params = storage.read_params(f)
+    n, d, rho, alpha = params.n, params.dimension, params.density, params.restitution
+    T = float(f["analysis/engine"].attrs["temperature"])
+    w = float(f["parameters"].attrs["w_star"])
+    trans = _pool(f, "transverse")
+    if trans is None or trans.shape[0] < 2 or not T > 0:
+        return ShearModeResults(n_blocks=0 if trans is None else int(trans.shape[0]),
+                                state="no current pools" if trans is None else "too few blocks")
+    longi = _pool(f, "longitudinal")
+    dirs = _pool(f, "transverse_directions")
+    n_blocks = int(trans.shape[0])
+    _, _, index_squared = current_wavevectors(d)
+    box = params.box
+    k = 2.0 * math.pi / box * np.sqrt(index_squared)
+    fit = fit_decay_rate(trans, params.sample_interval)
+    rate, rate_err = np.asarray(fit.rate), np.asarray(fit.rate_error)
+    ok = np.asarray(fit.ok)
+    rate = np.where(ok, rate, np.nan)
+    zeta_star = w / math.sqrt(2.0 * T)
+    rate_e = np.asarray(theory.shear_mode_decay_rate_enskog(k, rho, alpha, T, d, cooling_rate_star=zeta_star))
+    energy = np.asarray(fit.initial) / T
+    energy_err = np.asarray(fit.initial_error) / T
+    longi_energy = longi[:, :, 0].mean(axis=0) / T if longi is not None else np.full(len(k), np.nan)
+    ev = effective_viscosity(k, rate, rate_err, w, T)
+    eta_shell = np.asarray(ev.per_shell)
+    eta_e = float(theory.shear_viscosity(rho, alpha, d))
+    shells = tuple(
+        ShearModeShell(float(k[i]), int(index_squared[i]), float(rate[i]), float(rate_err[i]), float(rate_e[i]),
+                       float(energy[i]), float(energy_err[i]), float(longi_energy[i]),
+                       (float(np.asarray(fit.window_start)[i]), float(np.asarray(fit.window_stop)[i])),
+                       float(np.asarray(fit.chi2_dof)[i]), int(np.asarray(fit.n_points)[i]), float(eta_shell[i]))
+        for i in range(len(k)))
+    dominance = _nan()
+    if dirs is not None and dirs.size:
+        tot = dirs.sum(axis=1)
+        dominance = float(np.mean(dirs.max(axis=1) / np.where(tot > 0, tot, np.nan)))
+    state = classify_state(float(energy[0]), float(rate[0]), float(rate_err[0]), dominance)
+    d_e = float(theory.diffusion_enskog(rho, alpha, T, d))
+    dmc = dmc_err = dmc_e = _nan()
+    if d == 3:
+        eta2 = eta_e * math.sqrt(2.0 * T)
+
+        def total(r, e):
+            return mode_coupling_excess_measured(eta2, w, d_e, T, n, box, index_squared.astype(float), r, e)[0]
+
+        val = float(total(rate, energy))
+        dmc = d_e + val
+        if np.isfinite(val):
+            jr, je = jax.jacfwd(total, argnums=(0, 1))(rate, energy)
+            var = np.nansum((np.asarray(jr) * rate_err) ** 2 + (np.asarray(je) * energy_err) ** 2)
+            dmc_err = float(math.sqrt(var))
+        dmc_e = d_e * float(theory.mode_coupling_enhancement(rho, alpha, n, d))
+    return ShearModeResults(
+        shells=shells, decay_rate=float(rate[0]), decay_rate_error=float(rate_err[0]),
+        decay_rate_enskog=float(rate_e[0]), viscosity=float(ev.viscosity), viscosity_error=float(ev.viscosity_error),
+        viscosity_enskog=eta_e, D_mode_coupling=dmc, D_mode_coupling_error=dmc_err, D_mode_coupling_enskog=dmc_e,
+        D_enskog=d_e, dominance=dominance, state=state, n_blocks=n_blocks)
+
+
+def format_shear_modes(res: ShearModeResults) -> str:
+    """Human-readable lines for ``granular analyze`` (one per shell)."""
+    lines = [f"shear modes ({res.n_blocks} blocks, state: {res.state}); eta_eff* = {res.viscosity:.4g} "
+             f"± {res.viscosity_error:.2g} (Enskog {res.viscosity_enskog:.4g}); D_MC** = {res.D_mode_coupling:.4g}"
+             f" ± {res.D_mode_coupling_error:.2g} (Enskog inputs {res.D_mode_coupling_enskog:.4g})"]
+    for s in res.shells:
+        lines.append(f"  |k| = {s.wavenumber:.4g}: Gamma = {s.decay_rate:.4g} ± {s.decay_rate_error:.2g} "
+                     f"(Enskog {s.decay_rate_enskog:.4g}), energy {s.mode_energy:.3g} x equipartition, "
+                     f"window [{s.window[0]:.3g}, {s.window[1]:.3g}] s*, chi2/dof {s.chi2_dof:.3g}")
+    return "\n".join(lines)

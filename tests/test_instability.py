@@ -1,0 +1,155 @@
+"""Shear-mode report of a run file and the measured instability (granular.shear_report, granular.instability)."""
+import math
+
+import h5py
+import numpy as np
+import pytest
+
+from analysis import theory
+from analysis.currents import CURRENT_POOL_PATHS, shell_wavenumbers
+from granular import storage
+from granular.instability import (
+    SHEAR_FLOW_DOMINANCE,
+    classify_state,
+    critical_table,
+    format_critical_table,
+    measured_critical_restitution,
+    plot_instability_map,
+    record_from_run,
+)
+from granular.params import RunParams
+from granular.shear_report import shear_mode_results
+
+
+def synthetic_run(path, params, temperature, rates, energies, n_blocks=30, seed=0, dominance_axis=None):
+    """A run-like file: real /parameters, /analysis/engine, and current pools of known exponentials.
+
+    Row b of shell i: energies[i] T e^{-rates[i] s} (1 + 2 % block noise).
+    """
+    rng = np.random.default_rng(seed)
+    w = float(theory.default_w_star(params.density, params.restitution, params.dimension))
+    rf = storage.RunFile.create(path, params, w, "theory")
+    s = params.sample_interval * np.arange(params.block)
+    base = np.array(energies)[:, None] * temperature * np.exp(-np.array(rates)[:, None] * s)
+    for _ in range(n_blocks):
+        row = base * (1 + 0.02 * rng.normal(size=base.shape))
+        rf.append_rows(CURRENT_POOL_PATHS["transverse"].lstrip("/"), row[None])
+        rf.append_rows(CURRENT_POOL_PATHS["longitudinal"].lstrip("/"), (0 * row + temperature)[None])
+        dirs = np.ones(3) * energies[0] * temperature
+        if dominance_axis is not None:
+            dirs = np.full(3, 0.1 * temperature)
+            dirs[dominance_axis] = 3 * energies[0] * temperature
+        rf.append_rows(CURRENT_POOL_PATHS["transverse_directions"].lstrip("/"), dirs[None])
+        rf.append_rows(CURRENT_POOL_PATHS["wavenumber"].lstrip("/"), shell_wavenumbers(params.box, 3)[None])
+    rf.write_group("/analysis/engine", attrs={"temperature": temperature, "w_star": w})
+    rf.close()
+    return w
+
+
+def test_shear_report_recovers_known_rates_and_predicts_D(tmp_path):
+    p = RunParams(n=500, density=0.25, restitution=0.9, block=256)
+    T = 0.52
+    k = shell_wavenumbers(p.box, 3)
+    w = float(theory.default_w_star(0.25, 0.9, 3))
+    eta2 = float(theory.shear_viscosity(0.25, 0.9)) * math.sqrt(2 * T)
+    rates = eta2 * k**2 - w / 2  # exactly the Enskog rates at the file's T** and zeta* = w*/sqrt(2T)
+    energies = eta2 * k**2 / rates  # the HCS amplitude of Eq. M3
+    path = tmp_path / "run.h5"
+    synthetic_run(path, p, T, rates, energies)
+    with h5py.File(path, "r") as f:
+        res = shear_mode_results(f)
+    out = res.to_json()
+    for key in ("shear_mode_decay_rate", "shear_mode_decay_rate_error", "shear_mode_decay_rate_enskog",
+                "shear_viscosity_measured", "D_mode_coupling", "shear_modes"):
+        assert key in out
+    assert len(out["shear_modes"]) == 4
+    for shell, r, e in zip(out["shear_modes"], rates, energies):
+        assert shell["decay_rate_enskog"] == pytest.approx(r, rel=1e-10)
+        assert abs(shell["decay_rate"] - r) < 4 * shell["decay_rate_error"] + 1e-3 * r
+        assert shell["mode_energy"] == pytest.approx(e, rel=0.02)
+        assert shell["window"][0] > 0 and shell["window"][1] > shell["window"][0]
+    assert out["shear_viscosity_measured"] == pytest.approx(float(theory.shear_viscosity(0.25, 0.9)), rel=0.02)
+    # measured modes equal to the Enskog ones: D_MC from the file equals D_E x the Enskog-input prediction
+    # (up to the Sonine vs measured zeta: w*/sqrt(2T) here)
+    d_e = float(theory.diffusion_enskog(0.25, 0.9, T, 3))
+    assert out["D_mode_coupling"] > 0.9 * d_e
+    assert out["D_mode_coupling_error"] > 0
+    assert out["shear_state"] == classify_state(energies[0], rates[0], out["shear_mode_decay_rate_error"], 1 / 3)
+    attrs = res.to_attrs()
+    assert attrs["shear_modes"]["decay_rate"][0] == out["shear_modes"][0]["decay_rate"]
+    rec = record_from_run(path)
+    assert rec["n"] == 500 and rec["shear_mode_decay_rate"] == out["shear_mode_decay_rate"]
+
+
+def test_shear_report_of_a_file_without_pools(tmp_path):
+    p = RunParams(n=108, density=0.5, restitution=0.9, block=64)
+    path = tmp_path / "old.h5"
+    rf = storage.RunFile.create(path, p, 0.1, "input")
+    rf.write_group("/analysis/engine", attrs={"temperature": 0.5})
+    rf.close()
+    with h5py.File(path, "r") as f:
+        out = shear_mode_results(f).to_json()
+    assert math.isnan(out["shear_mode_decay_rate"]) and out["shear_modes"] == []
+    assert out["shear_state"] == "no current pools"
+
+
+def test_classification_thresholds():
+    assert classify_state(1.1, 0.5, 0.01) == "homogeneous"
+    assert classify_state(2.0, 0.3, 0.01) == "enhanced shear fluctuations"
+    assert classify_state(8.0, 0.2, 0.01, dominance=0.45) == "vortices"
+    assert classify_state(8.0, 0.2, 0.01, dominance=SHEAR_FLOW_DOMINANCE + 0.1) == "shear flow"
+    assert classify_state(8.0, 0.01, 0.01, dominance=0.45) == "shear flow"  # not significantly decaying
+    assert classify_state(float("nan")) == "unknown"
+    # the hydrodynamic R = 1/(1 - (L/L_c)^2) at the thresholds: 1.5 <-> L = 0.577 L_c, 3 <-> 0.816 L_c
+    assert 1 / (1 - 0.577**2) == pytest.approx(1.5, rel=1e-3)
+
+
+def enskog_records(n, rho, alphas, temperature=0.6, noise=0.0, seed=0):
+    """Records whose Gamma(k_min) is Enskog's (Sonine zeta): the crossing must be theory.critical_restitution."""
+    rng = np.random.default_rng(seed)
+    box = float(theory.box_length(n, rho, 3))
+    recs = []
+    for a in alphas:
+        g = float(theory.shear_mode_decay_rate_enskog(2 * np.pi / box, rho, a, temperature))
+        err = 0.02 * abs(g) + 1e-3
+        recs.append({"n": n, "density": rho, "restitution": a, "shear_mode_decay_rate": g + noise * err * rng.normal(),
+                     "shear_mode_decay_rate_error": err, "shear_modes": [{"mode_energy": 1.2}],
+                     "shear_mode_dominance": 0.4})
+    return recs
+
+
+def test_measured_alpha_c_of_enskog_records_is_the_enskog_alpha_c():
+    alphas = np.round(np.arange(0.5, 1.0001, 0.05), 3)
+    for n, rho in ((108, 0.5), (500, 0.25), (108, 0.75)):
+        recs = enskog_records(n, rho, alphas)
+        m = measured_critical_restitution(recs, n, rho)
+        exact = float(theory.critical_restitution(n, rho))
+        assert m.method == "interpolated"
+        assert m.bracket[0] < exact < m.bracket[1]
+        # linear interpolation over one 0.05 step: Gamma_E is smooth, curvature error << the step
+        assert abs(m.value - exact) < 0.01
+        assert m.error > 0
+    # noisy records: the error bar covers the truth
+    recs = enskog_records(500, 0.5, np.round(np.arange(0.7, 1.0001, 0.02), 3), noise=1.0, seed=3)
+    m = measured_critical_restitution(recs, 500, 0.5)
+    assert abs(m.value - float(theory.critical_restitution(500, 0.5))) < 4 * m.error + 0.005
+
+
+def test_alpha_c_bounds_and_table_and_figure():
+    # stable everywhere in 0.5..1 at n* = 0.1, N = 108: a bound
+    recs = enskog_records(108, 0.1, [0.5, 0.7, 0.9, 1.0])
+    m = measured_critical_restitution(recs, 108, 0.1)
+    assert m.method in ("below range", "extrapolated") and (m.method != "extrapolated" or m.value < 0.5)
+    # unstable everywhere: above the range
+    neg = [dict(r, shear_mode_decay_rate=-1.0) for r in recs]
+    assert measured_critical_restitution(neg, 108, 0.1).method == "above range"
+    assert measured_critical_restitution(recs, 500, 0.1).method == "no data"
+    rows = critical_table(recs + enskog_records(108, 0.5, np.round(np.arange(0.5, 1.0001, 0.05), 3)))
+    text = format_critical_table(rows)
+    assert "| 108 | 0.5 |" in text and "0.549" in text
+    ax = plot_instability_map(recs, 108)
+    assert ax.get_title() == "shear instability, N = 108"
+    import matplotlib.pyplot as plt
+    plt.close("all")
+    with pytest.raises(ValueError, match="no records"):
+        plot_instability_map(recs, 4000)
