@@ -54,6 +54,9 @@ __all__ = [
     "format_critical_table",
     "plot_instability_map",
     "record_from_run",
+    "records_from_sweep",
+    "mode_coupling_rows",
+    "format_mode_coupling_table",
 ]
 
 #: R below this: homogeneous (L ≲ 0.58 L_c by Eq. M3).
@@ -241,3 +244,49 @@ def records_from_sweep(results: Sequence[dict], keep: Optional[Sequence[str]] = 
     keys = keep or ("n", "density", "restitution", "shear_mode_decay_rate", "shear_mode_decay_rate_error",
                     "shear_mode_decay_rate_enskog", "shear_modes", "shear_mode_dominance", "shear_state")
     return [{k: r.get(k) for k in keys} for r in results]
+
+
+def mode_coupling_rows(records: Sequence[dict]) -> list:
+    """D/D_E of MD against the mode-coupling prediction (Eq. M4), one row per record.
+
+    A record needs ``n``, ``density``, ``restitution``, ``D_over_D_enskog`` (and
+    optionally ``D_over_D_enskog_error``, ``D_mode_coupling`` and ``D_enskog``, the
+    prediction with the run's measured modes). Each row adds ``mc_enskog`` (D/D_E
+    from Enskog inputs, theory.mode_coupling_enhancement), ``mc_hcs`` and
+    ``mc_elastic`` (its two parts), ``mc_measured`` (D_mode_coupling/D_enskog or
+    NaN), ``L_over_Lc``, and the ratios to the α = 1 point of the same (n*, N)
+    (``md_over_elastic``, ``mc_over_elastic``: the HCS enhancement proper, free of
+    the kinetic part of the elastic D/D_E that the sum does not hold).
+    """
+    from analysis import theory
+
+    rows = []
+    for r in records:
+        n, rho, a = int(r["n"]), float(r["density"]), float(r["restitution"])
+        total, hcs, el = (float(x) for x in theory.mode_coupling_terms(rho, a, n))
+        meas = _field(r, "D_mode_coupling") / _field(r, "D_enskog") if r.get("D_enskog") else float("nan")
+        rows.append({"n": n, "density": rho, "restitution": a, "md": _field(r, "D_over_D_enskog"),
+                     "md_error": _field(r, "D_over_D_enskog_error"), "mc_enskog": total, "mc_hcs": hcs,
+                     "mc_elastic": el, "mc_measured": meas,
+                     "L_over_Lc": float(theory.box_over_critical(n, rho, a))})
+    elastic = {(x["n"], x["density"]): x for x in rows if x["restitution"] == 1.0}
+    for x in rows:
+        e = elastic.get((x["n"], x["density"]))
+        x["md_over_elastic"] = x["md"] / e["md"] if e else float("nan")
+        x["mc_over_elastic"] = x["mc_enskog"] / e["mc_enskog"] if e else float("nan")
+    return rows
+
+
+def format_mode_coupling_table(rows: Sequence[dict]) -> str:
+    """Markdown table of :func:`mode_coupling_rows`."""
+    def f(x, nd=3):
+        return "∞" if x == float("inf") else ("–" if not math.isfinite(x) else f"{x:.{nd}f}")
+
+    out = ["| N | n* | α | L/L_c | D/D_E MD | D/D_E MC (Enskog inputs) | HCS part | elastic part | "
+           "MD / MD(α=1) | MC / MC(α=1) |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for x in rows:
+        md = f(x["md"]) + (f" ± {x['md_error']:.3f}" if math.isfinite(x["md_error"]) else "")
+        out.append(f"| {x['n']} | {x['density']:g} | {x['restitution']:g} | {f(x['L_over_Lc'], 2)} | {md} | "
+                   f"{f(x['mc_enskog'])} | {f(x['mc_hcs'])} | {f(x['mc_elastic'])} | {f(x['md_over_elastic'])} | "
+                   f"{f(x['mc_over_elastic'])} |")
+    return "\n".join(out)
