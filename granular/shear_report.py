@@ -12,8 +12,9 @@ Wiring (one line in granular/report.py ``compute_results``)::
 
 ``to_json()`` gives the ``granular analyze --json`` keys: ``shear_mode_decay_rate``,
 ``shear_mode_decay_rate_error``, ``shear_mode_decay_rate_enskog`` (smallest |k|),
-``shear_viscosity_measured`` (η_eff*, all shells), ``shear_viscosity_measured_error``,
-``shear_viscosity_enskog``, ``D_mode_coupling`` (D** of Eq. M4 with the run's
+``shear_viscosity_measured`` (η_eff* = (Γ + w*/2)/(k²√(2T**)) at the smallest |k|),
+``shear_viscosity_measured_error``, ``shear_viscosity_all_shells`` (and ``_error``: the
+inverse-variance mean over the shells), ``shear_viscosity_enskog``, ``D_mode_coupling`` (D** of Eq. M4 with the run's
 measured Γ(k) and mode energies), ``D_mode_coupling_error``,
 ``D_mode_coupling_enskog`` (Eq. M4 from Enskog inputs alone, D_E** × D/D_E),
 ``shear_state`` (granular.instability.classify_state), ``shear_mode_dominance``
@@ -85,6 +86,8 @@ class ShearModeResults:
     decay_rate_enskog: float = field(default_factory=_nan)
     viscosity: float = field(default_factory=_nan)
     viscosity_error: float = field(default_factory=_nan)
+    viscosity_all_shells: float = field(default_factory=_nan)
+    viscosity_all_shells_error: float = field(default_factory=_nan)
     viscosity_enskog: float = field(default_factory=_nan)
     D_mode_coupling: float = field(default_factory=_nan)
     D_mode_coupling_error: float = field(default_factory=_nan)
@@ -102,6 +105,8 @@ class ShearModeResults:
             "shear_mode_decay_rate_enskog": self.decay_rate_enskog,
             "shear_viscosity_measured": self.viscosity,
             "shear_viscosity_measured_error": self.viscosity_error,
+            "shear_viscosity_all_shells": self.viscosity_all_shells,
+            "shear_viscosity_all_shells_error": self.viscosity_all_shells_error,
             "shear_viscosity_enskog": self.viscosity_enskog,
             "D_mode_coupling": self.D_mode_coupling,
             "D_mode_coupling_error": self.D_mode_coupling_error,
@@ -196,7 +201,9 @@ def shear_mode_results(f: h5py.File) -> ShearModeResults:
         dmc_e = d_e * float(theory.mode_coupling_enhancement(rho, alpha, n, d))
     return ShearModeResults(
         shells=shells, decay_rate=float(rate[0]), decay_rate_error=float(rate_err[0]),
-        decay_rate_enskog=float(rate_e[0]), viscosity=float(ev.viscosity), viscosity_error=float(ev.viscosity_error),
+        decay_rate_enskog=float(rate_e[0]), viscosity=float(eta_shell[0]),
+        viscosity_error=float(np.asarray(ev.per_shell_error)[0]), viscosity_all_shells=float(ev.viscosity),
+        viscosity_all_shells_error=float(ev.viscosity_error),
         viscosity_enskog=eta_e, D_mode_coupling=dmc, D_mode_coupling_error=dmc_err, D_mode_coupling_enskog=dmc_e,
         D_enskog=d_e, dominance=dominance, state=state, n_blocks=n_blocks)
 
@@ -204,7 +211,8 @@ def shear_mode_results(f: h5py.File) -> ShearModeResults:
 def format_shear_modes(res: ShearModeResults) -> str:
     """Human-readable lines for ``granular analyze`` (one per shell)."""
     lines = [f"shear modes ({res.n_blocks} blocks, state: {res.state}); eta_eff* = {res.viscosity:.4g} "
-             f"± {res.viscosity_error:.2g} (Enskog {res.viscosity_enskog:.4g}); D_MC** = {res.D_mode_coupling:.4g}"
+             f"± {res.viscosity_error:.2g} at k_min, {res.viscosity_all_shells:.4g} all shells "
+             f"(Enskog {res.viscosity_enskog:.4g}); D_MC** = {res.D_mode_coupling:.4g}"
              f" ± {res.D_mode_coupling_error:.2g} (Enskog inputs {res.D_mode_coupling_enskog:.4g})"]
     for s in res.shells:
         lines.append(f"  |k| = {s.wavenumber:.4g}: Gamma = {s.decay_rate:.4g} ± {s.decay_rate_error:.2g} "

@@ -69,6 +69,7 @@ def test_shear_report_recovers_known_rates_and_predicts_D(tmp_path):
         assert shell["mode_energy"] == pytest.approx(e, rel=0.02)
         assert shell["window"][0] > 0 and shell["window"][1] > shell["window"][0]
     assert out["shear_viscosity_measured"] == pytest.approx(float(theory.shear_viscosity(0.25, 0.9)), rel=0.02)
+    assert out["shear_viscosity_all_shells"] == pytest.approx(float(theory.shear_viscosity(0.25, 0.9)), rel=0.02)
     # measured modes equal to the Enskog ones: D_MC from the file equals D_E x the Enskog-input prediction
     # (up to the Sonine vs measured zeta: w*/sqrt(2T) here)
     d_e = float(theory.diffusion_enskog(0.25, 0.9, T, 3))
