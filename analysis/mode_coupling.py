@@ -33,7 +33,7 @@ Everything broadcasts over the array arguments; the shells are static.
 from __future__ import annotations
 
 import math
-from functools import lru_cache, partial
+from functools import cache, partial
 
 import jax
 import jax.numpy as jnp
@@ -64,7 +64,7 @@ HYDRODYNAMIC_XI = 2.837297
 DEFAULT_MAX_INDEX = 12
 
 
-@lru_cache(maxsize=None)
+@cache
 def lattice_shells(max_index: int, dimension: int = 3):
     """(|m|², multiplicity) of the integer vectors 0 < |m| ≤ max_index (all ±), NumPy.
 
@@ -106,7 +106,7 @@ def elastic_lattice_sum(cutoff: float) -> jnp.ndarray:
     vectors |m| ≤ 6R are summed, e^{−36} ≈ 2e−16 beyond).
     """
     r = float(cutoff)
-    values, counts = lattice_shells(int(math.ceil(6.0 * r)), 3)
+    values, counts = lattice_shells(math.ceil(6.0 * r), 3)
     v = jnp.asarray(values, jnp.float64)
     return jnp.sum(jnp.asarray(counts, jnp.float64) * jnp.exp(-v / r**2) / v) - 2.0 * math.pi**1.5 * r
 

@@ -391,7 +391,7 @@ def critical_restitution(
 # "Beyond the paper: shear modes and mode coupling"). Appended section; the
 # functions above are not changed by it.
 # ======================================================================
-from . import mode_coupling as _mode_coupling  # noqa: E402  (no cycle: it imports nothing of theory)
+from . import mode_coupling as _mode_coupling  # no cycle: it imports nothing of theory
 
 __all__ += ["shear_mode_decay_rate_enskog", "mode_coupling_enhancement", "mode_coupling_terms"]
 

@@ -183,11 +183,11 @@ def record_state(rec: dict) -> str:
 
 
 _STATE_STYLE = {
-    "homogeneous": dict(marker="o", color="tab:green", label="homogeneous"),
-    "enhanced shear fluctuations": dict(marker="s", color="tab:orange", label="enhanced shear fluctuations"),
-    "vortices": dict(marker="^", color="tab:purple", label="vortices"),
-    "shear flow": dict(marker="X", color="tab:red", label="shear flow"),
-    "unknown": dict(marker=".", color="0.5", label="unknown"),
+    "homogeneous": {"marker": "o", "color": "tab:green", "label": "homogeneous"},
+    "enhanced shear fluctuations": {"marker": "s", "color": "tab:orange", "label": "enhanced shear fluctuations"},
+    "vortices": {"marker": "^", "color": "tab:purple", "label": "vortices"},
+    "shear flow": {"marker": "X", "color": "tab:red", "label": "shear flow"},
+    "unknown": {"marker": ".", "color": "0.5", "label": "unknown"},
 }
 
 
@@ -282,8 +282,8 @@ def format_mode_coupling_table(rows: Sequence[dict]) -> str:
     def f(x, nd=3):
         return "∞" if x == float("inf") else ("–" if not math.isfinite(x) else f"{x:.{nd}f}")
 
-    out = ["| N | n* | α | L/L_c | D/D_E MD | D/D_E MC (Enskog inputs) | HCS part | elastic part | "
-           "MD / MD(α=1) | MC / MC(α=1) |", "|---|---|---|---|---|---|---|---|---|---|"]
+    out = [("| N | n* | α | L/L_c | D/D_E MD | D/D_E MC (Enskog inputs) | HCS part | elastic part | "
+            "MD / MD(α=1) | MC / MC(α=1) |"), "|---|---|---|---|---|---|---|---|---|---|"]
     for x in rows:
         md = f(x["md"]) + (f" ± {x['md_error']:.3f}" if math.isfinite(x["md_error"]) else "")
         out.append(f"| {x['n']} | {x['density']:g} | {x['restitution']:g} | {f(x['L_over_Lc'], 2)} | {md} | "

@@ -36,7 +36,6 @@ import h5py
 import jax
 import numpy as np
 
-import analysis  # noqa: F401  (float64 check)
 from analysis import theory
 from analysis.currents import CURRENT_POOL_PATHS, current_wavevectors
 from analysis.mode_coupling import mode_coupling_excess_measured
@@ -210,10 +209,10 @@ def shear_mode_results(f: h5py.File) -> ShearModeResults:
 
 def format_shear_modes(res: ShearModeResults) -> str:
     """Human-readable lines for ``granular analyze`` (one per shell)."""
-    lines = [f"shear modes ({res.n_blocks} blocks, state: {res.state}); eta_eff* = {res.viscosity:.4g} "
+    lines = [(f"shear modes ({res.n_blocks} blocks, state: {res.state}); eta_eff* = {res.viscosity:.4g} "
              f"± {res.viscosity_error:.2g} at k_min, {res.viscosity_all_shells:.4g} all shells "
              f"(Enskog {res.viscosity_enskog:.4g}); D_MC** = {res.D_mode_coupling:.4g}"
-             f" ± {res.D_mode_coupling_error:.2g} (Enskog inputs {res.D_mode_coupling_enskog:.4g})"]
+             f" ± {res.D_mode_coupling_error:.2g} (Enskog inputs {res.D_mode_coupling_enskog:.4g})")]
     for s in res.shells:
         lines.append(f"  |k| = {s.wavenumber:.4g}: Gamma = {s.decay_rate:.4g} ± {s.decay_rate_error:.2g} "
                      f"(Enskog {s.decay_rate_enskog:.4g}), energy {s.mode_energy:.3g} x equipartition, "

@@ -2,7 +2,6 @@
 import numpy as np
 import pytest
 
-from analysis.correlation import vacf_direct_components  # noqa: F401  (float64 check on import)
 from analysis.currents import (
     CURRENT_POOL_PATHS,
     block_current_correlations,
@@ -21,7 +20,7 @@ def test_wavevectors_one_per_pair_and_shells():
     as_set = {tuple(v) for v in m}
     assert not any(tuple(-v) in as_set for v in m)
     assert np.all(np.sum(m * m, axis=1) == m2[shell])
-    m2d, shell2d, s2 = current_wavevectors(2)
+    _, shell2d, s2 = current_wavevectors(2)
     assert s2.tolist() == [1, 2, 4] and np.bincount(shell2d).tolist() == [2, 2, 2]
     np.testing.assert_allclose(shell_wavenumbers(5.0, 3), 2 * np.pi / 5.0 * np.sqrt([1, 2, 3, 4]))
 

@@ -39,7 +39,7 @@ def test_shell_multiplicities():
 
 def test_elastic_limit_is_the_hydrodynamic_finite_size_correction():
     eta, dd, T, n, box = 0.21, 0.07, 0.5, 500, 6.3
-    total, hcs, el = mode_coupling_excess(eta, 0.0, dd, T, n, box)
+    total, hcs, _ = mode_coupling_excess(eta, 0.0, dd, T, n, box)
     assert float(hcs) == pytest.approx(0.0, abs=1e-15)  # R = 1 and the rates are (eta + D) k^2
     closed = -HYDRODYNAMIC_XI * T / (6 * math.pi * (n / box**3) * (eta + dd) * box)
     assert float(total) == pytest.approx(closed, rel=1e-12)
@@ -72,7 +72,7 @@ def test_hcs_excess_positive_growing_and_infinite_beyond_lc():
     assert np.isinf(hcs[-1])
     assert np.all(np.asarray(el) < 0)
     # alpha = 1 is the elastic box: D/D_E = 1 + finite-size correction exactly
-    ratio, hcs1, el1 = theory.mode_coupling_terms(0.5, 1.0, 108)
+    ratio, hcs1, _ = theory.mode_coupling_terms(0.5, 1.0, 108)
     assert float(hcs1) == pytest.approx(0.0, abs=1e-14)
     de = float(theory.diffusion_enskog(0.5, 1.0, 0.5, 3))
     eta = float(theory.shear_viscosity(0.5, 1.0))

@@ -17,7 +17,7 @@ def ou_mode_pool(rate, n_blocks=40, nb=200, n=150, box=5.0, dt=0.05, noise=0.3, 
     shape = np.sin(2 * np.pi * x[:, 1] / box)
     a = np.exp(-rate * dt)
     u = rng.normal()
-    rows, energies = [], []
+    rows = []
     for _ in range(n_blocks):
         us = np.empty(nb)
         for t in range(nb):
