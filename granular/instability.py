@@ -57,6 +57,7 @@ __all__ = [
     "records_from_sweep",
     "mode_coupling_rows",
     "format_mode_coupling_table",
+    "plot_mode_coupling",
 ]
 
 #: R below this: homogeneous (L ≲ 0.58 L_c by Eq. M3).
@@ -290,3 +291,42 @@ def format_mode_coupling_table(rows: Sequence[dict]) -> str:
                    f"{f(x['mc_enskog'])} | {f(x['mc_hcs'])} | {f(x['mc_elastic'])} | {f(x['md_over_elastic'])} | "
                    f"{f(x['mc_over_elastic'])} |")
     return "\n".join(out)
+
+
+def plot_mode_coupling(rows: Sequence[dict], n: int, ax=None):
+    """D/D_E against α for N = ``n``: MD, Enskog (1), MC with Enskog inputs, MC with measured modes.
+
+    ``rows`` from :func:`mode_coupling_rows`. One colour per density; the MC
+    curve from Enskog inputs is drawn on a fine α grid up to its divergence at α_c.
+    """
+    from analysis import theory
+
+    if ax is None:
+        import matplotlib.pyplot as plt
+
+        _, ax = plt.subplots(figsize=(5.5, 4.2))
+    sel = [r for r in rows if r["n"] == int(n)]
+    if not sel:
+        raise ValueError(f"no rows with n = {n}")
+    alpha = np.linspace(0.5, 1.0, 201)
+    for i, rho in enumerate(sorted({r["density"] for r in sel})):
+        color = f"C{i}"
+        pts = sorted((r for r in sel if r["density"] == rho), key=lambda r: r["restitution"])
+        a = np.array([r["restitution"] for r in pts])
+        md = np.array([r["md"] for r in pts])
+        err = np.array([r["md_error"] if math.isfinite(r["md_error"]) else 0.0 for r in pts])
+        ax.errorbar(a, md, yerr=err, fmt="o", color=color, ms=4, label=f"MD n*={rho:g}")
+        mc = np.asarray(theory.mode_coupling_enhancement(rho, alpha, int(n)))
+        ax.plot(alpha, np.where(np.isfinite(mc), mc, np.nan), "-", color=color, lw=1.2)
+        meas = np.array([r["mc_measured"] for r in pts])
+        if np.any(np.isfinite(meas)):
+            ax.plot(a, meas, "s", color=color, mfc="none", ms=6)
+    ax.axhline(1.0, color="k", lw=0.8, ls=":", label="Enskog")
+    ax.plot([], [], "k-", lw=1.2, label="MC, Enskog inputs")
+    ax.plot([], [], "ks", mfc="none", label="MC, measured modes")
+    ax.set_xlabel(r"$\alpha$")
+    ax.set_ylabel(r"$D/D_E$")
+    ax.set_title(f"mode coupling vs MD, N = {n}")
+    ax.set_yscale("log")
+    ax.legend(fontsize=7)
+    return ax

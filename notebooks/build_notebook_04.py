@@ -157,7 +157,11 @@ def cells():
             "axes[0].legend(fontsize=7)\n"
             "plt.show()\n"
             "if records:\n"
-            "    print(I.format_mode_coupling_table(I.mode_coupling_rows(records)))"),
+            "    mc_rows = I.mode_coupling_rows(records)\n"
+            "    print(I.format_mode_coupling_table(mc_rows))\n"
+            "    for n in sorted({r['n'] for r in records}):\n"
+            "        I.plot_mode_coupling(mc_rows, n)\n"
+            "        plt.show()"),
         new_markdown_cell(
             "## 4. The instability map\n\n"
             "States from the mode energy at k_min and the dominant direction (docs/theory.md, *Beyond the paper* §5), "

@@ -154,3 +154,26 @@ def test_alpha_c_bounds_and_table_and_figure():
     plt.close("all")
     with pytest.raises(ValueError, match="no records"):
         plot_instability_map(recs, 4000)
+
+
+def test_mode_coupling_rows_and_figure():
+    from granular.instability import format_mode_coupling_table, mode_coupling_rows, plot_mode_coupling
+
+    recs = [{"n": 108, "density": 0.25, "restitution": a, "D_over_D_enskog": d, "D_over_D_enskog_error": 0.002}
+            for a, d in ((0.7, 1.172), (0.9, 1.104), (1.0, 1.079))]
+    recs.append({"n": 108, "density": 0.5, "restitution": 0.5, "D_over_D_enskog": 2.75, "D_over_D_enskog_error": 0.01,
+                 "D_mode_coupling": 0.5, "D_enskog": 0.25})
+    rows = mode_coupling_rows(recs)
+    one = rows[0]
+    assert one["mc_enskog"] == pytest.approx(float(theory.mode_coupling_enhancement(0.25, 0.7, 108)), rel=1e-12)
+    assert one["mc_enskog"] == pytest.approx(1 + one["mc_hcs"] + one["mc_elastic"], rel=1e-12)
+    assert one["md_over_elastic"] == pytest.approx(1.172 / 1.079)
+    assert rows[2]["mc_over_elastic"] == pytest.approx(1.0)
+    assert math.isinf(rows[3]["mc_enskog"]) and rows[3]["mc_measured"] == pytest.approx(2.0)
+    assert math.isnan(rows[3]["md_over_elastic"])  # no alpha = 1 point at n* = 0.5
+    text = format_mode_coupling_table(rows)
+    assert "| 108 | 0.5 | 0.5 |" in text and "∞" in text
+    ax = plot_mode_coupling(rows, 108)
+    assert ax.get_yscale() == "log"
+    import matplotlib.pyplot as plt
+    plt.close("all")
