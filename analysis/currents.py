@@ -111,17 +111,48 @@ def shell_wavenumbers(box: float, dimension: int, max_index_squared: int = MAX_I
     return 2.0 * np.pi / float(box) * np.sqrt(shells)
 
 
-def _momentum_density(position, velocity, kvec):
-    """j(k, t) = Σ_i v_i e^{−ik·r_i}: (nb, N, d) → real, imaginary parts (nb, n_k, d).
+#: Samples per step of the lax.map over a block (memory O(SAMPLE_BATCH·N·n_k)).
+SAMPLE_BATCH = 64
 
-    lax.map over the samples keeps the memory at O(N·n_k), whatever nb.
+
+def _phase_factors(position_t, m, box):
+    """e^{−ik·r} for every k = 2πm/L: positions (d, ..., N) → real, imaginary parts (n_k, ..., N).
+
+    One cosine and one sine per vector and particle. (Building the powers of
+    e^{−2πi x_a/L} by complex products needs only d of each, but under XLA:CPU it
+    measured no faster, and on an accelerator trig is cheap.) The particle axis is
+    last: XLA:CPU vectorises elementwise work along the minor axis.
     """
-    def one(pv):
-        p, v = pv
-        phase = p @ kvec.T  # (N, n_k)
-        return jnp.cos(phase).T @ v, -(jnp.sin(phase).T @ v)
+    kvec = (2.0 * jnp.pi / box) * jnp.asarray(np.asarray(m), jnp.float64)  # (n_k, d)
+    phase = jnp.tensordot(kvec, position_t, axes=(1, 0))  # (n_k, ..., N)
+    return jnp.cos(phase), -jnp.sin(phase)
 
-    return jax.lax.map(one, (position, velocity))
+
+def _momentum_density(position_t, velocity_t, m, box):
+    """j(k, t) = Σ_i v_i e^{−ik·r_i}: (d, nb, N) → real, imaginary parts (nb, n_k, d).
+
+    lax.map over batches of :data:`SAMPLE_BATCH` samples bounds the memory at
+    O(SAMPLE_BATCH·N·n_k), whatever nb (the block is zero-padded to a whole number
+    of batches; zero velocities add nothing and the padding is cut off).
+    """
+    d, nb, n = velocity_t.shape
+    batch = min(SAMPLE_BATCH, nb)
+    steps = -(-nb // batch)
+    pad = steps * batch - nb
+    if pad:
+        position_t = jnp.concatenate([position_t, jnp.zeros((d, pad, n))], axis=1)
+        velocity_t = jnp.concatenate([velocity_t, jnp.zeros((d, pad, n))], axis=1)
+
+    def chunks(x):
+        return jnp.moveaxis(x.reshape(d, steps, batch, n), 1, 0)  # (steps, d, batch, N)
+
+    def one(pv):
+        p, v = pv  # (d, batch, N)
+        er, ei = _phase_factors(p, m, box)  # (n_k, batch, N)
+        return jnp.einsum("ktn,dtn->tkd", er, v), jnp.einsum("ktn,dtn->tkd", ei, v)
+
+    re, im = jax.lax.map(one, (chunks(position_t), chunks(velocity_t)))
+    return re.reshape((-1,) + re.shape[2:])[:nb], im.reshape((-1,) + im.shape[2:])[:nb]
 
 
 def _time_correlation(re, im):
@@ -140,13 +171,12 @@ def _time_correlation(re, im):
 
 
 @partial(jax.jit, static_argnames=("dimension", "max_index_squared"))
-def _block_currents(position, velocity, box, dimension, max_index_squared):
+def _block_currents(position_t, velocity_t, box, dimension, max_index_squared):
     m, shell, shells = current_wavevectors(dimension, max_index_squared)
     n_shells = len(shells)
-    n = velocity.shape[-2]
-    kvec = (2.0 * jnp.pi / box) * jnp.asarray(m, jnp.float64)
+    n = velocity_t.shape[-1]
     khat = jnp.asarray(m / np.linalg.norm(m, axis=1, keepdims=True), jnp.float64)
-    re, im = _momentum_density(position, velocity, kvec)  # (nb, n_k, d)
+    re, im = _momentum_density(position_t, velocity_t, m, box)  # (nb, n_k, d)
     par_re = jnp.sum(re * khat, axis=-1, keepdims=True)
     par_im = jnp.sum(im * khat, axis=-1, keepdims=True)
     trans = _time_correlation(re - par_re * khat, im - par_im * khat) / ((dimension - 1) * n)
@@ -181,12 +211,15 @@ def block_current_correlations(position, velocity, box, dimension: int,
     C_∥(k, lag) in v**², ``transverse_directions`` (d,) and ``wavenumber``
     (n_shells,) in 1/ℓ.
     """
-    pos = jnp.asarray(position, jnp.float64)
-    vel = jnp.asarray(velocity, jnp.float64)
+    pos = np.asarray(position, np.float64)
+    vel = np.asarray(velocity, np.float64)
     if vel.ndim != 3 or vel.shape[-1] != dimension or pos.shape != vel.shape:
         raise ValueError(f"position and velocity must both be (nb, N, {dimension}), "
                          f"got {pos.shape} and {vel.shape}")
-    return _block_currents(pos, vel, jnp.float64(box), int(dimension), int(max_index_squared))
+    # particle axis last and contiguous (see _phase_factors)
+    pos_t = np.ascontiguousarray(np.moveaxis(pos, -1, 0))
+    vel_t = np.ascontiguousarray(np.moveaxis(vel, -1, 0))
+    return _block_currents(pos_t, vel_t, jnp.float64(box), int(dimension), int(max_index_squared))
 
 
 def current_pool_rows(position, velocity, box, dimension: int) -> dict:
