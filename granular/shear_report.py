@@ -11,7 +11,9 @@ Wiring (one line in granular/report.py ``compute_results``)::
     res.update(shear_report.shear_mode_results(f).to_json())
 
 ``to_json()`` gives the ``granular analyze --json`` keys: ``shear_mode_decay_rate``,
-``shear_mode_decay_rate_error``, ``shear_mode_decay_rate_enskog`` (smallest |k|),
+``shear_mode_decay_rate_error``, ``shear_mode_decay_rate_enskog`` (smallest |k|; Eq. G1 with
+the measured ζ* = w*/√(2T**)), ``shear_mode_decay_rate_enskog_full`` (G1 with the Enskog ζ*
+of L_c: it changes sign at L = L_c),
 ``shear_viscosity_measured`` (η_eff* = (Γ + w*/2)/(k²√(2T**)) at the smallest |k|),
 ``shear_viscosity_measured_error``, ``shear_viscosity_all_shells`` (and ``_error``: the
 inverse-variance mean over the shells), ``shear_viscosity_enskog``, ``D_mode_coupling`` (D** of Eq. M4 with the run's
@@ -83,6 +85,7 @@ class ShearModeResults:
     decay_rate: float = field(default_factory=_nan)
     decay_rate_error: float = field(default_factory=_nan)
     decay_rate_enskog: float = field(default_factory=_nan)
+    decay_rate_enskog_full: float = field(default_factory=_nan)
     viscosity: float = field(default_factory=_nan)
     viscosity_error: float = field(default_factory=_nan)
     viscosity_all_shells: float = field(default_factory=_nan)
@@ -102,6 +105,7 @@ class ShearModeResults:
             "shear_mode_decay_rate": self.decay_rate,
             "shear_mode_decay_rate_error": self.decay_rate_error,
             "shear_mode_decay_rate_enskog": self.decay_rate_enskog,
+            "shear_mode_decay_rate_enskog_full": self.decay_rate_enskog_full,
             "shear_viscosity_measured": self.viscosity,
             "shear_viscosity_measured_error": self.viscosity_error,
             "shear_viscosity_all_shells": self.viscosity_all_shells,
@@ -200,7 +204,8 @@ def shear_mode_results(f: h5py.File) -> ShearModeResults:
         dmc_e = d_e * float(theory.mode_coupling_enhancement(rho, alpha, n, d))
     return ShearModeResults(
         shells=shells, decay_rate=float(rate[0]), decay_rate_error=float(rate_err[0]),
-        decay_rate_enskog=float(rate_e[0]), viscosity=float(eta_shell[0]),
+        decay_rate_enskog=float(rate_e[0]),
+        decay_rate_enskog_full=float(theory.shear_mode_decay_rate_enskog(k[0], rho, alpha, T, d)), viscosity=float(eta_shell[0]),
         viscosity_error=float(np.asarray(ev.per_shell_error)[0]), viscosity_all_shells=float(ev.viscosity),
         viscosity_all_shells_error=float(ev.viscosity_error),
         viscosity_enskog=eta_e, D_mode_coupling=dmc, D_mode_coupling_error=dmc_err, D_mode_coupling_enskog=dmc_e,

@@ -177,3 +177,14 @@ def test_mode_coupling_rows_and_figure():
     assert ax.get_yscale() == "log"
     import matplotlib.pyplot as plt
     plt.close("all")
+
+
+def test_enskog_full_rate_changes_sign_at_lc_in_the_report(tmp_path):
+    # N = 108, n* = 0.5: alpha_c = 0.549; alpha = 0.5 is beyond, 0.6 is not
+    for alpha, sign in ((0.5, -1), (0.6, 1)):
+        p = RunParams(n=108, density=0.5, restitution=alpha, block=64)
+        path = tmp_path / f"a{alpha}.h5"
+        synthetic_run(path, p, 0.7, [0.5, 1.0, 1.5, 2.0], [2.0, 1.2, 1.1, 1.0], n_blocks=4)
+        with h5py.File(path, "r") as f:
+            out = shear_mode_results(f).to_json()
+        assert np.sign(out["shear_mode_decay_rate_enskog_full"]) == sign
