@@ -58,6 +58,8 @@ __all__ = [
     "mode_coupling_rows",
     "format_mode_coupling_table",
     "plot_mode_coupling",
+    "measured_energy_crossover",
+    "enskog_energy_crossover",
 ]
 
 #: R below this: homogeneous (L ≲ 0.58 L_c by Eq. M3).
@@ -141,7 +143,7 @@ def measured_critical_restitution(records: Iterable[dict], n: int, density: floa
 
 
 def critical_table(records: Sequence[dict]) -> list:
-    """One row per (N, n*) of the records: measured α_c (AlphaC) and the Enskog α_c."""
+    """One row per (N, n*): measured α_c (Γ = 0) and α at R(k_min) = 3, each with its Enskog value."""
     from analysis import theory
 
     keys = sorted({(int(r["n"]), float(r["density"])) for r in records})
@@ -149,7 +151,9 @@ def critical_table(records: Sequence[dict]) -> list:
     for n, rho in keys:
         meas = measured_critical_restitution(records, n, rho)
         enskog = float(theory.critical_restitution(n, rho))
-        rows.append({"n": n, "density": rho, "measured": meas, "enskog": enskog})
+        rows.append({"n": n, "density": rho, "measured": meas, "enskog": enskog,
+                     "energy_measured": measured_energy_crossover(records, n, rho),
+                     "energy_enskog": float(enskog_energy_crossover(n, rho))})
     return rows
 
 
@@ -165,12 +169,16 @@ def _fmt_alpha(m: AlphaC) -> str:
 
 
 def format_critical_table(rows: Sequence[dict]) -> str:
-    """Markdown table: N, n*, measured α_c (± error, method), Enskog α_c (L = L_c)."""
-    out = ["| N | n* | measured α_c | Enskog α_c (L = L_c) |", "|---|---|---|---|"]
+    """Markdown table: N, n*, measured and Enskog α_c (Γ(k_min) = 0) and α at R(k_min) = 3."""
+    out = [("| N | n* | measured α_c (Γ = 0) | Enskog α_c (L = L_c) | measured α (R = 3) | "
+            "Enskog α (R = 3, L = 0.816 L_c) |"), "|---|---|---|---|---|---|"]
+
+    def enskog(e):
+        return "stable for all α ≥ 0.3" if not math.isfinite(e) else f"{e:.3f}"
+
     for r in rows:
-        e = r["enskog"]
-        out.append(f"| {r['n']} | {r['density']:g} | {_fmt_alpha(r['measured'])} | "
-                   f"{'stable for all α ≥ 0.3' if not math.isfinite(e) else f'{e:.3f}'} |")
+        out.append(f"| {r['n']} | {r['density']:g} | {_fmt_alpha(r['measured'])} | {enskog(r['enskog'])} | "
+                   f"{_fmt_alpha(r['energy_measured'])} | {enskog(r['energy_enskog'])} |")
     return "\n".join(out)
 
 
@@ -330,3 +338,52 @@ def plot_mode_coupling(rows: Sequence[dict], n: int, ax=None):
     ax.set_yscale("log")
     ax.legend(fontsize=7)
     return ax
+
+
+def measured_energy_crossover(records: Iterable[dict], n: int, density: float,
+                              energy: float = ENHANCED_MAX_ENERGY) -> AlphaC:
+    """α where the measured mode energy R(k_min) rises through ``energy`` (default 3), going down in α.
+
+    Linear interpolation in ln R between the bracketing points, error by linear
+    propagation of their block errors. The Enskog counterpart is
+    :func:`enskog_energy_crossover`: R = 1/(1 − (L/L_c)²) = 3 at L = 0.816 L_c.
+    Unlike Γ(k_min), which a saturated shear flow keeps slightly positive, R
+    grows steadily through L_c, so it marks the onset where Γ has no sign change.
+    """
+    pts = []
+    for r in records:
+        if int(r["n"]) != int(n) or abs(float(r["density"]) - float(density)) > 1e-9:
+            continue
+        modes = r.get("shear_modes") or [{}]
+        e, de = _field(modes[0], "mode_energy"), _field(modes[0], "mode_energy_error")
+        if math.isfinite(e) and e > 0:
+            pts.append((float(r["restitution"]), e, de if math.isfinite(de) else 0.0))
+    pts.sort()
+    if not pts:
+        return AlphaC(int(n), float(density), float("nan"), float("nan"), "no data", ())
+    a = np.array([p[0] for p in pts])
+    y = np.log([p[1] for p in pts])
+    dy = np.array([p[2] / p[1] for p in pts])
+    t = math.log(energy)
+    for i in range(len(a) - 2, -1, -1):
+        if y[i] >= t > y[i + 1]:
+            h, dd = a[i + 1] - a[i], y[i] - y[i + 1]
+            value = a[i] + h * (y[i] - t) / dd
+            err = h * math.sqrt(((t - y[i + 1]) * dy[i]) ** 2 + ((y[i] - t) * dy[i + 1]) ** 2) / dd**2
+            return AlphaC(int(n), float(density), float(value), float(err), "interpolated",
+                          (float(a[i]), float(a[i + 1])))
+    if np.all(y < t):
+        return AlphaC(int(n), float(density), float("nan"), float("nan"), "below range", (0.0, float(a[0])))
+    return AlphaC(int(n), float(density), float("nan"), float("nan"), "above range", (float(a[-1]), 1.0))
+
+
+def enskog_energy_crossover(n, density, energy: float = ENHANCED_MAX_ENERGY):
+    """Enskog α where R(k_min) = 1/(1 − (L/L_c)²) equals ``energy``: L/L_c = x = √(1 − 1/energy).
+
+    L ∝ N^{1/3}, so L(N)/L_c = x at the α_c of a box of N/x³ particles
+    (theory.critical_restitution). NaN where stable over the bracket.
+    """
+    from analysis import theory
+
+    x = math.sqrt(1.0 - 1.0 / float(energy))
+    return theory.critical_restitution(np.asarray(n, np.float64) / x**3, density)

@@ -188,3 +188,21 @@ def test_enskog_full_rate_changes_sign_at_lc_in_the_report(tmp_path):
         with h5py.File(path, "r") as f:
             out = shear_mode_results(f).to_json()
         assert np.sign(out["shear_mode_decay_rate_enskog_full"]) == sign
+
+
+def test_energy_crossover_of_enskog_amplitudes_is_the_enskog_crossover():
+    from granular.instability import enskog_energy_crossover, measured_energy_crossover
+
+    n, rho = 500, 0.5
+    alphas = np.round(np.arange(0.85, 1.0001, 0.01), 3)
+    recs = []
+    for a in alphas:
+        x = float(theory.box_over_critical(n, rho, a))
+        recs.append({"n": n, "density": rho, "restitution": a,
+                     "shear_modes": [{"mode_energy": 1 / (1 - x * x), "mode_energy_error": 0.01}]})
+    m = measured_energy_crossover(recs, n, rho)
+    exact = float(enskog_energy_crossover(n, rho))
+    assert m.method == "interpolated" and abs(m.value - exact) < 0.003 and m.error > 0
+    x = float(theory.box_over_critical(n, rho, exact))
+    assert x == pytest.approx(math.sqrt(2 / 3), rel=1e-6)
+    assert measured_energy_crossover(recs, n, rho, energy=1e6).method == "below range"
