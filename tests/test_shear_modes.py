@@ -84,3 +84,29 @@ def test_effective_viscosity_inverts_the_hydrodynamic_rate():
     assert float(ev.viscosity) == pytest.approx(eta, rel=1e-12)
     # errors: the smallest shell has the largest error in eta
     assert np.all(np.diff(np.asarray(ev.per_shell_error)) < 0)
+
+
+@pytest.mark.slow
+def test_elastic_hard_spheres_shear_mode_decays_at_the_enskog_rate():
+    """Engine-driven: N = 500, n* = 0.25, alpha = 1 (T** = 1/2): Gamma(k_min) = eta* k^2 (Eq. G1).
+
+    Tolerance: 3 sigma (jackknife over blocks) plus 5 % for the Enskog (GD99) viscosity itself,
+    which is within a few per cent of hard-sphere MD at this density.
+    """
+    from analysis import theory
+    from granular.engine import Engine
+    from granular.params import RunParams
+
+    p = RunParams(n=500, density=0.25, restitution=1.0, block=512, seed=3)
+    eng = Engine(p)
+    eng.run(100_000)
+    eng.set_dynamics(1.0, 0.0)
+    eng.run(100_000)
+    rows = [np.asarray(block_current_correlations(b.position, b.velocity, p.box, 3)["transverse"])
+            for b in eng.sample(1_000_000, p.block) if len(b.time) == p.block]
+    fit = fit_decay_rate(np.stack(rows)[:, 0], p.sample_interval)
+    k = 2 * np.pi / p.box
+    gamma_e = float(theory.shear_mode_decay_rate_enskog(k, 0.25, 1.0, 0.5, cooling_rate_star=0.0))
+    assert abs(float(fit.rate) - gamma_e) < 3 * float(fit.rate_error) + 0.05 * gamma_e
+    # equipartition of the transverse modes at alpha = 1
+    assert abs(float(fit.initial) / 0.5 - 1) < 4 * float(fit.initial_error) / 0.5 + 0.02
