@@ -3,7 +3,7 @@
     python notebooks/build_notebook_04.py        # after editing this file
 
 The notebook drives the engine itself for one small state point (size set by the
-environment variable GRANULAR_NB04_COLLISIONS, default 200000 production
+environment variable GRANULAR_NB04_COLLISIONS, default 100000 production
 collisions) and, if the sweep directory GRANULAR_SWEEP (default ``sweeps/paper``)
 exists, compares the mode-coupling prediction with its D/D_E and maps its states.
 """
@@ -33,7 +33,7 @@ from granular import instability as I
 from granular.engine import Engine
 from granular.params import RunParams
 
-PRODUCTION = int(float(os.environ.get("GRANULAR_NB04_COLLISIONS", "200000")))
+PRODUCTION = int(float(os.environ.get("GRANULAR_NB04_COLLISIONS", "100000")))
 
 
 def find_sweep(default="sweeps/paper"):

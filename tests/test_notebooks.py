@@ -54,7 +54,7 @@ def test_notebooks_are_committed_without_outputs():
     import nbformat
 
     assert [p.name for p in NOTEBOOKS] == ["01_protocol_and_diffusion.ipynb", "02_theory_vs_simulation.ipynb",
-                                           "03_size_and_local_flow.ipynb"]
+                                           "03_size_and_local_flow.ipynb", "04_shear_modes.ipynb"]
     for path in NOTEBOOKS:
         nb = nbformat.read(path, as_version=4)
         nbformat.validate(nb)
