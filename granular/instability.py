@@ -336,6 +336,8 @@ def plot_mode_coupling(rows: Sequence[dict], n: int, ax=None):
     ax.set_ylabel(r"$D/D_E$")
     ax.set_title(f"mode coupling vs MD, N = {n}")
     ax.set_yscale("log")
+    top = max([r["md"] for r in sel if math.isfinite(r["md"])] + [1.0])
+    ax.set_ylim(0.5, 3.0 * top)  # the Enskog-input curve diverges at alpha_c
     ax.legend(fontsize=7)
     return ax
 
