@@ -19,8 +19,9 @@ Fit of one C_⊥(k, s) (docs/theory.md, "Beyond the paper", §2):
 * error of Γ: delete-a-group jackknife over the blocks (≤ ``groups`` groups),
   with the window of the full data, so the correlation in s is accounted for.
 
-Everything is pure JAX (float64) on fixed shapes; a pool with a shell axis
-(n_blocks, n_shells, n_lag) is fitted shell by shell by one vmap.
+The fit is pure JAX (float64, one vmap over the curves, jit'd); the pool is first
+reduced in NumPy to its mean, standard error and the delete-a-group means (padded
+to a fixed number of groups), so one compilation serves every number of blocks.
 
 Effective viscosity: Γ(k) = η_eff**·k² − ζ**/2 with ζ** = w* (the steady state,
 Eq. 10: T** constant means ζ** = w*); η_eff* = η_eff**/√(2T**) in the paper's
@@ -28,11 +29,11 @@ units (:func:`effective_viscosity`), fitted through the shells with ζ fixed.
 """
 from __future__ import annotations
 
-from functools import partial
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from . import require_x64
 
@@ -87,13 +88,6 @@ class ShearModeFit(NamedTuple):
     ok: jnp.ndarray
 
 
-def _mean_error(pool):
-    n = pool.shape[0]
-    mean = jnp.mean(pool, axis=0)
-    err = jnp.std(pool, axis=0, ddof=1) / jnp.sqrt(n) if n > 1 else jnp.full_like(mean, jnp.nan)
-    return mean, err
-
-
 def _window(c, err, n_sigma, start_drop, log_cut, max_fraction):
     """(start, stop) lag indices of the fit window of one curve c (n_lag,) with errors err."""
     n_lag = c.shape[-1]
@@ -127,11 +121,10 @@ def _line(s, y, w):
     return ym - slope * sm, -slope
 
 
-def _fit_one(pool, dt, n_sigma, start_drop, log_cut, max_fraction, groups):
-    """pool (n_blocks, n_lag) → the ShearModeFit fields of one curve (all scalars)."""
-    n_blocks, n_lag = pool.shape
+def _fit_one(c, err, deleted, valid, dt, n_sigma, start_drop, log_cut, max_fraction):
+    """One curve: mean c (n_lag,), its errors, the group-deleted means (G, n_lag) → fit fields."""
+    n_lag = c.shape[-1]
     s = dt * jnp.arange(n_lag, dtype=jnp.float64)
-    c, err = _mean_error(pool)
     start, stop = _window(c, err, n_sigma, start_drop, log_cut, max_fraction)
     lag = jnp.arange(n_lag)
     inside = (lag >= start) & (lag < stop) & (c > 0)
@@ -142,30 +135,46 @@ def _fit_one(pool, dt, n_sigma, start_drop, log_cut, max_fraction, groups):
     n_points = jnp.sum(inside)
     chi2 = jnp.sum(w * (y - a + rate * s) ** 2)
     chi2_dof = chi2 / jnp.maximum(n_points - 2, 1)
-    if groups >= 2:
-        labels = jnp.arange(n_blocks) * groups // n_blocks
-        total = jnp.sum(pool, axis=0)
 
-        def deleted(g):
-            keep = labels != g
-            m = (total - jnp.sum(jnp.where(keep[:, None], 0.0, pool), axis=0)) / jnp.sum(keep)
-            yg = jnp.log(jnp.where(m > 0, m, 1e-300))
-            wg = jnp.where(m > 0, w, 0.0)
-            return _line(s, yg, wg)[1]
+    def deleted_rate(m):
+        return _line(s, jnp.log(jnp.where(m > 0, m, 1e-300)), jnp.where(m > 0, w, 0.0))[1]
 
-        jk = jax.vmap(deleted)(jnp.arange(groups))
-        rate_error = jnp.sqrt((groups - 1) / groups * jnp.sum((jk - jnp.mean(jk)) ** 2))
-    else:
-        rate_error = jnp.nan
+    jk = jax.vmap(deleted_rate)(deleted)  # (G,)
+    g = jnp.sum(valid)
+    jk_mean = jnp.sum(jnp.where(valid, jk, 0.0)) / jnp.maximum(g, 1)
+    var = (g - 1) / jnp.maximum(g, 1) * jnp.sum(jnp.where(valid, (jk - jk_mean) ** 2, 0.0))
+    rate_error = jnp.where(g >= 2, jnp.sqrt(var), jnp.nan)
     ok = (n_points >= 3) & jnp.isfinite(rate)
     return (rate, rate_error, jnp.exp(a), c[0], err[0], dt * start, dt * stop, n_points, chi2_dof, ok)
 
 
-@partial(jax.jit, static_argnames=("groups",))
-def _fit(pool, dt, n_sigma, start_drop, log_cut, max_fraction, groups):
-    # pool (n_blocks, n_curves, n_lag): one vmap over the curves
-    return jax.vmap(lambda p: _fit_one(p, dt, n_sigma, start_drop, log_cut, max_fraction, groups),
-                    in_axes=1)(pool)
+@jax.jit
+def _fit(mean, err, deleted, valid, dt, n_sigma, start_drop, log_cut, max_fraction):
+    # mean, err (n_curves, n_lag); deleted (G, n_curves, n_lag): one vmap over the curves
+    return jax.vmap(lambda c, e, dl: _fit_one(c, e, dl, valid, dt, n_sigma, start_drop, log_cut, max_fraction),
+                    in_axes=(0, 0, 1))(mean, err, deleted)
+
+
+def _reduce_pool(pool: np.ndarray, groups: int):
+    """Mean, standard error and the delete-a-group means of a pool (n_blocks, n_curves, n_lag), NumPy.
+
+    The group-deleted means are padded to ``groups`` rows (``valid`` marks the real
+    ones), so the jit'd fit has one shape whatever the number of blocks.
+    """
+    n = pool.shape[0]
+    mean = pool.mean(axis=0)
+    err = pool.std(axis=0, ddof=1) / np.sqrt(n) if n > 1 else np.full_like(mean, np.nan)
+    g = min(groups, n) if n >= 3 else 0
+    deleted = np.repeat(mean[None], groups, axis=0)
+    valid = np.zeros(groups, bool)
+    if g:
+        labels = np.arange(n) * g // n
+        total = pool.sum(axis=0)
+        for j in range(g):
+            sel = labels == j
+            deleted[j] = (total - pool[sel].sum(axis=0)) / (n - sel.sum())
+        valid[:g] = True
+    return mean, err, deleted, valid
 
 
 def fit_decay_rate(pool, dt, n_sigma=DEFAULT_N_SIGMA, start_drop=DEFAULT_START_DROP,
@@ -176,8 +185,8 @@ def fit_decay_rate(pool, dt, n_sigma=DEFAULT_N_SIGMA, start_drop=DEFAULT_START_D
     Parameters
     ----------
     pool : (n_blocks, n_lag) or (n_blocks, n_shells, n_lag) block estimates of
-        C_⊥(k, s) (or C_∥), e.g. /analysis/currents/transverse_pool; ≥ 2 blocks
-        for errors (with 1 block the errors are NaN).
+        C_⊥(k, s) (or C_∥), e.g. /analysis/currents/transverse_pool; ≥ 3 blocks
+        for the jackknife error (NaN otherwise).
     dt : sampling interval Δ** in s*.
     n_sigma, start_drop, log_cut, max_fraction : the window rules (defaults
         :data:`DEFAULT_N_SIGMA` etc.).
@@ -186,18 +195,22 @@ def fit_decay_rate(pool, dt, n_sigma=DEFAULT_N_SIGMA, start_drop=DEFAULT_START_D
     Returns
     -------
     :class:`ShearModeFit` with scalar fields, or (n_shells,) fields for a shell axis.
+    The pool is reduced to means in NumPy first, so the compiled fit depends only
+    on (n_shells, n_lag, groups), not on the number of blocks.
     """
-    p = jnp.asarray(pool, jnp.float64)
+    p = np.asarray(pool, np.float64)
     if p.ndim not in (2, 3) or p.shape[0] < 1 or p.shape[-1] < 4:
         raise ValueError(f"pool must be (n_blocks >= 1, [n_shells,] n_lag >= 4), got shape {p.shape}")
     if not (float(dt) > 0):
         raise ValueError(f"dt must be > 0 (the sampling interval in s*), got {dt!r}")
+    if int(groups) < 2:
+        raise ValueError(f"groups must be an integer >= 2, got {groups!r}")
     single = p.ndim == 2
     if single:
         p = p[:, None, :]
-    g = min(int(groups), p.shape[0]) if p.shape[0] >= 3 else 0
-    out = _fit(p, jnp.float64(dt), float(n_sigma), float(start_drop), float(log_cut),
-               float(max_fraction), g)
+    mean, err, deleted, valid = _reduce_pool(p, int(groups))
+    out = _fit(jnp.asarray(mean), jnp.asarray(err), jnp.asarray(deleted), jnp.asarray(valid),
+               jnp.float64(dt), float(n_sigma), float(start_drop), float(log_cut), float(max_fraction))
     if single:
         out = tuple(x[0] for x in out)
     r, re, amp, c0, c0e, t0, t1, npts, chi, ok = out
