@@ -157,7 +157,11 @@ def test_alpha_c_bounds_and_table_and_figure():
 
 
 def test_mode_coupling_rows_and_figure():
-    from granular.instability import format_mode_coupling_table, mode_coupling_rows, plot_mode_coupling
+    from granular.instability import (
+        format_mode_coupling_table,
+        mode_coupling_rows,
+        plot_mode_coupling,
+    )
 
     recs = [{"n": 108, "density": 0.25, "restitution": a, "D_over_D_enskog": d, "D_over_D_enskog_error": 0.002}
             for a, d in ((0.7, 1.172), (0.9, 1.104), (1.0, 1.079))]
