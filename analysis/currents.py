@@ -211,15 +211,14 @@ def block_current_correlations(position, velocity, box, dimension: int,
     C_∥(k, lag) in v**², ``transverse_directions`` (d,) and ``wavenumber``
     (n_shells,) in 1/ℓ.
     """
-    pos = np.asarray(position, np.float64)
-    vel = np.asarray(velocity, np.float64)
+    pos = jnp.asarray(position, jnp.float64)
+    vel = jnp.asarray(velocity, jnp.float64)
     if vel.ndim != 3 or vel.shape[-1] != dimension or pos.shape != vel.shape:
         raise ValueError(f"position and velocity must both be (nb, N, {dimension}), "
                          f"got {pos.shape} and {vel.shape}")
-    # particle axis last and contiguous (see _phase_factors)
-    pos_t = np.ascontiguousarray(np.moveaxis(pos, -1, 0))
-    vel_t = np.ascontiguousarray(np.moveaxis(vel, -1, 0))
-    return _block_currents(pos_t, vel_t, jnp.float64(box), int(dimension), int(max_index_squared))
+    # particle axis last (see _phase_factors); traceable, so it can sit inside a caller's jit
+    return _block_currents(jnp.moveaxis(pos, -1, 0), jnp.moveaxis(vel, -1, 0), jnp.asarray(box, jnp.float64),
+                           int(dimension), int(max_index_squared))
 
 
 def current_pool_rows(position, velocity, box, dimension: int) -> dict:

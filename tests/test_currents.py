@@ -96,3 +96,14 @@ def test_pool_rows_use_the_module_paths_and_reject_bad_shapes():
         block_current_correlations(x[0], v[0], 5.0, 3)
     with pytest.raises(ValueError, match="dimension"):
         current_wavevectors(4)
+
+
+def test_block_correlations_trace_inside_a_callers_jit():
+    import jax
+
+    rng = np.random.default_rng(4)
+    x, v = _random_block(rng, nb=16, n=30)
+    direct = block_current_correlations(x, v, 5.0, 3)
+    inside = jax.jit(lambda a, b, L: block_current_correlations(a, b, L, 3))(x, v, 5.0)
+    for key in direct:
+        np.testing.assert_allclose(np.asarray(inside[key]), np.asarray(direct[key]), rtol=1e-12)
