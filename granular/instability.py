@@ -30,7 +30,13 @@ first sign change of Γ(k_min) going down from α = 1, linear interpolation
 between the two bracketing points, error by linear propagation of both points'
 errors. Without a sign change: linear extrapolation from the two lowest-α
 points if the root lies within one grid step below them (method
-'extrapolated'), else a bound.
+'extrapolated'), else a bound. A saturated shear flow keeps Γ slightly positive,
+so the second marker, :func:`measured_energy_crossover` (R(k_min) rising through 3,
+Enskog: L = 0.816 L_c, :func:`enskog_energy_crossover`), marks the onset even
+where Γ never changes sign.
+
+Mode coupling against MD: :func:`mode_coupling_rows`,
+:func:`format_mode_coupling_table`, :func:`plot_mode_coupling`.
 """
 from __future__ import annotations
 
