@@ -10,7 +10,6 @@ import os
 os.environ.setdefault("JAX_ENABLE_X64", "1")
 
 import math  # noqa: E402
-import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import List, Optional  # noqa: E402
 
@@ -104,7 +103,7 @@ def run_command(
     w_star: Optional[str] = typer.Option(None, "--w-star", metavar="FLOAT",
                                          help="w* (>= 0); default: the Enskog protocol of the paper."),
     tc: str = typer.Option("0", "--tc", metavar="FLOAT", help="TC-model time in s* (0: off)."),
-    output: Optional[Path] = typer.Option(None, "--output", "-o", metavar="FILE.h5",
+    output: Optional[Path] = typer.Option(None, "--output", "-o", metavar="FILE.h5md",
                                           help="Output file (default: a name made of the parameters)."),
     resume: bool = typer.Option(False, "--resume", help="Continue an interrupted run from its last checkpoint."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing output file."),
@@ -172,32 +171,42 @@ def run_command(
         _fail(f"output={str(path)!r}: folder {str(parent)!r} is not writable")
 
     if resume:
-        if not path.exists():
-            _fail(f"--resume: {path} does not exist")
         try:
-            info = storage.file_state(path)
-            with storage.open_run_file(path) as f:
-                stored = storage.read_params(f)
+            stored, stored_opts, info = pipeline.check_resumable(path, progress)
         except storage.RunFileError as exc:
-            _fail(str(exc))
+            _fail(f"--resume: {exc}")
         differ = [k for k in explicit if getattr(stored, k) != getattr(params, k)]
         if differ:
             _fail(f"--resume: {path} was made with other parameters ("
                   + ", ".join(f"{k}={getattr(stored, k)!r}" for k in sorted(differ))
                   + "); drop them or start a new file")
-        if info["complete"]:
+        given = {"trajectory_every": (trajectory is not None or trajectory_every is not None, traj),
+                 "checkpoint_every": (_given(ctx, "checkpoint_every"), ckpt)}
+        for k, (was_given, value) in given.items():
+            if was_given and getattr(stored_opts, k) != value:
+                _fail(f"--resume: {path} was made with {k}={getattr(stored_opts, k)}, not {value}; "
+                      "a resumed run keeps the stored options (drop the option, or start a new file)")
+        if info["state"] == "complete":
+            storage.tidy(path)
             _warn(f"{path} is already complete; nothing to resume")
-            res = report.results(path)
-            _emit(res, as_json, path)
+            _emit(report.results(path), as_json, path)
             return
-        if info["state"] == "running":
-            _fail(f"{path} is being written by another process; it cannot be resumed now")
-        if not info["resumable"]:
-            _fail(f"{path} cannot be resumed ({info['state']}: no checkpoint); use --force to start again")
         params = stored
     else:
         if path.exists() and not force:
             _fail(f"output={str(path)!r} exists; use --force to overwrite it or --resume to continue it")
+        opts = pipeline.RunOptions(trajectory_every=traj, checkpoint_every=ckpt, progress=progress)
+        try:
+            est, notes = pipeline.preflight(params, opts, path)
+        except ParameterError as exc:
+            _fail(str(exc))
+        for note in notes:
+            _warn(note)
+        if est.seconds > 120:
+            typer.echo(f"granular: estimate: {est.samples:.3g} samples, "
+                       f"{pipeline.human_bytes(est.file_bytes + est.trajectory_bytes)} on disk, "
+                       f"{pipeline.human_bytes(est.memory_bytes)} of memory, about "
+                       f"{pipeline.human_seconds(est.seconds)} on one core", err=True)
 
     from analysis import theory
 
@@ -206,32 +215,48 @@ def run_command(
         _warn(f"L/L_c = {ratio:.3g} > 1: the box is beyond the shear instability (Enskog estimate); "
               "the homogeneous cooling state is unstable and diffusion results are suspect")
 
+    again = f"`granular run --resume --output {path}` continues from the last checkpoint"
     try:
         if resume:
             res = pipeline.resume(path, progress=progress)
         else:
-            opts = pipeline.RunOptions(trajectory_every=traj, checkpoint_every=ckpt, progress=progress)
             res = pipeline.run(params, path, opts, force=force)
     except CollapseError as exc:
         typer.echo(f"granular: {exc}", err=True)
-        typer.echo(f"granular: {path} is left incomplete; `granular run --resume --output {path}` continues "
-                   "from its last checkpoint", err=True)
+        typer.echo(f"granular: {path} is left incomplete; {again}", err=True)
         raise typer.Exit(1)
+    except pipeline.Interrupted as exc:
+        typer.echo(f"granular: {exc}; {path} is left interrupted; {again}", err=True)
+        raise typer.Exit(143)
     except KeyboardInterrupt:
-        typer.echo(f"\ngranular: interrupted; `granular run --resume --output {path}` continues "
-                   "from the last checkpoint", err=True)
+        typer.echo(f"\ngranular: interrupted; {again}", err=True)
         raise typer.Exit(130)
+    except storage.DiskFullError as exc:
+        typer.echo(f"granular: error: {exc}", err=True)
+        raise typer.Exit(1)
+    except ParameterError as exc:
+        _fail(str(exc))
+    except FileExistsError as exc:
+        _fail(str(exc))
     except storage.RunFileError as exc:
         _fail(str(exc))
-    except OSError as exc:
-        typer.echo(f"granular: error: writing {path} failed: {exc}", err=True)
+    except (OSError, RuntimeError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        typer.echo(f"granular: error: writing {path} failed: {first}", err=True)
         raise typer.Exit(1)
     _emit(res, as_json, path)
+
+
+def _warn_results(res: dict) -> None:
+    """Each of the report's plain-English warnings as one stderr line (exit status unchanged)."""
+    for note in res.get("warnings", []) or []:
+        _warn(str(note))
 
 
 def _emit(res: dict, as_json: bool, path) -> None:
     from . import report
 
+    _warn_results(res)
     if as_json:
         typer.echo(report.to_json(res))
     else:
@@ -241,7 +266,7 @@ def _emit(res: dict, as_json: bool, path) -> None:
 
 @app.command("analyze")
 def analyze_command(
-    files: List[Path] = typer.Argument(..., help="Run files (.h5)."),
+    files: List[Path] = typer.Argument(..., help="Run files (.h5md, .h5)."),
     as_json: bool = typer.Option(False, "--json", help="One JSON object per file, one line each."),
 ):
     """Results of run files, recomputed from the stored pools (nothing is rerun)."""
@@ -250,13 +275,14 @@ def analyze_command(
     failed = False
     for path in files:
         try:
-            res = report.results(path)
+            res = _analyze_one(path)
         except storage.RunFileError as exc:
             failed = True
             typer.echo(f"granular: error: {exc}", err=True)
             if as_json:
                 typer.echo(report.to_json({"path": str(path), "error": str(exc)}))
             continue
+        _warn_results(res)
         if as_json:
             typer.echo(report.to_json(res))
         else:
@@ -266,21 +292,45 @@ def analyze_command(
         raise typer.Exit(2)
 
 
+def _analyze_one(path) -> dict:
+    """report.results(path), after the checks ``info`` makes too (storage.file_state);
+    a file that is readable but not what analyze needs raises DamagedFileError."""
+    from . import report, storage
+
+    if os.path.isfile(path):
+        storage.tidy(path)
+    st = storage.file_state(path)
+    if st["state"] == "damaged":
+        raise storage.DamagedFileError(f"{path}: damaged run file: {st['problems'][0]}")
+    try:
+        return report.results(path)
+    except storage.RunFileError:
+        raise
+    except (KeyError, ValueError, TypeError, OSError, RuntimeError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise storage.DamagedFileError(f"{path}: damaged run file ({type(exc).__name__}: {first})") from None
+
+
 @app.command("info")
 def info_command(
-    file: Path = typer.Argument(..., help="Run file (.h5)."),
+    file: Path = typer.Argument(..., help="Run file (.h5md, .h5)."),
     as_json: bool = typer.Option(False, "--json", help="As one JSON line."),
 ):
-    """Parameters and state of a run file: complete, interrupted-resumable or incomplete.
+    """Parameters and state of a run file: complete, damaged, running, interrupted-resumable
+    or incomplete. "complete" means that ``granular analyze`` can read it (the same check).
 
     Exit status 0 for a complete file, 2 otherwise (also for unreadable files).
     """
     from . import report, storage
 
     try:
+        if os.path.isfile(file):
+            storage.tidy(file)
         info = storage.file_state(file)
     except storage.RunFileError as exc:
         _fail(str(exc))
+    if info["state"] == "damaged" and not as_json:
+        _fail(f"{file}: damaged run file: {info['problems'][0]}")
     if as_json:
         typer.echo(report.to_json(info))
     else:
@@ -298,7 +348,7 @@ def info_command(
         for k in keys:
             if k in p:
                 typer.echo(f"  {k:18s} {p[k]}")
-    if not info["complete"]:
+    if info["state"] != "complete":
         raise typer.Exit(2)
 
 

@@ -94,6 +94,13 @@ def lattice_cells(n: int, dimension: int) -> int:
 
 #: The cell list needs at least 3 cells of side >= sigma along each axis.
 MIN_BOX_DIAMETERS = 3.0
+#: Largest box, in diameters: float64 positions in a box of L resolve distances to
+#: about 2^-52 L, which must stay far below the engine's overlap tolerance of
+#: 1e-9 sigma (granular.engine.kernel.OVERLAP_TOLERANCE): L <= 1e5 sigma keeps the
+#: round-off at 2e-11 sigma.
+MAX_BOX_DIAMETERS = 1.0e5
+#: Seeds are stored as 64-bit signed integers in the run file (HDF5 attribute).
+MAX_SEED = 2**63 - 1
 
 
 @dataclass(frozen=True)
@@ -151,12 +158,23 @@ class RunParams:
                 f"n={self.n} gives a box of {side_sigma:.3g} diameters, below the {MIN_BOX_DIAMETERS:g} "
                 f"the cell list needs: use density <= {lim:.4g} or n >= {nmin}",
             )
+        if side_sigma > MAX_BOX_DIAMETERS:
+            lim = self.n / MAX_BOX_DIAMETERS**self.dimension
+            raise ParameterError(
+                "density", self.density,
+                f"n={self.n} gives a box of {side_sigma:.3g} diameters, more than the {MAX_BOX_DIAMETERS:g} "
+                f"that float64 positions resolve to the contact tolerance: use density >= {lim:.3g}",
+            )
         set_("density", rho)
         a = finite_number("restitution", self.restitution)
         if not (0.0 < a <= 1.0):
             raise ParameterError("restitution", self.restitution, "must be in (0, 1]")
         set_("restitution", a)
-        set_("seed", _integer("seed", self.seed, 0, "must be an integer >= 0"))
+        allowed = f"must be an integer >= 0 and <= {MAX_SEED} (2^63 - 1, stored as int64)"
+        seed = _integer("seed", self.seed, 0, allowed)
+        if seed > MAX_SEED:
+            raise ParameterError("seed", self.seed, allowed)
+        set_("seed", seed)
         for name in ("melt", "equilibration", "production"):
             set_(name, _integer(name, getattr(self, name), 0, "must be an integer number of collisions >= 0"))
         dt = finite_number("sample_interval", self.sample_interval)

@@ -23,18 +23,27 @@ Checkpoints every ``checkpoint_every`` blocks of production (and every
 JAX must be in float64 before it is first imported: the command line sets
 JAX_ENABLE_X64; imported in float32 mode this module raises the analysis error.
 
+Before anything is written, :func:`preflight` estimates the run's samples,
+disk, memory and time from the parameters (:func:`estimate`) and refuses, with
+a ParameterError naming the parameter, what cannot finish, does not fit, or
+gives no full block of samples. Faults and what they cost: docs/reliability.md.
+
 Public API (what ``granular sweep`` builds on): :func:`run`, :func:`resume`,
 :func:`run_point`, :func:`resolve_w_star`, :func:`default_output_name`,
-:class:`RunOptions` (and :class:`granular.streaming.StreamingAnalysis`).
+:func:`estimate`, :func:`preflight`, :class:`RunOptions`, :class:`RunEstimate`
+(and :class:`granular.streaming.StreamingAnalysis`).
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
-from typing import Callable, Optional
+from typing import NamedTuple, Optional
 
 import numpy as np
 
@@ -44,13 +53,16 @@ from analysis import theory
 from . import storage
 from .engine import CollapseError, Engine, State
 from .engine import kernel as K
-from .params import RunParams
+from .params import DEFAULT_SAMPLE_INTERVAL, INITIAL_TEMPERATURE, ParameterError, RunParams
 from .streaming import FOURIER_PROJECTION, LOCAL_FLOW_CELLS, StreamingAnalysis
 
 #: Collisions between checkpoint opportunities during melt and equilibration.
 PIECE = 1_000_000
 #: Default: a checkpoint every this many production blocks.
 DEFAULT_CHECKPOINT_EVERY = 20
+#: Bytes kept free on the disk (and below ``ulimit -f``) for the metadata of a clean
+#: stop: a run stops before a block would eat into them (docs/reliability.md).
+DISK_RESERVE = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -62,7 +74,8 @@ class RunOptions:
                       run cannot be resumed)
     progress          tqdm progress bar on stderr (only when stderr is a TTY)
     compress          repack the finished file with gzip (storage.repack); the data
-                      are written uncompressed while the run goes
+                      are written uncompressed while the run goes. Stored in the
+                      file (/parameters/compress), so a resumed run keeps it.
     """
 
     trajectory_every: int = 0
@@ -80,6 +93,67 @@ class RunOptions:
         for name in ("progress", "compress"):
             if not isinstance(getattr(self, name), bool):
                 raise ParameterError(name, getattr(self, name), "must be True or False")
+
+
+def stored_options(f, progress: bool = True) -> RunOptions:
+    """The RunOptions a run file was made with (``/parameters``); files written before
+    ``compress`` was stored were compressed (the default then)."""
+    pa = f["parameters"].attrs
+    try:
+        return RunOptions(int(pa["trajectory_every"]), int(pa["checkpoint_every"]), progress,
+                          bool(pa.get("compress", True)))
+    except (KeyError, TypeError, ValueError, ParameterError) as exc:
+        raise storage.DamagedFileError(f"{f.filename}: damaged run file: stored run options ({exc})") from None
+
+
+class Interrupted(KeyboardInterrupt):
+    """A run stopped by a signal (SIGTERM); the file is left resumable."""
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """While a run goes, SIGTERM raises :class:`Interrupted` instead of ending the process
+    on the spot, so that the file records status "interrupted" (main thread only, and
+    only where SIGTERM has its default action)."""
+    if threading.current_thread() is not threading.main_thread() \
+            or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
+        yield
+        return
+
+    def handler(signum, frame):
+        raise Interrupted("stopped by SIGTERM")
+
+    signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def check_resumable(path, progress: bool = True) -> tuple:
+    """(stored RunParams, stored RunOptions, storage.file_state) of a run file that
+    ``--resume`` may continue, or that is already complete (``state == "complete"``).
+
+    Raises storage.RunFileError (one line) for a missing, unreadable, damaged
+    file, one that a live process writes, or one without a usable checkpoint.
+    The one check of ``granular run --resume`` and :func:`resume`.
+    """
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise storage.RunFileError(f"{path} does not exist: nothing to resume")
+    info = storage.file_state(path)
+    if info["state"] == "running":
+        raise storage.RunFileError(f"{path} is being written by another process; it cannot be resumed now")
+    if info["state"] == "damaged":
+        raise storage.DamagedFileError(f"{path}: damaged run file: {info['problems'][0]}")
+    if info["state"] not in ("complete", "interrupted-resumable"):
+        why = "its checkpoint is unreadable" if info["checkpoint"] == "unreadable" else "no checkpoint"
+        raise storage.RunFileError(f"{path} cannot be resumed ({info['state']}: {why}); "
+                                   "use --force to start it again")
+    with storage.open_run_file(path) as f:
+        params = storage.read_params(f)
+        options = stored_options(f, progress)
+    return params, options, info
 
 
 def resolve_w_star(params: RunParams) -> tuple:
@@ -102,15 +176,263 @@ def _count(x: int) -> str:
     return str(x)
 
 
+#: Extension of a new run file: ``.h5md`` lets MDAnalysis pick its H5MD reader by
+#: itself. Files named ``.h5`` (the old default) are read all the same.
+OUTPUT_EXTENSION = ".h5md"
+
+
 def default_output_name(params: RunParams) -> str:
-    """File name derived from the parameters (same parameters -> same name)."""
+    """File name derived from the parameters (same parameters -> same name), ending
+    in :data:`OUTPUT_EXTENSION`."""
     name = (f"hcs_N{params.n}_n{params.density:g}_a{params.restitution:g}_d{params.dimension}"
             f"_seed{params.seed}_eq{_count(params.equilibration)}_pr{_count(params.production)}")
     if params.w_star is not None:
         name += f"_w{params.w_star:g}"
     if params.tc > 0:
         name += f"_tc{params.tc:g}"
-    return name + ".h5"
+    return name + OUTPUT_EXTENSION
+
+
+# ====================================================================== pre-run estimate
+#: Engine speed used by :func:`estimate` (collisions per second on one core; N = 108
+#: gives about 3e5: benchmarks/). Only for the time estimate, never a refusal by itself.
+COLLISIONS_PER_SECOND = 3.0e5
+#: Analysis cost per sampled velocity component (s): the streaming analysis of a block
+#: of N_Delta samples is O(N_Delta N d log N_Delta).
+ANALYSIS_SECONDS_PER_COMPONENT = 2.0e-8
+#: Arrays of block x N x d float64 alive at once while a block is analysed: the
+#: engine's positions, images and velocities, the unwrapped positions, the two
+#: relative velocities, and the zero-padded FFT of the VACF (complex, twice as long:
+#: four more).
+BLOCK_FIELDS = 12
+#: Bytes per particle of the engine state (State arrays, cell list, event tree),
+#: an upper bound.
+ENGINE_BYTES_PER_PARTICLE = 512
+#: A collision must advance the s* clock by at least 2**-CLOCK_BITS of the run's
+#: total s* (12 of float64's 52 bits left to resolve the time between collisions).
+CLOCK_BITS = 40
+#: Runs estimated longer than this are refused as "cannot finish" (one year).
+MAX_SECONDS = 365.25 * 86400.0
+#: Hard-sphere freezing densities n* (the fluid's upper limit): spheres 0.943
+#: (Hoover & Ree, J. Chem. Phys. 49, 3609 (1968)); disks 0.891, i.e. packing
+#: fraction 0.700 at the liquid-hexatic transition (Bernard & Krauth, PRL 107, 155704 (2011)).
+FREEZING_DENSITY = {3: 0.943, 2: 0.891}
+#: Close packing n*: FCC sqrt(2) (spheres), hexagonal 2/sqrt(3) (disks).
+CLOSE_PACKING_DENSITY = {3: math.sqrt(2.0), 2: 2.0 / math.sqrt(3.0)}
+
+
+class RunEstimate(NamedTuple):
+    """What a run will take, estimated from its parameters before it starts.
+
+    steady_temperature  T** of the steady state, w*^2 / (2 zeta_E*^2) (Eq. 10 with
+                        zeta* = zeta_E*); T**(0) = 1/2 for the paper's w*; inf when
+                        alpha = 1 and w* > 0 (heated, no steady state); 0 for w* = 0, alpha < 1
+    collision_rate      Enskog collisions per particle per unit s* at that T** (Eq. 14)
+    duration            s* of production, 2 production / (N collision_rate)
+    samples             production samples, duration / Delta** + 1 (inf: never ends)
+    full_blocks         samples // block
+    file_bytes          the run file without trajectory (observables, pools), uncompressed
+    trajectory_bytes    the trajectory frames (0 without --trajectory)
+    checkpoint_bytes    one checkpoint file
+    memory_bytes        peak memory: block buffers (BLOCK_FIELDS x block x N x d x 8) + engine
+    seconds             wall time on one core (COLLISIONS_PER_SECOND, ANALYSIS_SECONDS_PER_COMPONENT)
+    """
+
+    steady_temperature: float
+    collision_rate: float
+    duration: float
+    samples: float
+    full_blocks: float
+    file_bytes: float
+    trajectory_bytes: float
+    checkpoint_bytes: float
+    memory_bytes: float
+    seconds: float
+
+
+def _enskog_cooling_rate(density, restitution, dimension) -> float:
+    fn = getattr(theory, "enskog_cooling_rate", None) or theory.cooling_rate
+    return float(fn(density, restitution, dimension))
+
+
+def estimate(params: RunParams, options: Optional["RunOptions"] = None) -> RunEstimate:
+    """Samples, bytes, memory and time of a run, from its parameters alone.
+
+    The steady state of Eq. (7) has zeta* = w*/sqrt(2 T**) = zeta_E*(alpha)
+    (Eq. 10), so T** = w*^2 / (2 zeta_E*^2); the Enskog collision frequency at
+    that T** (analysis.theory.collision_frequency) gives the s* that the
+    production collisions span, hence the samples (one every Delta**).
+    Bytes follow the layout of granular.storage (float64 everywhere).
+    """
+    options = options or RunOptions(progress=False)
+    n, d, rho, alpha = params.n, params.dimension, params.density, params.restitution
+    w, _ = resolve_w_star(params)
+    zeta = _enskog_cooling_rate(rho, alpha, d)
+    if alpha < 1.0 and zeta > 0:
+        t_ss = w * w / (2.0 * zeta * zeta)
+    else:
+        t_ss = INITIAL_TEMPERATURE if w == 0.0 else math.inf
+    # samples: at most those at T**(0) when heated without a steady state
+    t_rate = INITIAL_TEMPERATURE if math.isinf(t_ss) else t_ss
+    rate = float(theory.collision_frequency(rho, t_rate, d)) if t_rate > 0 else 0.0
+    if params.production == 0:
+        duration = 0.0
+    elif rate > 0 and math.isfinite(rate):
+        duration = 2.0 * params.production / (n * rate)
+    else:
+        duration = math.inf
+    samples = duration / params.sample_interval + 1.0 if params.production else 0.0
+    full_blocks = math.floor(samples / params.block) if math.isfinite(samples) else math.inf
+    per_sample = 8 * (2 + 5 + d)  # step, time; five scalar series; shear ratios [d]
+    per_block = 8 * (3 * params.block * d + params.block + 3)  # 3 VACF pools, MSD pool, moments
+    file_bytes = samples * per_sample + full_blocks * per_block + (1 << 16)
+    k = options.trajectory_every
+    traj = (samples / k) * (8 * (3 * n * d + d + 2)) if k > 0 else 0.0
+    ckpt = ENGINE_BYTES_PER_PARTICLE * n + 8 * (d + 2) * n + (1 << 16)
+    memory = BLOCK_FIELDS * params.block * n * d * 8.0 + ENGINE_BYTES_PER_PARTICLE * n
+    seconds = ((params.melt + params.equilibration + params.production) / COLLISIONS_PER_SECOND
+               + samples * n * d * ANALYSIS_SECONDS_PER_COMPONENT)
+    return RunEstimate(t_ss, rate, duration, samples, full_blocks, file_bytes, traj, ckpt, memory, seconds)
+
+
+def machine_memory() -> float:
+    """Bytes of memory this process may use: physical memory, or the cgroup limit if lower."""
+    try:
+        total = float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        total = math.inf
+    for limit in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
+        try:
+            with open(limit) as fh:
+                text = fh.read().strip()
+            if text.isdigit():
+                total = min(total, float(text))
+        except OSError:
+            pass
+    return total
+
+
+def human_bytes(x: float) -> str:
+    """1536 -> '1.5 KiB'; inf -> 'unbounded'."""
+    if not math.isfinite(x):
+        return "unbounded"
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB", "EiB"):
+        if abs(x) < 1024 or unit == "EiB":
+            return f"{x:.3g} {unit}" if unit != "B" else f"{x:.0f} B"
+        x /= 1024.0
+    return f"{x:.3g} EiB"  # pragma: no cover
+
+
+def human_seconds(x: float) -> str:
+    """Seconds in words: '42 s', '3.5 min', '2.1 h', '4.0 days', 'forever'."""
+    if not math.isfinite(x):
+        return "forever"
+    for unit, size in (("days", 86400.0), ("h", 3600.0), ("min", 60.0)):
+        if x >= 2 * size:
+            return f"{x / size:.2g} {unit}"
+    return f"{x:.0f} s"
+
+
+def preflight(params: RunParams, options: Optional["RunOptions"] = None, path=None) -> tuple:
+    """(estimate, warnings) of a run; raises ParameterError for what must not start.
+
+    Refused (one line naming the parameter, with the estimate):
+
+    * no steady state that production can reach: w* = 0 with alpha < 1 (T** decays
+      to 0, production never ends);
+    * w* beyond the clock: a collision at the steady state would advance s* by
+      less than 2**-CLOCK_BITS of the run's s* (float64 time resolution);
+    * fewer samples than one full block (no VACF, no D);
+    * memory beyond the machine's (:func:`machine_memory`);
+    * disk beyond the free space of the output folder (``path`` given);
+    * longer than :data:`MAX_SECONDS`.
+
+    Warned (returned as plain-English strings): densities above the fluid's
+    freezing density, alpha = 1 with w* > 0 (heated, no steady state), a TC time
+    longer than the mean free time, fewer than 10 full blocks.
+    """
+    options = options or RunOptions(progress=False)
+    est = estimate(params, options)
+    p, d = params, params.dimension
+    warnings = []
+    w, _ = resolve_w_star(p)
+    if p.restitution < 1.0 and est.steady_temperature == 0.0:
+        raise ParameterError(
+            "w_star", p.w_star,
+            f"with restitution={p.restitution:g} < 1 and w*=0 there is no steady state: T** decays to 0 "
+            f"and the {p.production:g} production collisions never end (unbounded samples); "
+            "leave --w-star out for the paper's protocol, or give w* > 0")
+    if p.restitution < 1.0 and math.isfinite(est.steady_temperature) and est.steady_temperature > 0:
+        # r = Gamma(T_ss)/Gamma(T0) = w*/w*_default; one collision must move the clock
+        rest = p.equilibration + p.production
+        w_default = float(theory.default_w_star(p.density, p.restitution, d))
+        r = w / w_default if w_default > 0 else 1.0
+        budget = 2.0 ** CLOCK_BITS
+        if p.melt * r + rest > budget:
+            r_max = (budget - rest) / max(p.melt, 1)
+            limit = f"use w_star <= {r_max * w_default:.3g}" if r_max > 0 else "use fewer collisions"
+            raise ParameterError(
+                "w_star", p.w_star,
+                f"it drives T** to {est.steady_temperature:.3g}, where one collision advances s* by less "
+                f"than 2^-{CLOCK_BITS} of the run's s* (the float64 clock cannot resolve it); {limit}")
+    if p.restitution == 1.0 and w > 0:
+        s_total = 2.0 * (p.melt + p.equilibration + p.production) / (p.n * max(est.collision_rate, 1e-300))
+        if w * s_total > 1400.0:
+            raise ParameterError(
+                "w_star", p.w_star,
+                f"with restitution=1 nothing cools: T** grows like exp(w* s*) and overflows float64 "
+                f"within the run's {s_total:.3g} s*; use w_star < {1400.0 / s_total:.3g}")
+        warnings.append(f"w_star={w:g} with restitution=1: the gas is heated and has no steady state "
+                        "(T** grows during the run)")
+    if p.production == 0 or est.full_blocks < 1:
+        need = math.ceil(2 * p.block * p.sample_interval * p.n * est.collision_rate / 2.0) \
+            if math.isfinite(est.collision_rate) else None
+        hint = f"; two blocks need production >= {need:.3g}" if need else ""
+        name = "sample_interval" if p.sample_interval > 10 * DEFAULT_SAMPLE_INTERVAL else "production"
+        value = p.production if name == "production" else p.sample_interval
+        raise ParameterError(
+            name, value,
+            f"production={p.production:g} collisions at Delta**={p.sample_interval:.4g} give about "
+            f"{est.samples:.3g} samples, fewer than one block of {p.block} (no VACF, no D){hint}")
+    mem = machine_memory()
+    if est.memory_bytes > mem:
+        name = "block" if p.block > RunParams.__dataclass_fields__["block"].default else "n"
+        raise ParameterError(
+            name, getattr(p, name),
+            f"the run needs about {human_bytes(est.memory_bytes)} of memory ({BLOCK_FIELDS} block buffers "
+            f"of {p.block} samples x {p.n} particles x {d} x 8 bytes), more than this machine's "
+            f"{human_bytes(mem)}")
+    disk = est.file_bytes + est.trajectory_bytes + 2 * est.checkpoint_bytes
+    if path is not None:
+        free = storage.free_bytes(path)
+        if disk > free:
+            name = "trajectory_every" if est.trajectory_bytes > est.file_bytes else (
+                "sample_interval" if p.sample_interval < DEFAULT_SAMPLE_INTERVAL else "production")
+            value = options.trajectory_every if name == "trajectory_every" else getattr(p, name)
+            raise ParameterError(
+                name, value,
+                f"the run needs about {human_bytes(disk)} on disk ({est.samples:.3g} samples"
+                + (f", trajectory {human_bytes(est.trajectory_bytes)}" if est.trajectory_bytes else "")
+                + f"), more than the {human_bytes(free)} free for {os.fspath(path)}")
+    if est.seconds > MAX_SECONDS:
+        name = "sample_interval" if p.sample_interval < DEFAULT_SAMPLE_INTERVAL else "production"
+        raise ParameterError(
+            name, getattr(p, name),
+            f"the run would take about {human_seconds(est.seconds)} ({est.samples:.3g} samples), "
+            f"more than {human_seconds(MAX_SECONDS)}")
+    if p.density > FREEZING_DENSITY[d]:
+        warnings.append(
+            f"density={p.density:g} is above the hard-{'sphere' if d == 3 else 'disk'} freezing density "
+            f"n*={FREEZING_DENSITY[d]} (close packing {CLOSE_PACKING_DENSITY[d]:.4g}): the start lattice "
+            "may not melt, and the state is not the homogeneous fluid of the paper")
+    if p.tc > 0 and math.isfinite(est.collision_rate) and p.tc * est.collision_rate > 1.0:
+        warnings.append(
+            f"tc={p.tc:g} is {p.tc * est.collision_rate:.3g} mean free times: the TC model makes most "
+            "collisions elastic, so the gas hardly cools and is not the homogeneous cooling state")
+    if 1 <= est.full_blocks < 10:
+        warnings.append(f"only about {est.full_blocks:.0f} full blocks of {p.block} samples: "
+                        "the error bars of D rest on very few blocks")
+    return est, warnings
 
 
 # ====================================================================== the run
@@ -143,8 +465,6 @@ class _Progress:
 class _Run:
     """One run in progress (fresh or resumed)."""
 
-    PHASES = ("melt", "equilibration", "production", "done")
-
     def __init__(self, params, path, options, rf, engine, stream, w_star, phase, counters):
         self.params, self.path, self.options = params, os.fspath(path), options
         self.rf, self.eng, self.stream, self.w_star, self.phase = rf, engine, stream, w_star, phase
@@ -154,34 +474,54 @@ class _Run:
         self.engine_collisions = int(counters.get("engine_collisions", 0))
         self.analysis_seconds = float(counters.get("analysis_seconds", 0.0))
         self.analysis_blocks = int(counters.get("analysis_blocks", 0))
+        self._checkpoint_bytes = estimate(params, options).checkpoint_bytes
 
     # ----------------------------------------------------------- construction
     @classmethod
-    def fresh(cls, params: RunParams, path, options: RunOptions) -> "_Run":
+    def fresh(cls, params: RunParams, path, options: RunOptions, force: bool = False) -> "_Run":
+        """A new run file at ``path``, built under a temporary name and moved into place
+        (storage.publish) only once its header is complete: an existing ``path`` is
+        replaced only with ``force`` and only if no live writer holds it."""
+        path = os.fspath(path)
+        if os.path.exists(path) and not force:
+            raise FileExistsError(f"{path} exists (use force=True / --force to overwrite)")
+        if os.path.exists(path) and storage._locked_by_writer(path):
+            raise storage.RunFileError(f"{path} is being written by another process; it was not touched")
         w_star, source = resolve_w_star(params)
         settings = {"local_flow_cells": LOCAL_FLOW_CELLS, "fourier_projection": FOURIER_PROJECTION,
                     "fourier_include_uniform": True, "vacf_block": params.block,
-                    "msd_mode": "fft", "initial_temperature": 0.5}
-        rf = storage.RunFile.create(path, params, w_star, source, options.trajectory_every,
-                                    options.checkpoint_every, settings)
+                    "msd_mode": "fft", "initial_temperature": INITIAL_TEMPERATURE}
+        tmp = storage.new_file_path(path)
+        rf = storage.RunFile.create(tmp, params, w_star, source, options.trajectory_every,
+                                    options.checkpoint_every, settings, compress=options.compress)
+        try:
+            rf.flush()
+            storage.publish(tmp, path, replace=force)
+        except BaseException:
+            rf.close()
+            with contextlib.suppress(OSError):
+                os.remove(tmp)
+            raise
+        rf.path = path
+        storage.remove_checkpoint(path)  # the replaced run's, if any
         eng = Engine(params)
         return cls(params, path, options, rf, eng, StreamingAnalysis(params), w_star, "melt", {})
 
     @classmethod
     def resumed(cls, path, progress: bool = True) -> "_Run":
         path = os.fspath(path)
-        with storage.open_run_file(path) as f:
-            if storage.is_complete(f):
-                raise storage.RunFileError(f"{path}: already complete, nothing to resume")
-            run_id = str(f.attrs["run_id"])
+        _, _, info = check_resumable(path)
+        if info["state"] == "complete":
+            raise storage.RunFileError(f"{path}: already complete, nothing to resume")
+        run_id = info["run_id"]
         tree, meta = storage.read_checkpoint(path)
         if meta.get("run_id") != run_id:
             raise storage.RunFileError(f"{storage.checkpoint_path(path)} belongs to another run than {path}")
         rf = storage.RunFile.reopen(path)
         try:
             params = storage.read_params(rf.f)
+            options = stored_options(rf.f, progress)
             pa = rf.f["parameters"].attrs
-            options = RunOptions(int(pa["trajectory_every"]), int(pa["checkpoint_every"]), progress)
             pos = tree["positions"]
             positions = {str(n.decode() if isinstance(n, bytes) else n): int(k)
                          for n, k in zip(pos["names"], pos["lengths"])}
@@ -202,9 +542,26 @@ class _Run:
             raise
 
     # ----------------------------------------------------------- checkpoints
+    def _ensure_room(self, data_bytes: float, checkpoint: bool = False) -> None:
+        """Stop with DiskFullError, before writing, unless the disk and the file-size
+        limit leave room for ``data_bytes`` more (twice over, plus a new chunk of every
+        growing dataset and a reserve for the final metadata); ``checkpoint``: room for
+        a checkpoint file instead. HDF5 has no journal: a write that fails half-way can
+        leave its metadata inconsistent, so the run stops while it still fits."""
+        if checkpoint:
+            ck = storage.checkpoint_path(self.path)
+            size = os.path.getsize(ck) if os.path.exists(ck) else self._checkpoint_bytes
+            need, free = 2.0 * size + DISK_RESERVE, storage.free_bytes(ck + ".tmp")
+        else:
+            need = 2.0 * (data_bytes + self.rf.chunk_bytes()) + DISK_RESERVE
+            free = storage.free_bytes(self.path)
+        if free < need:
+            raise storage.DiskFullError(self.path, f"{human_bytes(free)} left, {human_bytes(need)} needed")
+
     def checkpoint(self) -> None:
         if self.options.checkpoint_every <= 0:
             return
+        self._ensure_room(0, checkpoint=True)
         self.rf.flush()
         storage.fsync_path(self.path)  # the data the checkpoint points to is on disk first
         pos = self.rf.positions()
@@ -222,8 +579,9 @@ class _Run:
         meta = {"run_id": str(self.rf.f.attrs["run_id"]), "phase": self.phase,
                 "collisions": self.eng.collisions,
                 "production_collisions": int(self.eng.state.counter[K.PROD_COLLISIONS]) if self.phase == "production" else 0,
-                "samples": self.samples, "blocks": self.blocks, "written": storage._now()}
+                "samples": self.samples, "blocks": self.blocks, "written": storage.utc_now()}
         storage.write_checkpoint(self.path, tree, meta)
+        self._checkpoint_bytes = os.path.getsize(storage.checkpoint_path(self.path))
 
     # ----------------------------------------------------------- phases
     def _advance(self, target_total: int, bar: _Progress) -> None:
@@ -244,35 +602,53 @@ class _Run:
         done = self.eng.collisions if self.phase != "done" else total
         bar = _Progress(self.options.progress, total, done, self.phase)
         try:
-            if self.phase == "melt":
-                bar.phase("melt")
-                self._advance(p.melt, bar)
-                self.eng.set_dynamics(p.restitution, self.w_star, p.tc)
-                self.phase = "equilibration"
-                self.checkpoint()
-            if self.phase == "equilibration":
-                bar.phase("equilibration")
-                self._advance(p.melt + p.equilibration, bar)
-                self.eng.start_production()
-                self.phase = "production"
-                self.checkpoint()
-            if self.phase == "production":
-                bar.phase("production")
-                self._production(bar)
-                self.phase = "done"
-            return self._finish()
+            with _sigterm_as_interrupt():
+                if self.phase == "melt":
+                    bar.phase("melt")
+                    self._advance(p.melt, bar)
+                    self.eng.set_dynamics(p.restitution, self.w_star, p.tc)
+                    self.phase = "equilibration"
+                    self.checkpoint()
+                if self.phase == "equilibration":
+                    bar.phase("equilibration")
+                    self._advance(p.melt + p.equilibration, bar)
+                    self.eng.start_production()
+                    self.phase = "production"
+                    self.checkpoint()
+                if self.phase == "production":
+                    bar.phase("production")
+                    self._production(bar)
+                    self.phase = "done"
+                return self._finish()
         except CollapseError as exc:
-            self.rf.set_status("collapsed", error=str(exc))
-            self.rf.flush()
+            self._mark("collapsed", str(exc))
+            raise
+        except storage.DiskFullError as exc:
+            # stopped before writing: the file is consistent, the status fits in the reserve
+            self._mark("interrupted", str(exc))
+            raise
+        except storage.RunFileError:
+            raise
+        except (OSError, RuntimeError) as exc:
+            if storage.is_no_space(exc):
+                # a write failed half-way: touch the file no more (its metadata may be stale)
+                raise storage.DiskFullError(self.path, "a write failed; the last checkpoint is intact") from None
+            self._mark("interrupted", f"{type(exc).__name__}: {exc}")
             raise
         except BaseException as exc:
-            if self.rf.f.id.valid:
-                self.rf.set_status("interrupted", error=f"{type(exc).__name__}: {exc}")
-                self.rf.flush()
+            self._mark("interrupted", f"{type(exc).__name__}: {exc}".rstrip(": "))
             raise
         finally:
             bar.close()
-            self.rf.close()
+            with contextlib.suppress(OSError, RuntimeError):
+                self.rf.close()
+
+    def _mark(self, status: str, error: str) -> None:
+        """Record why the run stopped (best effort: never masks the original error)."""
+        with contextlib.suppress(OSError, RuntimeError):
+            if self.rf.f.id.valid:
+                self.rf.set_status(status, error=error)
+                self.rf.flush()
 
     def _production(self, bar: _Progress) -> None:
         p, eng = self.params, self.eng
@@ -293,6 +669,7 @@ class _Run:
             self.engine_seconds += time.perf_counter() - t0
             self.engine_collisions += eng.collisions - c0
             nb = len(block.time)
+            self._ensure_room(self._block_bytes(nb))
             step = np.arange(self.samples, self.samples + nb, dtype=np.int64)
             t1 = time.perf_counter()
             per, rows = self.stream.compute(block)
@@ -314,9 +691,19 @@ class _Run:
                     and int(eng.state.counter[K.PROD_COLLISIONS]) < p.production:
                 self.checkpoint()
 
+    def _block_bytes(self, nb: int) -> float:
+        """Bytes one block of ``nb`` samples adds to the run file (storage layout)."""
+        p, d = self.params, self.params.dimension
+        out = nb * 8 * (2 + 5 + d) + 8 * (3 * p.block * d + p.block + 3)
+        k = self.options.trajectory_every
+        if k > 0:
+            out += (nb // k + 1) * 8 * (3 * p.n * d + d + 2)
+        return float(out)
+
     def _finish(self) -> dict:
         from . import report
 
+        self._ensure_room(8.0 * self.params.n * (3 * self.params.dimension + 4))
         rf, eng = self.rf, self.eng
         arrays, attrs = self.stream.single_origin_group()
         rf.write_group("/analysis/msd_single_origin", arrays, attrs)
@@ -334,7 +721,7 @@ class _Run:
                                                    "samples": self.samples, "blocks": self.blocks})
         res = report.compute_results(rf.f)
         report.store_results(rf.f, res)
-        rf.set_status("complete", complete=True, completed=storage._now())
+        rf.set_status("complete", complete=True, completed=storage.utc_now())
         if "error" in rf.f.attrs:
             del rf.f.attrs["error"]
         rf.flush()
@@ -349,26 +736,34 @@ class _Run:
 def run(params: RunParams, path, options: Optional[RunOptions] = None, force: bool = False) -> dict:
     """Run one state point from scratch into ``path``; returns the report dict.
 
-    An existing ``path`` raises FileExistsError unless ``force``. Raises
-    granular.engine.CollapseError on inelastic collapse (the file is left
-    incomplete, resumable from its last checkpoint).
+    :func:`preflight` runs first (a ParameterError refuses the run before anything
+    is written). An existing ``path`` raises FileExistsError unless ``force``; even
+    with ``force``, a file that a live writer holds is never touched
+    (storage.RunFileError). The new file is built under a temporary name and
+    renamed into place once its header is written. Raises
+    granular.engine.CollapseError on inelastic collapse and storage.DiskFullError
+    when the disk fills (both leave the file resumable from its last checkpoint).
     """
     options = options or RunOptions()
     path = os.fspath(path)
     if os.path.exists(path) and not force:
         raise FileExistsError(f"{path} exists (use force=True / --force to overwrite)")
-    if force:
-        storage.remove_checkpoint(path)
-    return _Run.fresh(params, path, options).execute()
+    preflight(params, options, path)
+    return _Run.fresh(params, path, options, force=force).execute()
 
 
 def resume(path, progress: bool = True) -> dict:
     """Continue an interrupted run from its last checkpoint; returns the report dict.
 
     Everything written to the file after that checkpoint is trimmed first, so the
-    finished file equals an uninterrupted run's bit for bit (wall-clock metadata aside).
+    finished file equals an uninterrupted one's bit for bit (wall-clock metadata
+    aside). The options (trajectory, checkpoint interval, compression) are the
+    stored ones.
     """
     return _Run.resumed(path, progress).execute()
+
+
+_resume = resume  # run_point's parameter ``resume`` shadows the function
 
 
 def run_point(params: RunParams, path, resume: bool = True, force: bool = False,
@@ -380,31 +775,42 @@ def run_point(params: RunParams, path, resume: bool = True, force: bool = False,
       stored pools; nothing is rerun);
     * an interrupted file with the same parameters and a checkpoint: resumed
       (if ``resume``);
-    * anything else (other parameters, not resumable): FileExistsError unless
-      ``force``, which starts afresh.
+    * a file with the same parameters that cannot be resumed (killed before its
+      first checkpoint, or damaged) and that no live process writes: started again;
+    * a file with other parameters, or not a run file: FileExistsError unless
+      ``force``, which starts afresh;
+    * a file that a live process writes: storage.RunFileError (never touched).
+
+    Debris of a killed command (storage.tidy) is cleaned up first.
     """
     from . import report
 
     path = os.fspath(path)
     options = options or RunOptions(progress=False)
-    if not os.path.exists(path) or force:
+    if not os.path.exists(path):
+        storage.tidy(path)
+        return run(params, path, options)
+    if force:
         return run(params, path, options, force=True)
-    info = storage.file_state(path)
-    with storage.open_run_file(path) as f:
-        stored = storage.read_params(f)
-    if stored != params:
+    try:
+        info = storage.file_state(path)
+        with storage.open_run_file(path) as f:
+            stored = storage.read_params(f)
+    except storage.DamagedFileError:
+        stored, info = None, {"state": "damaged"}
+    except storage.RunFileError as exc:
+        raise FileExistsError(f"{path} is not a readable run file ({exc}); use force=True") from None
+    if info["state"] == "running":
+        raise storage.RunFileError(f"{path} is being written by another process")
+    if stored is not None and stored != params:
         raise FileExistsError(f"{path} holds a run with other parameters ({stored}); use force=True")
-    if info["complete"]:
+    storage.tidy(path)
+    if info["state"] == "complete":
         return report.results(path)
-    if resume and info["resumable"]:
-        return globals()["resume"](path, progress=options.progress)
-    raise FileExistsError(f"{path} is an incomplete run that cannot be resumed "
-                          f"({info['state']}); use force=True to start it again")
-
-
-def estimate_seconds(params: RunParams, collisions_per_second: float = 3.0e5) -> float:
-    """Rough wall time of the engine alone (N = 108: about 3e5 collisions/s on one core)."""
-    return (params.melt + params.equilibration + params.production) / collisions_per_second
-
-
-Callback = Callable[[int], None]
+    if info["state"] == "interrupted-resumable":
+        if resume:
+            return _resume(path, progress=options.progress)
+        raise FileExistsError(f"{path} is an interrupted run that can be resumed; "
+                              "use resume=True to continue it or force=True to start it again")
+    # same parameters, nothing to resume (killed before its first checkpoint, or damaged)
+    return run(params, path, options, force=True)

@@ -53,13 +53,25 @@ it). ``complete`` is set only at the very end.
 
 Checkpoints (:func:`write_checkpoint`) are separate HDF5 files, ``<run>.ckpt``,
 written to a temporary name, fsync'ed and moved into place with os.replace.
+
+Crash safety (docs/reliability.md): a new run file is written under a temporary
+name and renamed into place once its header is complete (:func:`publish`), never
+over a file that a live writer holds (:func:`lock_exclusive`); before each block
+the writer checks that the disk and the file-size limit leave room for it
+(:func:`free_bytes`), so a full disk stops a run at a consistent state instead of
+half-writing HDF5 metadata; :func:`tidy` removes what a killed command left
+behind and finishes an interrupted repack; :func:`validate` checks everything
+``granular analyze`` needs, and :func:`file_state` (``granular info``) uses it.
 """
 from __future__ import annotations
 
+import datetime as _dt
+import errno
+import glob
+import json
 import math
 import os
 import subprocess
-import time
 import uuid
 from typing import Any, Dict, Iterable, Optional
 
@@ -103,8 +115,51 @@ class RunFileError(RuntimeError):
     """A file that is not a (readable, complete) granular run file."""
 
 
+class DamagedFileError(RunFileError):
+    """A readable granular run file whose contents are not what analyze needs."""
+
+
+class DiskFullError(RunFileError):
+    """No room left to write a run file (disk full or the file-size limit reached).
+
+    The run stops at a consistent state: the last checkpoint and everything the
+    file held at that checkpoint are intact, so ``--resume`` continues once
+    there is space again.
+    """
+
+    def __init__(self, path, detail: str = ""):
+        self.path = os.fspath(path)
+        msg = (f"disk full while writing {self.path}: free space and run "
+               f"`granular run --resume --output {self.path}`")
+        super().__init__(msg + (f" ({detail})" if detail else ""))
+
+
+#: errno values that mean "no room to write": disk full, file too large (ulimit -f), quota.
+NO_SPACE_ERRNOS = frozenset({errno.ENOSPC, errno.EFBIG, errno.EDQUOT})
+
+
+def is_no_space(exc: BaseException) -> bool:
+    """Is ``exc`` (an OSError, or the RuntimeError/OSError HDF5 raises) a disk-full error?"""
+    if isinstance(exc, OSError) and exc.errno in NO_SPACE_ERRNOS:
+        return True
+    text = str(exc).lower()
+    return any(w in text for w in ("no space left", "file too large", "disk quota",
+                                   "errno = 28", "errno = 27", "errno = 122"))
+
+
 def checkpoint_path(path) -> str:
+    """``<path>.ckpt``: where the checkpoint of the run file ``path`` lives."""
     return os.fspath(path) + ".ckpt"
+
+
+def repack_path(path) -> str:
+    """``<path>.tmp``: the compressed copy that :func:`repack` writes before renaming it."""
+    return os.fspath(path) + ".tmp"
+
+
+def new_file_path(path) -> str:
+    """``<path>.<pid>.new``: where a fresh run file is built before :func:`publish`."""
+    return f"{os.fspath(path)}.{os.getpid()}.new"
 
 
 def git_commit() -> tuple:
@@ -122,8 +177,44 @@ def git_commit() -> tuple:
         return "unknown", False
 
 
-def _now() -> str:
-    return time.strftime("%Y-%m-%dT%H:%M:%S%z")
+def utc_now() -> str:
+    """The current time, UTC, ISO 8601 to the second: ``2026-12-15T14:08:40Z``."""
+    return _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+_now = utc_now  # the old private name
+
+
+# ------------------------------------------------------------------ JSON
+def json_safe(v):
+    """``v`` with NumPy scalars/arrays made plain Python and NaN/inf made None (JSON null).
+
+    JSON has no NaN: strict parsers reject the bare ``NaN`` token that
+    ``json.dumps`` writes by default. Dicts, lists, tuples (NamedTuples become
+    dicts) are converted recursively.
+    """
+    if isinstance(v, dict):
+        return {str(k): json_safe(x) for k, x in v.items()}
+    if isinstance(v, tuple) and hasattr(v, "_asdict"):
+        return json_safe(v._asdict())
+    if isinstance(v, (list, tuple)):
+        return [json_safe(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return json_safe(v.tolist())
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return finite_or_none(v)
+    if isinstance(v, bytes):
+        return v.decode(errors="replace")
+    return v
+
+
+def dumps(obj, **kw) -> str:
+    """``json.dumps`` of :func:`json_safe` (obj), refusing NaN tokens."""
+    return json.dumps(json_safe(obj), allow_nan=False, **kw)
 
 
 # ------------------------------------------------------------------ opening files
@@ -164,35 +255,163 @@ def open_run_file(path) -> h5py.File:
 
 
 def is_complete(f: h5py.File) -> bool:
+    """The file's ``complete`` flag (set only at the very end of a run)."""
     return bool(f.attrs.get("complete", False))
 
 
 def read_params(f: h5py.File) -> RunParams:
-    """The RunParams a file was made with (``/parameters``)."""
-    a = f["parameters"].attrs
-    kw = {}
-    for field in RunParams.__dataclass_fields__:
-        if field == "w_star":
-            kw[field] = None if a.get("w_star_source") == "theory" else float(a["w_star"])
+    """The RunParams a file was made with (``/parameters``).
+
+    Raises DamagedFileError (one line) when the stored values are missing or
+    outside their allowed ranges (a ParameterError would name the parameter).
+    """
+    from .params import ParameterError
+
+    try:
+        a = f["parameters"].attrs
+        kw = {}
+        for field in RunParams.__dataclass_fields__:
+            if field == "w_star":
+                kw[field] = None if _py(a.get("w_star_source")) == "theory" else float(a["w_star"])
+                continue
+            v = a[field]
+            kw[field] = v.item() if isinstance(v, np.generic) else v
+        return RunParams(**kw)
+    except ParameterError as exc:
+        raise DamagedFileError(f"{f.filename}: damaged run file: stored parameter {exc}") from None
+    except (KeyError, TypeError, ValueError, OSError) as exc:
+        raise DamagedFileError(f"{f.filename}: damaged run file: unreadable /parameters ({exc})") from None
+
+
+#: Attributes of /analysis/engine that the report reads.
+ENGINE_ATTRIBUTES = ("temperature", "collisions", "duration", "compressibility", "collision_rate")
+#: Attributes of /analysis/msd_single_origin that the report reads.
+SINGLE_ORIGIN_ATTRIBUTES = ("dimension", "fit_from", "n", "t_mean", "s_tt")
+
+
+def validate(f: h5py.File, complete: Optional[bool] = None) -> list:
+    """Problems that keep ``granular analyze`` from reading ``f``; [] when there are none.
+
+    Checks what :func:`granular.report.compute_results` reads: the stored
+    parameters (in range), /parameters/w_star, the per-sample observables (every
+    one the same length), the pools (shapes [B][block][d], [B][block], [B][2]),
+    and, for a file marked complete, /analysis/engine (with its attributes),
+    /analysis/msd_single_origin and /analysis/results. Every dataset under
+    /observables and /analysis is read in full, so a flipped byte in a repacked
+    file fails its Fletcher-32 checksum here. The trajectory (/particles) is not
+    read (analyze does not need it).
+    """
+    problems = []
+    complete = is_complete(f) if complete is None else complete
+    try:
+        params = read_params(f)
+    except DamagedFileError as exc:
+        return [str(exc).split("damaged run file: ", 1)[-1]]
+    try:
+        pa = f["parameters"].attrs
+        w = float(pa["w_star"])
+        if not (math.isfinite(w) and w >= 0):
+            problems.append(f"stored w_star={w!r} is not a finite number >= 0")
+        if _py(pa.get("w_star_source")) not in ("theory", "input"):
+            problems.append("stored w_star_source is neither 'theory' nor 'input'")
+    except (KeyError, TypeError, ValueError, OSError) as exc:
+        problems.append(f"unreadable /parameters/w_star ({exc})")
+    d, block = params.dimension, params.block
+    if "observables" not in f:
+        return problems + ["/observables is missing"]
+    lengths = {}
+    for name in PER_SAMPLE:
+        g = f["observables"].get(name)
+        if not isinstance(g, h5py.Group) or not {"step", "time", "value"} <= set(g):
+            problems.append(f"/observables/{name} is missing or incomplete")
             continue
-        v = a[field]
-        kw[field] = v.item() if isinstance(v, np.generic) else v
-    return RunParams(**kw)
+        lengths[name] = int(g["value"].shape[0])
+        if g["time"].shape[0] != lengths[name]:
+            problems.append(f"/observables/{name}: time and value differ in length")
+    if len(set(lengths.values())) > 1:
+        problems.append("the /observables series differ in length")
+    expect = {"vacf_raw/pool_components": (block, d), "vacf_cell/pool_components": (block, d),
+              "vacf_fourier/pool_components": (block, d), "msd/pool": (block,), "moments/pool": (2,),
+              "moments/weights": ()}
+    a = f.get("analysis")
+    if not isinstance(a, h5py.Group):
+        return problems + ["/analysis is missing"]
+    for name, tail in expect.items():
+        if name in a and tuple(a[name].shape[1:]) != tail:
+            problems.append(f"/analysis/{name} has shape {a[name].shape}, not [B]{list(tail)}")
+    if ("moments/pool" in a) != ("moments/weights" in a):
+        problems.append("/analysis/moments is incomplete")
+    if complete:
+        if "engine" not in a:
+            problems.append("/analysis/engine is missing, though the file is marked complete")
+        else:
+            missing = [k for k in ENGINE_ATTRIBUTES if k not in a["engine"].attrs]
+            if missing:
+                problems.append(f"/analysis/engine lacks {missing}")
+        so = a.get("msd_single_origin")
+        if not isinstance(so, h5py.Group) or any(k not in so.attrs for k in SINGLE_ORIGIN_ATTRIBUTES):
+            problems.append("/analysis/msd_single_origin is missing or incomplete")
+        if "results" not in a:
+            problems.append("/analysis/results is missing, though the file is marked complete")
+    if problems:
+        return problems
+
+    def read(name, obj):
+        if isinstance(obj, h5py.Dataset):
+            try:
+                obj[()]
+            except (OSError, RuntimeError, ValueError) as exc:
+                problems.append(f"{obj.name} cannot be read ({str(exc).splitlines()[0]})")
+
+    try:
+        f["observables"].visititems(read)
+        a.visititems(read)
+    except (OSError, RuntimeError) as exc:
+        problems.append(f"damaged HDF5 metadata ({str(exc).splitlines()[0]})")
+    return problems
+
+
+def check_analyzable(path) -> None:
+    """Raise RunFileError (one line) unless ``path`` is a complete run file analyze can read.
+
+    The one check shared by ``granular analyze`` and ``granular info``.
+    """
+    with open_run_file(path) as f:
+        complete = is_complete(f)
+        problems = validate(f)
+    if problems:
+        raise DamagedFileError(f"{os.fspath(path)}: damaged run file: {problems[0]}")
+    if not complete:
+        raise RunFileError(f"{os.fspath(path)}: incomplete run")
 
 
 def file_state(path) -> dict:
     """What ``granular info`` reports: status, resumability, progress; never raises for a
-    readable granular file (raises RunFileError otherwise)."""
+    readable granular file (raises RunFileError otherwise).
+
+    ``state`` is one of ``complete`` (and :func:`validate` finds nothing wrong),
+    ``damaged`` (``problems`` says why), ``running`` (a live writer holds the
+    HDF5 lock), ``interrupted-resumable`` or ``incomplete``.
+    """
+    locked = _locked_by_writer(path) if os.path.isfile(os.fspath(path)) else False
     with open_run_file(path) as f:
         info = {
             "path": os.fspath(path),
             "complete": is_complete(f),
-            "status": str(f.attrs.get("status", "unknown")),
-            "samples": int(f["observables/temperature/value"].shape[0]) if "observables/temperature" in f else 0,
-            "run_id": str(f.attrs.get("run_id", "")),
-            "error": str(f.attrs.get("error", "")) or None,
+            "status": str(_py(f.attrs.get("status", "unknown"))),
+            "samples": 0,
+            "run_id": str(_py(f.attrs.get("run_id", ""))),
+            "error": str(_py(f.attrs.get("error", ""))) or None,
         }
-        par = {k: _py(v) for k, v in f["parameters"].attrs.items()}
+        try:
+            info["samples"] = int(f["observables/temperature/value"].shape[0])
+        except (KeyError, OSError, RuntimeError):
+            pass
+        try:
+            par = {k: _py(v) for k, v in f["parameters"].attrs.items()}
+        except (OSError, RuntimeError):
+            par = {}
+        info["problems"] = [] if locked else validate(f, complete=info["complete"])
     ck = checkpoint_path(path)
     info["checkpoint"] = None
     info["resumable"] = False
@@ -203,13 +422,16 @@ def file_state(path) -> dict:
             if meta.get("run_id") == info["run_id"]:
                 info["checkpoint"] = meta
                 info["resumable"] = True
-        except OSError:
+        except (OSError, RuntimeError):
             info["checkpoint"] = "unreadable"
-    info["locked"] = False if info["complete"] else _locked_by_writer(path)
-    if info["complete"]:
-        info["state"] = "complete"
-    elif info["locked"]:
+    info["locked"] = locked
+    if locked:
         info["state"] = "running"  # another process holds the HDF5 write lock
+    elif info["problems"] and (info["complete"] or not info["resumable"]):
+        info["state"] = "damaged"
+        info["complete"] = False
+    elif info["complete"]:
+        info["state"] = "complete"
     elif info["resumable"]:
         info["state"] = "interrupted-resumable"
     else:
@@ -227,6 +449,137 @@ def _locked_by_writer(path) -> bool:
         # "unable to lock file, errno = 11 ... Resource temporarily unavailable"; not the
         # "locking flag values don't match" of a second open in this same process
         return "unable to lock" in str(exc).lower()
+
+
+# ------------------------------------------------------------------ locks, space, debris
+def lock_exclusive(path):
+    """An open descriptor of ``path`` holding an exclusive flock, or None if another
+    process holds a lock on it (HDF5 locks its files with flock: a live writer).
+
+    The caller closes the descriptor to release the lock.
+    """
+    import fcntl
+
+    fd = os.open(os.fspath(path), os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        return None
+    return fd
+
+
+def publish(tmp, path, replace: bool) -> None:
+    """Move the finished new file ``tmp`` to ``path``.
+
+    ``replace=False``: fail with FileExistsError if ``path`` appeared meanwhile
+    (hard link, atomic); ``replace=True``: replace ``path`` only while holding its
+    lock, so a file that a live writer holds is never touched (RunFileError).
+    """
+    tmp, path = os.fspath(tmp), os.fspath(path)
+    fsync_path(tmp)
+    if not replace or not os.path.exists(path):
+        try:
+            os.link(tmp, path)
+        except FileExistsError:
+            raise FileExistsError(f"{path} exists (use force=True / --force to overwrite)") from None
+        except OSError:  # no hard links on this file system: check, then rename
+            if os.path.exists(path):
+                raise FileExistsError(f"{path} exists (use force=True / --force to overwrite)") from None
+            os.replace(tmp, path)
+        else:
+            os.unlink(tmp)
+        _fsync_dir(path)
+        return
+    fd = lock_exclusive(path)
+    if fd is None:
+        raise RunFileError(f"{path} is being written by another process; it was not touched")
+    try:
+        os.replace(tmp, path)
+    finally:
+        os.close(fd)
+    _fsync_dir(path)
+
+
+def free_bytes(path) -> float:
+    """Bytes that may still be written to the file ``path``: the smaller of the free
+    space of its file system and what the file-size limit (``ulimit -f``) leaves."""
+    p = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(p))
+    try:
+        st = os.statvfs(folder)
+        free = float(st.f_bavail) * st.f_frsize
+    except OSError:
+        free = math.inf
+    try:
+        import resource
+
+        soft, _ = resource.getrlimit(resource.RLIMIT_FSIZE)
+        if soft != resource.RLIM_INFINITY:
+            size = os.path.getsize(p) if os.path.exists(p) else 0
+            free = min(free, float(soft) - size)
+    except (ImportError, OSError, ValueError):
+        pass
+    return free
+
+
+def tidy(path) -> list:
+    """Clean up what a killed command left next to ``path``; returns what was done.
+
+    * a complete file: its checkpoint is removed, and an interrupted repack
+      (``<path>.tmp``, or a file stored with ``compress`` but not compressed) is
+      redone;
+    * ``<path>.<pid>.new`` of a creation that did not finish, ``<path>.ckpt.tmp``,
+      and a stale ``<path>.tmp`` are removed, unless a live process holds them.
+
+    Never touches anything while a writer holds ``path``.
+    """
+    p = os.fspath(path)
+    done = []
+    if os.path.exists(p) and _locked_by_writer(p):
+        return done
+    for junk in glob.glob(glob.escape(p) + ".*.new") + [checkpoint_path(p) + ".tmp"]:
+        if os.path.exists(junk) and not _locked_by_writer(junk):
+            os.remove(junk)
+            done.append(f"removed {junk}")
+    if not os.path.exists(p):
+        return done
+    try:
+        with open_run_file(p) as f:
+            complete = is_complete(f)
+            compress = bool(_py(f["parameters"].attrs.get("compress", False)))
+            compressed = _is_compressed(f)
+    except RunFileError:
+        return done
+    tmp = repack_path(p)
+    if os.path.exists(tmp) and not _locked_by_writer(tmp):
+        os.remove(tmp)
+        done.append(f"removed {tmp}")
+    if complete:
+        if compress and not compressed:
+            repack(p)
+            done.append(f"finished the repack of {p}")
+        for ck in (checkpoint_path(p),):
+            if os.path.exists(ck):
+                os.remove(ck)
+                done.append(f"removed {ck}")
+    return done
+
+
+def _is_compressed(f: h5py.File) -> bool:
+    ds = f.get("observables/temperature/value")
+    return isinstance(ds, h5py.Dataset) and ds.compression is not None
+
+
+def _fsync_dir(path) -> None:
+    try:
+        dfd = os.open(os.path.dirname(os.path.abspath(os.fspath(path))), os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+    except OSError:
+        pass
 
 
 def _py(v):
@@ -256,8 +609,12 @@ class RunFile:
     @classmethod
     def create(cls, path, params: RunParams, w_star: float, w_star_source: str,
                trajectory_every: int = 0, checkpoint_every: int = 0,
-               settings: Optional[dict] = None) -> "RunFile":
-        """A new file (an existing one is replaced: the caller checks --force)."""
+               settings: Optional[dict] = None, compress: bool = False) -> "RunFile":
+        """A new file at ``path`` (replaced if it exists: the caller builds it under
+        :func:`new_file_path` and moves it into place with :func:`publish`).
+
+        ``compress`` is stored in /parameters so that a resumed run repacks too.
+        """
         f = h5py.File(os.fspath(path), "w")
         self = cls(f)
         n, d = params.n, params.dimension
@@ -265,7 +622,7 @@ class RunFile:
         f.attrs["status"] = "running"
         f.attrs["complete"] = False
         f.attrs["run_id"] = uuid.uuid4().hex
-        f.attrs["created"] = _now()
+        f.attrs["created"] = utc_now()
         f.attrs["resumes"] = 0
         h = f.create_group("h5md")
         h.attrs["version"] = np.array([1, 1], dtype=np.int32)
@@ -282,11 +639,11 @@ class RunFile:
             p.attrs[k] = v
         p.attrs["w_star"] = float(w_star)
         p.attrs["w_star_source"] = w_star_source
-        p.attrs["seed"] = params.seed
         p.attrs["box"] = params.box
         p.attrs["diameter"] = params.diameter
         p.attrs["trajectory_every"] = int(trajectory_every)
         p.attrs["checkpoint_every"] = int(checkpoint_every)
+        p.attrs["compress"] = bool(compress)
         p.attrs["software_version"] = __version__
         commit, dirty = git_commit()
         p.attrs["git_commit"] = commit
@@ -411,6 +768,19 @@ class RunFile:
                                   chunks=(_chunk_rows(rb, target=1 << 16, cap=1024),) + shape)
         self._append(self.f[name], rows)
 
+    def chunk_bytes(self) -> int:
+        """Bytes of one chunk of every growing dataset: what the next appends may
+        allocate at once, on top of the data themselves."""
+        out = 0
+
+        def visit(name, obj):
+            nonlocal out
+            if isinstance(obj, h5py.Dataset) and obj.maxshape and obj.maxshape[0] is None and obj.chunks:
+                out += int(np.prod(obj.chunks, dtype=np.int64)) * obj.dtype.itemsize
+
+        self.f.visititems(visit)
+        return out
+
     def rows(self, name: str) -> int:
         return int(self.f[name].shape[0]) if name in self.f else 0
 
@@ -464,7 +834,7 @@ class RunFile:
     def set_status(self, status: str, complete: bool = False, **attrs) -> None:
         self.f.attrs["status"] = status
         self.f.attrs["complete"] = bool(complete)
-        self.f.attrs["updated"] = _now()
+        self.f.attrs["updated"] = utc_now()
         for k, v in attrs.items():
             self.f.attrs[k] = v
 
@@ -573,21 +943,23 @@ def write_checkpoint(path, tree: dict, meta: dict) -> None:
     """
     final = checkpoint_path(path)
     tmp = final + ".tmp"
-    with h5py.File(tmp, "w") as f:
-        _write_tree(f, tree)
-        for k, v in meta.items():
-            if v is not None:
-                f.attrs[k] = v
-    fsync_path(tmp)
-    os.replace(tmp, final)
     try:
-        dfd = os.open(os.path.dirname(os.path.abspath(final)), os.O_RDONLY)
+        with h5py.File(tmp, "w") as f:
+            _write_tree(f, tree)
+            for k, v in meta.items():
+                if v is not None:
+                    f.attrs[k] = v
+        fsync_path(tmp)
+    except (OSError, RuntimeError) as exc:
         try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-    except OSError:
-        pass
+            os.remove(tmp)
+        except OSError:
+            pass
+        if is_no_space(exc):
+            raise DiskFullError(path, "the checkpoint could not be written; the previous one is intact") from None
+        raise
+    os.replace(tmp, final)
+    _fsync_dir(final)
 
 
 def read_checkpoint(path) -> tuple:
@@ -616,11 +988,30 @@ def repack(path, compression: str = "gzip", level: int = 4) -> None:
     """Rewrite a finished run file with every chunked dataset compressed (gzip + shuffle).
 
     Contents (datasets, attributes, hard links between step/time datasets) are
-    unchanged; the copy is written to a temporary file, fsync'ed and moved over
-    ``path`` with os.replace, so a crash leaves the old or the new file.
+    unchanged; every compressed dataset also gets a Fletcher-32 checksum, so that a
+    flipped byte is an error on reading, not a wrong number. The copy is written
+    to :func:`repack_path`, fsync'ed and moved over ``path`` with os.replace, so a
+    crash leaves the old or the new file (and :func:`tidy` redoes the repack).
+    A full disk leaves the uncompressed file as it was.
     """
     src_path = os.fspath(path)
-    tmp = src_path + ".tmp"
+    tmp = repack_path(src_path)
+    try:
+        _repack_copy(src_path, tmp, compression, level)
+        fsync_path(tmp)
+    except (OSError, RuntimeError) as exc:
+        try:
+            os.remove(tmp)
+        except OSError:
+            pass
+        if is_no_space(exc):
+            return
+        raise
+    os.replace(tmp, src_path)
+    _fsync_dir(src_path)
+
+
+def _repack_copy(src_path, tmp, compression, level) -> None:
     budget = 1 << 26  # bytes copied at a time
     with h5py.File(src_path, "r") as src, h5py.File(tmp, "w") as dst:
         seen: Dict[Any, str] = {}
@@ -644,7 +1035,7 @@ def repack(path, compression: str = "gzip", level: int = 4) -> None:
                 kw = {}
                 if obj.chunks is not None:
                     kw = dict(chunks=obj.chunks, maxshape=obj.maxshape, compression=compression,
-                              compression_opts=level, shuffle=True)
+                              compression_opts=level, shuffle=True, fletcher32=True)
                 d = gd.create_dataset(name, shape=obj.shape, dtype=obj.dtype, **kw)
                 if obj.shape and obj.size:
                     row = max(1, int(obj.size // obj.shape[0]) * obj.dtype.itemsize)
@@ -659,8 +1050,6 @@ def repack(path, compression: str = "gzip", level: int = 4) -> None:
                 seen[key] = d.name
 
         walk(src, dst)
-    fsync_path(tmp)
-    os.replace(tmp, src_path)
 
 
 # ------------------------------------------------------------------ comparison

@@ -83,7 +83,7 @@ def test_default_output_name_and_force(runner, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     res = runner.invoke(app, ["run", *TINY_ARGS])
     assert res.exit_code == 0, res.output
-    name = "hcs_N32_n0.5_a0.8_d3_seed1_eq2e4_pr3e4.h5"
+    name = "hcs_N32_n0.5_a0.8_d3_seed1_eq2e4_pr3e4.h5md"
     assert os.listdir(tmp_path) == [name]
     assert "D**" in res.stdout and name in res.stdout
     # never overwritten without --force

@@ -130,8 +130,8 @@ def test_options_are_validated():
 
 
 def test_default_output_name():
-    assert R.default_output_name(RunParams()) == "hcs_N108_n0.5_a0.9_d3_seed1_eq1e7_pr1e7.h5"
-    assert R.default_output_name(RunParams(production=250000, w_star=0.3)).endswith("_pr2.5e5_w0.3.h5")
+    assert R.default_output_name(RunParams()) == "hcs_N108_n0.5_a0.9_d3_seed1_eq1e7_pr1e7.h5md"
+    assert R.default_output_name(RunParams(production=250000, w_star=0.3)).endswith("_pr2.5e5_w0.3.h5md")
 
 
 def test_curves_for_figures(done):
