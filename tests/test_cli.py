@@ -167,7 +167,7 @@ def test_quick_preset_and_explicit_counts(runner, tmp_path, monkeypatch):
 def test_collapse_exit_1_resumable_and_shear_warning(runner, tmp_path):
     out = tmp_path / "c.h5"
     res = runner.invoke(app, ["run", "--restitution", "0.05", "--melt", "5000", "--equilibration", "2e6",
-                              "--production", "1e4", "--output", str(out), "--no-progress"])
+                              "--production", "1e5", "--output", str(out), "--no-progress"])
     assert res.exit_code == 1, res.output
     assert "inelastic collapse" in res.stderr and "--resume" in res.stderr and "Traceback" not in res.output
     assert "L/L_c" in res.stderr and "warning" in res.stderr
