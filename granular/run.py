@@ -211,6 +211,10 @@ ENGINE_BYTES_PER_PARTICLE = 512
 #: A collision must advance the s* clock by at least 2**-CLOCK_BITS of the run's
 #: total s* (12 of float64's 52 bits left to resolve the time between collisions).
 CLOCK_BITS = 40
+#: Smallest Delta** in mean free times 1/Gamma: the paper samples four times per mean
+#: free time (Delta** Gamma ~ 1/4, Sec. II); a thousand samples per mean free time
+#: already resolve the free flights, and finer sampling only fills the disk.
+MIN_SAMPLES_PER_FREE_TIME = 1.0e-3
 #: Runs estimated longer than this are refused as "cannot finish" (one year).
 MAX_SECONDS = 365.25 * 86400.0
 #: Hard-sphere freezing densities n* (the fluid's upper limit): spheres 0.943
@@ -333,6 +337,47 @@ def human_seconds(x: float) -> str:
     return f"{x:.0f} s"
 
 
+def _big(x: float) -> str:
+    return f"about {x:.3g}" if math.isfinite(x) else "beyond the float64 range"
+
+
+def _check_clock(p: RunParams, w: float) -> None:
+    """Refuse a w* whose dynamics the float64 s* clock cannot follow.
+
+    A collision must advance s* by at least 2**-CLOCK_BITS of the run's total s*.
+    With Gamma proportional to sqrt(T**) (Eq. 14), the melt (at T**(0)) spans
+    ``melt`` collision times of T**(0) and the rest spans collision times of the
+    final T**: for alpha < 1 the steady state, Gamma/Gamma_0 = w*/w*_paper; for
+    alpha = 1 and w* > 0 the heated gas, whose collisions since the switch number
+    C = (N Gamma_0 / w*)(exp(w* s*/2) - 1), so Gamma/Gamma_0 = 1 + C w*/(N Gamma_0).
+    """
+    if w <= 0:
+        return
+    budget = 2.0 ** CLOCK_BITS
+    rest = p.equilibration + p.production
+    if p.restitution < 1.0:
+        w_paper = float(theory.default_w_star(p.density, p.restitution, p.dimension))
+        r = w / w_paper
+        if p.melt * r + rest <= budget:
+            return
+        r_max = (budget - rest) / max(p.melt, 1)
+        limit = f"use w_star <= {r_max * w_paper:.3g}" if r_max > 0 else "use fewer collisions"
+        raise ParameterError(
+            "w_star", p.w_star,
+            f"it drives T** to {_big(INITIAL_TEMPERATURE * r * r)}, where one collision advances s* by less "
+            f"than 2^-{CLOCK_BITS} of the run's s* (the float64 clock cannot resolve it); {limit}")
+    g0 = float(theory.collision_frequency(p.density, INITIAL_TEMPERATURE, p.dimension))
+    x = 1.0 + rest * w / (p.n * g0)
+    # delta_end / s_total = [2/(N g0 x)] / [2 melt/(N g0) + (2/w) ln x] >= 2**-CLOCK_BITS
+    if math.isfinite(x) and x * (p.melt + p.n * g0 * math.log(x) / w) <= budget:
+        return
+    raise ParameterError(
+        "w_star", p.w_star,
+        f"with restitution=1 nothing cools: T** grows to {_big(INITIAL_TEMPERATURE * x * x)}, where one "
+        f"collision advances s* by less than 2^-{CLOCK_BITS} of the run's s* (the float64 clock cannot "
+        "resolve it); use a smaller w_star")
+
+
 def preflight(params: RunParams, options: Optional["RunOptions"] = None, path=None) -> tuple:
     """(estimate, warnings) of a run; raises ParameterError for what must not start.
 
@@ -362,28 +407,26 @@ def preflight(params: RunParams, options: Optional["RunOptions"] = None, path=No
             f"with restitution={p.restitution:g} < 1 and w*=0 there is no steady state: T** decays to 0 "
             f"and the {p.production:g} production collisions never end (unbounded samples); "
             "leave --w-star out for the paper's protocol, or give w* > 0")
-    if p.restitution < 1.0 and math.isfinite(est.steady_temperature) and est.steady_temperature > 0:
-        # r = Gamma(T_ss)/Gamma(T0) = w*/w*_default; one collision must move the clock
-        rest = p.equilibration + p.production
-        w_default = float(theory.default_w_star(p.density, p.restitution, d))
-        r = w / w_default if w_default > 0 else 1.0
-        budget = 2.0 ** CLOCK_BITS
-        if p.melt * r + rest > budget:
-            r_max = (budget - rest) / max(p.melt, 1)
-            limit = f"use w_star <= {r_max * w_default:.3g}" if r_max > 0 else "use fewer collisions"
-            raise ParameterError(
-                "w_star", p.w_star,
-                f"it drives T** to {est.steady_temperature:.3g}, where one collision advances s* by less "
-                f"than 2^-{CLOCK_BITS} of the run's s* (the float64 clock cannot resolve it); {limit}")
+    _check_clock(p, w)
     if p.restitution == 1.0 and w > 0:
-        s_total = 2.0 * (p.melt + p.equilibration + p.production) / (p.n * max(est.collision_rate, 1e-300))
-        if w * s_total > 1400.0:
-            raise ParameterError(
-                "w_star", p.w_star,
-                f"with restitution=1 nothing cools: T** grows like exp(w* s*) and overflows float64 "
-                f"within the run's {s_total:.3g} s*; use w_star < {1400.0 / s_total:.3g}")
         warnings.append(f"w_star={w:g} with restitution=1: the gas is heated and has no steady state "
                         "(T** grows during the run)")
+    mem = machine_memory()
+    if est.memory_bytes > mem:
+        name = "block" if p.block > RunParams.__dataclass_fields__["block"].default else "n"
+        raise ParameterError(
+            name, getattr(p, name),
+            f"the run needs about {human_bytes(est.memory_bytes)} of memory ({BLOCK_FIELDS} block buffers "
+            f"of {p.block} samples x {p.n} particles x {d} x 8 bytes), more than this machine's "
+            f"{human_bytes(mem)}")
+    if math.isfinite(est.collision_rate) and est.collision_rate > 0 \
+            and p.sample_interval * est.collision_rate < MIN_SAMPLES_PER_FREE_TIME:
+        lo = MIN_SAMPLES_PER_FREE_TIME / est.collision_rate
+        raise ParameterError(
+            "sample_interval", p.sample_interval,
+            f"it is {p.sample_interval * est.collision_rate:.3g} mean free times (Enskog, T**={est.steady_temperature:.3g}): "
+            f"about {est.samples:.3g} samples, {human_bytes(est.file_bytes)}, for {p.production:g} collisions; "
+            f"use sample_interval >= {lo:.3g} (the paper's is {DEFAULT_SAMPLE_INTERVAL:.4g})")
     if p.production == 0 or est.full_blocks < 1:
         need = math.ceil(2 * p.block * p.sample_interval * p.n * est.collision_rate / 2.0) \
             if math.isfinite(est.collision_rate) else None
@@ -394,14 +437,6 @@ def preflight(params: RunParams, options: Optional["RunOptions"] = None, path=No
             name, value,
             f"production={p.production:g} collisions at Delta**={p.sample_interval:.4g} give about "
             f"{est.samples:.3g} samples, fewer than one block of {p.block} (no VACF, no D){hint}")
-    mem = machine_memory()
-    if est.memory_bytes > mem:
-        name = "block" if p.block > RunParams.__dataclass_fields__["block"].default else "n"
-        raise ParameterError(
-            name, getattr(p, name),
-            f"the run needs about {human_bytes(est.memory_bytes)} of memory ({BLOCK_FIELDS} block buffers "
-            f"of {p.block} samples x {p.n} particles x {d} x 8 bytes), more than this machine's "
-            f"{human_bytes(mem)}")
     disk = est.file_bytes + est.trajectory_bytes + 2 * est.checkpoint_bytes
     if path is not None:
         free = storage.free_bytes(path)
