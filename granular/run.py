@@ -659,8 +659,10 @@ class _Run:
             self._mark("collapsed", str(exc))
             raise
         except storage.DiskFullError as exc:
-            # stopped before writing: the file is consistent, the status fits in the reserve
-            self._mark("interrupted", str(exc))
+            # stopped before writing: the file is consistent; the status is recorded only if
+            # it surely fits (a metadata write that fails half-way could damage the file)
+            if storage.free_bytes(self.path) >= DISK_RESERVE // 2:
+                self._mark("interrupted", str(exc))
             raise
         except storage.RunFileError:
             raise

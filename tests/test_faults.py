@@ -189,20 +189,48 @@ def test_a_failed_write_is_one_line_and_leaves_the_last_checkpoint(runner, tmp_p
     assert not storage.is_no_space(OSError(errno.EACCES, "Permission denied"))
 
 
-@pytest.mark.slow
-def test_ulimit_f_during_production_then_resume_is_bit_identical(tmp_path, reference):
-    """The issue's reproduction: a file-size limit (ulimit -f) reached during production."""
-    path = tmp_path / "ulimit.h5md"
-    limit = 300 * 1024
-
-    def cap():
-        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
-
-    out = subprocess.run(GRANULAR + ["run", *ARGS, "--output", str(path)], env=ENV, preexec_fn=cap,
-                         capture_output=True, text=True, timeout=600)
-    assert out.returncode == 1, (out.returncode, out.stderr[-3000:])
+def test_ulimit_f_too_small_for_the_run_is_refused_before_it_starts(tmp_path):
+    """The issue's reproduction (ulimit -f 200): refused up front, with the estimate; no file."""
+    path = tmp_path / "small.h5md"
+    cmd = " ".join(["ulimit -f 200;", "exec", *[repr(a) for a in GRANULAR], "run", *ARGS, "--output", str(path)])
+    out = subprocess.run(["bash", "-c", cmd], env=ENV, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 2, out.stderr[-3000:]
     lines = [ln for ln in out.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1 and "disk full while writing" in lines[0] and "Traceback" not in out.stderr
+    assert len(lines) == 1 and "on disk" in lines[0] and "200 KiB free" in lines[0], lines
+    assert os.listdir(tmp_path) == []
+
+
+def _when_in_production(proc, path, timeout=300):
+    """Wait until ``path`` has a production checkpoint and a block written after it."""
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        assert proc.poll() is None, proc.communicate()[1][-3000:]
+        try:
+            with h5py.File(storage.checkpoint_path(path), "r") as f:
+                samples = int(f.attrs["samples"]) if f.attrs["phase"] == "production" else 0
+            if samples > 0:
+                with h5py.File(path, "r", locking=False) as f:
+                    if f["observables/temperature/value"].shape[0] > samples:
+                        return
+        except (OSError, KeyError, RuntimeError):
+            pass
+        time.sleep(0.005)
+    pytest.fail("the run never reached production")
+
+
+@pytest.mark.slow
+def test_file_size_limit_reached_in_production_then_resume_is_bit_identical(tmp_path, reference):
+    """ulimit -f lowered under a running process (prlimit) to just above its file's size."""
+    path = tmp_path / "ulimit.h5md"
+    proc = subprocess.Popen(GRANULAR + ["run", *ARGS, "--output", str(path)], env=ENV,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _when_in_production(proc, path)
+    limit = os.path.getsize(path) + 64 * 1024
+    resource.prlimit(proc.pid, resource.RLIMIT_FSIZE, (limit, limit))
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == 1, err[-3000:]
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "disk full while writing" in lines[0] and "Traceback" not in err
     st = storage.file_state(path)
     assert st["state"] == "interrupted-resumable" and st["checkpoint"]["phase"] == "production"
     out = subprocess.run(GRANULAR + ["run", "--resume", "--output", str(path), "--no-progress"], env=ENV,
@@ -213,31 +241,41 @@ def test_ulimit_f_during_production_then_resume_is_bit_identical(tmp_path, refer
 
 @pytest.mark.slow
 def test_small_tmpfs_fills_during_production_then_resume_is_bit_identical(tmp_path, reference):
-    """A real full disk: a 512 KiB tmpfs (skipped where this process may not mount one)."""
+    """A real full disk: an 8 MiB tmpfs that another file fills while the run is in
+    production (skipped where this process may not mount one)."""
     mnt = tmp_path / "mnt"
     mnt.mkdir()
     try:
-        ok = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=512k", "tmpfs", str(mnt)],
+        ok = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=8m", "tmpfs", str(mnt)],
                             capture_output=True, timeout=30).returncode == 0
     except (OSError, subprocess.SubprocessError):
         ok = False
     if not ok:
         pytest.skip("cannot mount a tmpfs here")
+    proc = None
     try:
         path = mnt / "full.h5md"
-        out = subprocess.run(GRANULAR + ["run", *ARGS, "--output", str(path)], env=ENV,
-                             capture_output=True, text=True, timeout=600)
-        assert out.returncode == 1, out.stderr[-3000:]
-        lines = [ln for ln in out.stderr.splitlines() if ln.strip()]
-        assert len(lines) == 1 and "disk full while writing" in lines[0]
+        proc = subprocess.Popen(GRANULAR + ["run", *ARGS, "--output", str(path)], env=ENV,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        _when_in_production(proc, path)
+        with open(mnt / "filler", "wb", buffering=0) as fh:  # every last byte
+            try:
+                while True:
+                    fh.write(b"\0" * 4096)
+            except OSError:
+                pass
+        _, err = proc.communicate(timeout=600)
+        assert proc.returncode == 1, err[-3000:]
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert len(lines) == 1 and "disk full while writing" in lines[0] and "Traceback" not in err
+        os.remove(mnt / "filler")  # space is back
         assert storage.file_state(path)["state"] == "interrupted-resumable"
-        # space is back: the same files on a roomy disk
-        for name in os.listdir(mnt):
-            shutil.copy(mnt / name, tmp_path / name)
+        R.resume(path, progress=False)
+        assert storage.compare_files(reference, path) == []
     finally:
+        if proc is not None:
+            _stop(proc)
         subprocess.run(["umount", str(mnt)], capture_output=True, timeout=30)
-    R.resume(tmp_path / "full.h5md", progress=False)
-    assert storage.compare_files(reference, tmp_path / "full.h5md") == []
 
 
 def _kill_during_repack_script(path):
