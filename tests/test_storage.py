@@ -98,6 +98,8 @@ def test_h5md_layout_against_the_spec(traj):
         # the finished file is compressed
         assert f["observables/temperature/value"].compression == "gzip"
         assert f["particles/all/position/value"].compression == "gzip"
+        assert f["observables/temperature/value"].fletcher32  # a flipped byte is an error, not a number
+        assert f["parameters"].attrs["compress"]
         # step/time are hard links, not copies
         assert f["observables/temperature/step"].id == f["observables/collisions/step"].id
         assert f["particles/all/position/time"].id == f["particles/all/velocity/time"].id
@@ -115,7 +117,10 @@ def test_pyh5md_reads_the_file(traj):
         obs = f["observables"]
         T = pyh5md.element(obs, "temperature")
         assert T.element_type == "TimeElement" and T.value.shape == T.step.shape
-        assert abs(float(np.mean(T.value[()])) - 0.0) > 0
+        with h5py.File(path, "r") as raw:  # pyh5md reads the very numbers h5py reads
+            np.testing.assert_array_equal(T.value[()], raw["observables/temperature/value"][()])
+            np.testing.assert_array_equal(pos.value[-1], raw["particles/all/position/value"][-1])
+        assert 0.1 < float(np.mean(T.value[()])) < 2.0  # T** of order T**(0) = 1/2
         box = f["particles/all/box"]
         edges = pyh5md.element(box, "edges")
         assert edges.value.shape[1] == p.dimension
@@ -126,18 +131,24 @@ def test_mdanalysis_reader_contract(traj):
     first particles group, box dimension 3, box/edges/value[frame], position step/time,
     every /observables member a group whose value can be indexed by frame, no unknown units."""
     path, _ = traj
+    p = tiny_params()
     with h5py.File(path, "r") as f:
         g = f["particles"][list(f["particles"])[0]]
         assert g["box"].attrs["dimension"] == 3
         frames = g["position/value"].shape[0]
+        assert frames > 1
         for name in ("position", "velocity"):
             assert "unit" not in g[name]["value"].attrs and "unit" not in g[name]["time"].attrs
             for frame in (0, frames - 1):
-                g[name]["step"][frame], g[name]["time"][frame], g[name]["value"][frame, :]
-        g["box/edges/value"][frames - 1, :]
+                step = int(g[name]["step"][frame])
+                assert step == 10 * frame  # trajectory_every = 10
+                assert g[name]["time"][frame] == pytest.approx(step * p.sample_interval, rel=1e-12)
+                value = g[name]["value"][frame, :]
+                assert value.shape == (p.n, 3) and np.all(np.isfinite(value))
+        np.testing.assert_allclose(g["box/edges/value"][frames - 1, :], p.box, rtol=1e-15)
         for key in f["observables"]:
             assert f["observables"][key]["value"].shape[0] >= frames
-            f["observables"][key]["value"][frames - 1]
+            assert np.all(np.isfinite(f["observables"][key]["value"][frames - 1]))
 
 
 def test_layout_without_trajectory(notraj):
