@@ -766,11 +766,16 @@ class RunFile:
             rb = int(np.prod(shape, dtype=np.int64)) * rows.dtype.itemsize
             self.f.create_dataset(name, shape=(0,) + shape, maxshape=(None,) + shape, dtype=rows.dtype,
                                   chunks=(_chunk_rows(rb, target=1 << 16, cap=1024),) + shape)
+            self._chunk_bytes = None
         self._append(self.f[name], rows)
 
     def chunk_bytes(self) -> int:
         """Bytes of one chunk of every growing dataset: what the next appends may
-        allocate at once, on top of the data themselves."""
+        allocate at once, on top of the data themselves (cached until a dataset is
+        created or removed)."""
+        cached = getattr(self, "_chunk_bytes", None)
+        if cached is not None:
+            return cached
         out = 0
 
         def visit(name, obj):
@@ -779,6 +784,7 @@ class RunFile:
                 out += int(np.prod(obj.chunks, dtype=np.int64)) * obj.dtype.itemsize
 
         self.f.visititems(visit)
+        self._chunk_bytes = out
         return out
 
     def rows(self, name: str) -> int:
@@ -829,6 +835,7 @@ class RunFile:
             if name in self.f:
                 del self.f[name]
         self.f.flush()
+        self._chunk_bytes = None
         return removed
 
     def set_status(self, status: str, complete: bool = False, **attrs) -> None:
