@@ -520,7 +520,7 @@ class _Run:
         path = os.fspath(path)
         if os.path.exists(path) and not force:
             raise FileExistsError(f"{path} exists (use force=True / --force to overwrite)")
-        if os.path.exists(path) and storage._locked_by_writer(path):
+        if os.path.exists(path) and storage.locked_by_writer(path):
             raise storage.RunFileError(f"{path} is being written by another process; it was not touched")
         w_star, source = resolve_w_star(params)
         settings = {"local_flow_cells": LOCAL_FLOW_CELLS, "fourier_projection": FOURIER_PROJECTION,
@@ -572,7 +572,16 @@ class _Run:
             stream = StreamingAnalysis.from_checkpoint(params, tree["accumulators"], rf.f)
             run = tree["run"]
             return cls(params, path, options, rf, eng, stream, float(pa["w_star"]), str(run["phase"]), run)
-        except Exception:
+        except storage.RunFileError:
+            rf.close()
+            raise
+        except (OSError, RuntimeError, KeyError) as exc:  # HDF5 metadata the checkpoint cannot be applied to
+            with contextlib.suppress(OSError, RuntimeError):
+                rf.close()
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise storage.DamagedFileError(f"{path}: damaged run file, its checkpoint cannot be applied "
+                                           f"({first})") from None
+        except BaseException:
             rf.close()
             raise
 

@@ -440,7 +440,7 @@ def file_state(path) -> dict:
     return info
 
 
-def _locked_by_writer(path) -> bool:
+def locked_by_writer(path) -> bool:
     """True if another process has the file open for writing (HDF5 file lock)."""
     try:
         with h5py.File(os.fspath(path), "r"):
@@ -449,6 +449,9 @@ def _locked_by_writer(path) -> bool:
         # "unable to lock file, errno = 11 ... Resource temporarily unavailable"; not the
         # "locking flag values don't match" of a second open in this same process
         return "unable to lock" in str(exc).lower()
+
+
+_locked_by_writer = locked_by_writer  # the old private name
 
 
 # ------------------------------------------------------------------ locks, space, debris

@@ -137,29 +137,35 @@ def test_a_new_file_appears_only_once_its_header_is_written(tmp_path, monkeypatc
     assert not junk.exists()
 
 
-def _free_bytes_drops_after(monkeypatch, calls):
-    """storage.free_bytes reports a full disk from its ``calls``-th call on."""
+def _free_bytes_drops_after(monkeypatch, calls, left):
+    """storage.free_bytes reports ``left`` bytes from its ``calls``-th call on."""
     real = storage.free_bytes
     count = {"n": 0}
 
     def fake(path):
         count["n"] += 1
-        return 1000.0 if count["n"] >= calls else real(path)
+        return float(left) if count["n"] >= calls else real(path)
 
     monkeypatch.setattr(storage, "free_bytes", fake)
     return count
 
 
-def test_disk_full_stops_cleanly_and_the_resume_is_bit_identical(runner, tmp_path, monkeypatch, reference):
+@pytest.mark.parametrize("left", [600 * 1024, 0])
+def test_disk_full_stops_cleanly_and_the_resume_is_bit_identical(runner, tmp_path, monkeypatch, reference, left):
+    """Below the reserve the run stops; with half the reserve left it records why, with
+    nothing left it writes nothing more. Either way the resume is bit-identical."""
     path = tmp_path / "full.h5md"
-    _free_bytes_drops_after(monkeypatch, 20)  # past the first production checkpoints
+    _free_bytes_drops_after(monkeypatch, 20, left)  # past the first production checkpoints
     res = runner.invoke(app, ["run", *ARGS, "--output", str(path)])
     line = _one_line_error(res, "disk full while writing", str(path), "--resume", code=1)
     assert line.startswith("granular: error: disk full while writing")
     monkeypatch.undo()
     st = storage.file_state(path)
-    assert st["state"] == "interrupted-resumable" and st["status"] == "interrupted"
-    assert "disk full" in st["error"] and st["checkpoint"]["phase"] == "production"
+    assert st["state"] == "interrupted-resumable" and st["checkpoint"]["phase"] == "production"
+    if left >= R.DISK_RESERVE // 2:
+        assert st["status"] == "interrupted" and "disk full" in st["error"]
+    else:
+        assert st["status"] == "running" and st["error"] is None
     res = runner.invoke(app, ["run", "--resume", "--output", str(path)])
     assert res.exit_code == 0, res.output
     assert storage.compare_files(reference, path) == []
