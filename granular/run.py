@@ -49,6 +49,7 @@ import numpy as np
 
 import analysis  # noqa: F401  (raises in float32 mode: see analysis/__init__.py)
 from analysis import theory
+from analysis.constants import LOG_CUT
 
 from . import storage
 from .engine import CollapseError, Engine, State
@@ -394,7 +395,8 @@ def preflight(params: RunParams, options: Optional["RunOptions"] = None, path=No
 
     Warned (returned as plain-English strings): densities above the fluid's
     freezing density, alpha = 1 with w* > 0 (heated, no steady state), a TC time
-    longer than the mean free time, fewer than 10 full blocks.
+    longer than the mean free time, a block shorter than the Enskog VACF's decay to
+    ln C = LOG_CUT, fewer than 10 full blocks.
     """
     options = options or RunOptions(progress=False)
     est = estimate(params, options)
@@ -464,6 +466,14 @@ def preflight(params: RunParams, options: Optional["RunOptions"] = None, path=No
         warnings.append(
             f"tc={p.tc:g} is {p.tc * est.collision_rate:.3g} mean free times: the TC model makes most "
             "collisions elastic, so the gas hardly cools and is not the homogeneous cooling state")
+    t_ss = est.steady_temperature if math.isfinite(est.steady_temperature) else INITIAL_TEMPERATURE
+    if t_ss > 0:
+        decay = -LOG_CUT / float(theory.vacf_decay_rate(p.density, p.restitution, t_ss, d))
+        if p.block * p.sample_interval < decay:
+            warnings.append(
+                f"block={p.block} samples span {p.block * p.sample_interval:.3g} s*, shorter than the VACF's "
+                f"decay to ln C = {LOG_CUT:g} (about {decay:.3g} s*, Enskog Eq. 14): the Green-Kubo D is cut "
+                f"short and biased low; use block >= {math.ceil(decay / p.sample_interval)}")
     if 1 <= est.full_blocks < 10:
         warnings.append(f"only about {est.full_blocks:.0f} full blocks of {p.block} samples: "
                         "the error bars of D rest on very few blocks")

@@ -449,6 +449,7 @@ def test_memory_refusal_names_the_estimate_and_the_machine(runner, tmp_path):
     (["--density", "1.2"], "freezing density"),
     (["--density", "1.41"], "freezing density"),
     (["--tc", "1e300"], "TC model"),
+    (["--block", "8"], "VACF's decay"),
 ])
 def test_what_is_not_the_paper_s_fluid_is_said_in_words(runner, tmp_path, monkeypatch, args, words):
     started = {}
@@ -462,6 +463,16 @@ def test_what_is_not_the_paper_s_fluid_is_said_in_words(runner, tmp_path, monkey
     assert "params" in started and res.exit_code == 130
     warn = [ln for ln in res.stderr.splitlines() if ln.startswith("granular: warning:")]
     assert any(words in ln for ln in warn), res.stderr
+
+
+def test_block_warning_sits_at_the_enskog_decay_to_the_cut():
+    """The warning names the smallest block; that block gets none (ln C = -4 at 4/omega_1**)."""
+    notes = R.preflight(RunParams(block=8))[1]
+    note = next(n for n in notes if "VACF" in n)
+    smallest = int(re.search(r"use block >= (\d+)", note).group(1))
+    assert not any("VACF" in n for n in R.preflight(RunParams(block=smallest))[1])
+    assert any("VACF" in n for n in R.preflight(RunParams(block=smallest - 1))[1])
+    assert not any("VACF" in n for n in R.preflight(RunParams())[1])  # the paper's 1024
 
 
 def test_close_packing_is_refused():
