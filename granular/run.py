@@ -268,6 +268,19 @@ def estimate(params: RunParams, options: Optional["RunOptions"] = None) -> RunEs
     that T** (analysis.theory.collision_frequency) gives the s* that the
     production collisions span, hence the samples (one every Delta**).
     Bytes follow the layout of granular.storage (float64 everywhere).
+
+    Parameters
+    ----------
+    params : RunParams
+        The state point and protocol (reduced units of the paper).
+    options : RunOptions, optional
+        Recording options (the trajectory adds ``trajectory_bytes``).
+
+    Returns
+    -------
+    RunEstimate
+        Temperatures in T**, rates per unit s*, durations in s*, sizes in bytes,
+        wall time in seconds.
     """
     options = options or RunOptions(progress=False)
     n, d, rho, alpha = params.n, params.dimension, params.density, params.restitution
@@ -392,6 +405,23 @@ def preflight(params: RunParams, options: Optional["RunOptions"] = None, path=No
     * memory beyond the machine's (:func:`machine_memory`);
     * disk beyond the free space of the output folder (``path`` given);
     * longer than :data:`MAX_SECONDS`.
+
+    Parameters
+    ----------
+    params : RunParams
+    options : RunOptions, optional
+    path : str or os.PathLike, optional
+        The output file: its folder's free space (and ``ulimit -f``) bounds the disk.
+
+    Returns
+    -------
+    (RunEstimate, list of str)
+        The estimate, and the warnings in words.
+
+    Raises
+    ------
+    granular.params.ParameterError
+        What must not start; the message is one line.
 
     Warned (returned as plain-English strings): densities above the fluid's
     freezing density, alpha = 1 with w* > 0 (heated, no steady state), a TC time

@@ -300,6 +300,18 @@ def validate(f: h5py.File, complete: Optional[bool] = None) -> list:
     /observables and /analysis is read in full, so a flipped byte in a repacked
     file fails its Fletcher-32 checksum here. The trajectory (/particles) is not
     read (analyze does not need it).
+
+    Parameters
+    ----------
+    f : h5py.File
+        An open run file (read-only is enough).
+    complete : bool, optional
+        Check as a complete file (default: the file's own ``complete`` flag).
+
+    Returns
+    -------
+    list of str
+        One short sentence per problem, first the one that matters most.
     """
     problems = []
     complete = is_complete(f) if complete is None else complete
@@ -506,7 +518,18 @@ def publish(tmp, path, replace: bool) -> None:
 
 def free_bytes(path) -> float:
     """Bytes that may still be written to the file ``path``: the smaller of the free
-    space of its file system and what the file-size limit (``ulimit -f``) leaves."""
+    space of its file system and what the file-size limit (``ulimit -f``) leaves.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A file (existing or not); its folder must exist.
+
+    Returns
+    -------
+    float
+        Bytes (``inf`` when neither is known).
+    """
     p = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(p))
     try:

@@ -137,6 +137,17 @@ def test_a_new_file_appears_only_once_its_header_is_written(tmp_path, monkeypatc
     assert not junk.exists()
 
 
+def test_two_creators_one_name_the_second_fails_and_the_first_stays(tmp_path):
+    path = tmp_path / "race.h5md"
+    a, b = tmp_path / "a.new", tmp_path / "b.new"
+    a.write_bytes(b"first")
+    b.write_bytes(b"second")
+    storage.publish(a, path, replace=False)
+    with pytest.raises(FileExistsError):
+        storage.publish(b, path, replace=False)
+    assert path.read_bytes() == b"first" and not a.exists() and b.exists()
+
+
 def _free_bytes_drops_after(monkeypatch, calls, left):
     """storage.free_bytes reports ``left`` bytes from its ``calls``-th call on."""
     real = storage.free_bytes
