@@ -10,6 +10,7 @@ import os
 os.environ.setdefault("JAX_ENABLE_X64", "1")
 
 import math  # noqa: E402
+import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import List, Optional  # noqa: E402
 
@@ -233,6 +234,11 @@ def run_command(
         raise typer.Exit(130)
     except storage.DiskFullError as exc:
         typer.echo(f"granular: error: {exc}", err=True)
+        if exc.write_failed:
+            # HDF5 still holds buffers it cannot write; leave without its exit-time flush
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(1)
         raise typer.Exit(1)
     except ParameterError as exc:
         _fail(str(exc))

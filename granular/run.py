@@ -42,6 +42,7 @@ import signal
 import sys
 import threading
 import time
+import traceback
 from dataclasses import dataclass
 from typing import NamedTuple, Optional
 
@@ -142,6 +143,8 @@ def check_resumable(path, progress: bool = True) -> tuple:
     path = os.fspath(path)
     if not os.path.exists(path):
         raise storage.RunFileError(f"{path} does not exist: nothing to resume")
+    if os.path.exists(storage.checkpoint_path(path)):
+        storage.repair_truncated(path)  # a write that failed for lack of space
     info = storage.file_state(path)
     if info["state"] == "running":
         raise storage.RunFileError(f"{path} is being written by another process; it cannot be resumed now")
@@ -646,7 +649,8 @@ class _Run:
         if self.options.checkpoint_every <= 0:
             return
         self._ensure_room(0, checkpoint=True)
-        self.rf.flush()
+        with storage.write_errors_raised(self.path):
+            self.rf.flush()
         storage.fsync_path(self.path)  # the data the checkpoint points to is on disk first
         pos = self.rf.positions()
         names = sorted(pos)
@@ -708,6 +712,9 @@ class _Run:
             self._mark("collapsed", str(exc))
             raise
         except storage.DiskFullError as exc:
+            if exc.write_failed:
+                self._close_quietly(exc)  # the file is written to no more
+                raise
             # stopped before writing: the file is consistent; the status is recorded only if
             # it surely fits (a metadata write that fails half-way could damage the file)
             if storage.free_bytes(self.path) >= DISK_RESERVE // 2:
@@ -717,8 +724,11 @@ class _Run:
             raise
         except (OSError, RuntimeError) as exc:
             if storage.is_no_space(exc):
-                # a write failed half-way: touch the file no more (its metadata may be stale)
-                raise storage.DiskFullError(self.path, "a write failed; the last checkpoint is intact") from None
+                # a write failed half-way: touch the file no more (its metadata may be stale);
+                # closing it reports every write HDF5 could not finish: keep those quiet
+                self._close_quietly(exc)
+                raise storage.DiskFullError(self.path, "a write failed; the last checkpoint is intact",
+                                            write_failed=True) from None
             self._mark("interrupted", f"{type(exc).__name__}: {exc}")
             raise
         except BaseException as exc:
@@ -728,6 +738,31 @@ class _Run:
             bar.close()
             with contextlib.suppress(OSError, RuntimeError):
                 self.rf.close()
+
+    def _close_quietly(self, exc: BaseException) -> None:
+        """Close the file after the failed write ``exc``. Freeing the datasets that the
+        traceback's frames hold, and closing the file, make HDF5 report each buffer it
+        could not write, once per object: those reports go nowhere (one line says it all)."""
+        import gc
+
+        hook = sys.unraisablehook
+        sys.unraisablehook = lambda unraisable: None
+        with contextlib.suppress(OSError, ValueError):
+            sys.stderr.flush()
+        saved = os.dup(2)
+        try:
+            sink = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(sink, 2)
+            os.close(sink)
+            traceback.clear_frames(exc.__traceback__)
+            exc.__traceback__ = None
+            with contextlib.suppress(OSError, RuntimeError):
+                self.rf.close()
+            gc.collect()
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            sys.unraisablehook = hook
 
     def _mark(self, status: str, error: str) -> None:
         """Record why the run stopped (best effort: never masks the original error)."""
@@ -761,15 +796,16 @@ class _Run:
             per, rows = self.stream.compute(block)
             self.analysis_seconds += time.perf_counter() - t1
             self.analysis_blocks += 1
-            self.rf.append_samples(step, block.time, **per)
-            for name, r in rows.items():
-                self.rf.append_rows(name, r)
-            if k_traj > 0:
-                sel = step % k_traj == 0
-                if sel.any():
-                    self.rf.append_frames(step[sel], block.time[sel], block.position[sel],
-                                          block.image[sel], block.velocity[sel])
-            self.rf.flush()
+            with storage.write_errors_raised(self.path):
+                self.rf.append_samples(step, block.time, **per)
+                for name, r in rows.items():
+                    self.rf.append_rows(name, r)
+                if k_traj > 0:
+                    sel = step % k_traj == 0
+                    if sel.any():
+                        self.rf.append_frames(step[sel], block.time[sel], block.position[sel],
+                                              block.image[sel], block.velocity[sel])
+                self.rf.flush()
             self.samples += nb
             self.blocks += 1
             bar.update(0, float(np.mean(block.temperature)))

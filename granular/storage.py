@@ -65,13 +65,16 @@ behind and finishes an interrupted repack; :func:`validate` checks everything
 """
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import errno
 import glob
 import json
 import math
 import os
+import re
 import subprocess
+import sys
 import uuid
 from typing import Any, Dict, Iterable, Optional
 
@@ -127,11 +130,38 @@ class DiskFullError(RunFileError):
     there is space again.
     """
 
-    def __init__(self, path, detail: str = ""):
+    def __init__(self, path, detail: str = "", write_failed: bool = False):
         self.path = os.fspath(path)
+        #: True when a write failed half-way (the file is no longer written to)
+        self.write_failed = write_failed
         msg = (f"disk full while writing {self.path}: free space and run "
                f"`granular run --resume --output {self.path}`")
         super().__init__(msg + (f" ({detail})" if detail else ""))
+
+
+@contextlib.contextmanager
+def write_errors_raised(path):
+    """Turn the write errors that HDF5 reports while freeing an object into an exception.
+
+    A dataset whose cached chunk cannot be written when it is closed reports the
+    failure from its destructor, where Python can only print it (sys.unraisablehook,
+    sys.excepthook) and the write is silently lost. Inside this block such reports
+    are collected instead; at its end a disk-full report raises
+    :class:`DiskFullError` (``write_failed=True``) and any other is re-reported.
+    """
+    seen = []
+    hook, excepthook = sys.unraisablehook, sys.excepthook
+    sys.unraisablehook = lambda u: seen.append(u.exc_value)
+    sys.excepthook = lambda t, v, tb: seen.append(v)
+    try:
+        yield
+    finally:
+        sys.unraisablehook, sys.excepthook = hook, excepthook
+    if any(is_no_space(e) for e in seen if e is not None):
+        raise DiskFullError(path, "a write failed; the last checkpoint is intact", write_failed=True)
+    for e in seen:
+        if e is not None:
+            raise RunFileError(f"{os.fspath(path)}: a write failed ({str(e).strip().splitlines()[0]})")
 
 
 #: errno values that mean "no room to write": disk full, file too large (ulimit -f), quota.
@@ -590,6 +620,40 @@ def tidy(path) -> list:
                 os.remove(ck)
                 done.append(f"removed {ck}")
     return done
+
+
+_TRUNCATED = re.compile(r"truncated file: eof = (\d+).*stored_eof = (\d+)", re.S)
+
+
+def repair_truncated(path) -> bool:
+    """Make a run file whose last write failed for lack of space openable again.
+
+    When a write fails half-way (disk full), HDF5 may already have recorded a file
+    end beyond the bytes that reached the disk ("truncated file: eof < stored_eof").
+    The space between is what the failed writes would have filled, all of it
+    written after the last checkpoint: extending the file with zeros up to the
+    stored end makes it openable, and the resume then cuts everything after the
+    checkpoint away (and :func:`validate` reads every dataset). Returns True if the
+    file was extended; a file that still cannot be opened is put back as it was.
+    """
+    p = os.fspath(path)
+    try:
+        with h5py.File(p, "r", locking=False):
+            return False
+    except OSError as exc:
+        m = _TRUNCATED.search(str(exc))
+    if m is None:
+        return False
+    eof, stored = int(m.group(1)), int(m.group(2))
+    if not (0 < eof < stored) or os.path.getsize(p) != eof:
+        return False
+    os.truncate(p, stored)
+    try:
+        with h5py.File(p, "r", locking=False):
+            return True
+    except OSError:
+        os.truncate(p, eof)
+        return False
 
 
 def _is_compressed(f: h5py.File) -> bool:

@@ -257,6 +257,42 @@ def test_file_size_limit_reached_in_production_then_resume_is_bit_identical(tmp_
 
 
 @pytest.mark.slow
+def test_a_write_that_fails_despite_the_check_is_one_line_and_resumes_bit_identical(tmp_path, reference):
+    """The space check switched off, the file-size limit drops in production: HDF5's
+    writes fail half-way (its recorded file end lies beyond the disk's). One line, exit
+    1, no segfault; the resume extends the file to its recorded end, cuts it back to
+    the checkpoint, and finishes bit-identical."""
+    path = tmp_path / "failed.h5md"
+    script = (
+        "import os, sys, resource\n"
+        "os.environ.setdefault('JAX_ENABLE_X64', '1')\n"
+        "from granular import storage\n"
+        "from granular.cli import main\n"
+        "storage.free_bytes = lambda p: float('inf')\n"
+        "real = storage.RunFile.append_samples\n"
+        "count = [0]\n"
+        "def append(self, *a, **k):\n"
+        "    count[0] += 1\n"
+        "    if count[0] == 12:\n"
+        "        lim = os.path.getsize(self.path) + 16 * 1024\n"
+        "        resource.setrlimit(resource.RLIMIT_FSIZE, (lim, resource.RLIM_INFINITY))\n"
+        "    return real(self, *a, **k)\n"
+        "storage.RunFile.append_samples = append\n"
+        f"sys.argv = ['granular', 'run', *{ARGS!r}, '--output', {str(path)!r}]\n"
+        "main()\n")
+    out = subprocess.run([sys.executable, "-c", script], env=ENV, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 1, (out.returncode, out.stderr[-3000:])
+    lines = [ln for ln in out.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "disk full while writing" in lines[0], out.stderr[-3000:]
+    with pytest.raises(storage.RunFileError, match="truncated"):
+        storage.check_readable(path)  # HDF5 recorded a file end the disk never saw
+    out = subprocess.run(GRANULAR + ["run", "--resume", "--output", str(path), "--no-progress"], env=ENV,
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert storage.compare_files(reference, path) == []
+
+
+@pytest.mark.slow
 def test_small_tmpfs_fills_during_production_then_resume_is_bit_identical(tmp_path, reference):
     """A real full disk: an 8 MiB tmpfs that another file fills while the run is in
     production (skipped where this process may not mount one)."""
