@@ -235,10 +235,7 @@ def run_command(
     except storage.DiskFullError as exc:
         typer.echo(f"granular: error: {exc}", err=True)
         if exc.write_failed:
-            # HDF5 still holds buffers it cannot write; leave without its exit-time flush
-            sys.stdout.flush()
-            sys.stderr.flush()
-            os._exit(1)
+            _EXIT["without_hdf5_cleanup"] = True
         raise typer.Exit(1)
     except ParameterError as exc:
         _fail(str(exc))
@@ -364,8 +361,21 @@ from .cli_sweep import register as _register_sweep  # noqa: E402
 _register_sweep(app)
 
 
+#: Set when a write failed half-way: HDF5 then still holds buffers it cannot write, and
+#: its exit-time cleanup can crash the interpreter, so main() leaves without it.
+_EXIT = {"without_hdf5_cleanup": False}
+
+
 def main() -> None:
-    app()
+    """The ``granular`` command."""
+    try:
+        app()
+    except SystemExit as exc:
+        if _EXIT["without_hdf5_cleanup"]:
+            for stream in (sys.stdout, sys.stderr):
+                stream.flush()
+            os._exit(exc.code if isinstance(exc.code, int) else 1)
+        raise
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -147,8 +147,15 @@ def write_errors_raised(path):
     failure from its destructor, where Python can only print it (sys.unraisablehook,
     sys.excepthook) and the write is silently lost. Inside this block such reports
     are collected instead; at its end a disk-full report raises
-    :class:`DiskFullError` (``write_failed=True``) and any other is re-reported.
+    :class:`DiskFullError` (``write_failed=True``) and any other raises
+    RunFileError. The hooks are process-wide: outside the main thread nothing is
+    changed (the reports are printed as before).
     """
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
     seen = []
     hook, excepthook = sys.unraisablehook, sys.excepthook
     sys.unraisablehook = lambda u: seen.append(u.exc_value)

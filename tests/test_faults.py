@@ -148,6 +148,24 @@ def test_two_creators_one_name_the_second_fails_and_the_first_stays(tmp_path):
     assert path.read_bytes() == b"first" and not a.exists() and b.exists()
 
 
+def test_repair_truncated_extends_only_a_file_hdf5_calls_truncated(tmp_path):
+    path = tmp_path / "t.h5"
+    with h5py.File(path, "w") as f:
+        f["meta"] = np.arange(10)
+        f.create_dataset("tail", data=np.ones(1 << 17))  # 1 MiB of raw data at the end
+    size = os.path.getsize(path)
+    assert not storage.repair_truncated(path)  # a sound file is left alone
+    os.truncate(path, size - 100_000)  # the last writes never reached the disk
+    with pytest.raises(OSError, match="truncated file"):
+        h5py.File(path, "r")
+    assert storage.repair_truncated(path) and os.path.getsize(path) == size
+    with h5py.File(path, "r") as f:
+        assert f["meta"][()].tolist() == list(range(10))
+    garbage = tmp_path / "g.h5"
+    garbage.write_bytes(b"not hdf5" * 100)
+    assert not storage.repair_truncated(garbage) and garbage.read_bytes() == b"not hdf5" * 100
+
+
 def _free_bytes_drops_after(monkeypatch, calls, left):
     """storage.free_bytes reports ``left`` bytes from its ``calls``-th call on."""
     real = storage.free_bytes
