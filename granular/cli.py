@@ -126,6 +126,7 @@ def run_command(
     2 minutes on one core of a current CPU (engine ~3e5 collisions/s plus the
     streaming analysis); --quick runs a 2e5 + 2e5 version in well under a minute.
     """
+    _EXIT["without_hdf5_cleanup"] = False
     explicit = {name for name in ("n", "density", "restitution", "dimension", "seed", "melt", "equilibration",
                                   "production", "sample_interval", "block", "w_star", "tc")
                 if _given(ctx, name)}
