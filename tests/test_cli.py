@@ -83,7 +83,7 @@ def test_default_output_name_and_force(runner, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     res = runner.invoke(app, ["run", *TINY_ARGS])
     assert res.exit_code == 0, res.output
-    name = "hcs_N32_n0.5_a0.8_d3_seed1_eq2e4_pr3e4.h5"
+    name = "hcs_N32_n0.5_a0.8_d3_seed1_eq2e4_pr3e4.h5md"
     assert os.listdir(tmp_path) == [name]
     assert "D**" in res.stdout and name in res.stdout
     # never overwritten without --force
@@ -167,7 +167,7 @@ def test_quick_preset_and_explicit_counts(runner, tmp_path, monkeypatch):
 def test_collapse_exit_1_resumable_and_shear_warning(runner, tmp_path):
     out = tmp_path / "c.h5"
     res = runner.invoke(app, ["run", "--restitution", "0.05", "--melt", "5000", "--equilibration", "2e6",
-                              "--production", "1e4", "--output", str(out), "--no-progress"])
+                              "--production", "1e5", "--output", str(out), "--no-progress"])
     assert res.exit_code == 1, res.output
     assert "inelastic collapse" in res.stderr and "--resume" in res.stderr and "Traceback" not in res.output
     assert "L/L_c" in res.stderr and "warning" in res.stderr
