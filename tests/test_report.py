@@ -11,7 +11,7 @@ import pytest
 
 from analysis.constants import LOG_CUT
 from granular import report
-from granular.params import RunParams
+from granular.params import ParameterError, RunParams
 from granular.run import RunOptions, run
 
 import granular_runs
@@ -137,9 +137,16 @@ def test_warnings_each_case():
         report.run_warnings(_info(samples=size), _gk(), {}, heating[:size])
 
 
-def test_empty_production_warns(tmp_path):
+def test_empty_production_warns(tmp_path, monkeypatch):
+    import granular.run as run_module
+
     p = RunParams(n=32, density=0.5, restitution=0.8, melt=2000, equilibration=2000, production=200, block=64)
     path = tmp_path / "short.h5"
+    # granular run refuses this before it starts (fewer samples than one block) ...
+    with pytest.raises(ParameterError, match="production"):
+        run(p, path, RunOptions(progress=False))
+    # ... but a file made without that check (an older version, a library caller) is still flagged
+    monkeypatch.setattr(run_module, "preflight", lambda *a, **k: ())
     run(p, path, RunOptions(progress=False))
     res = report.results(path)
     assert res["vacf_blocks"] == 0
