@@ -68,6 +68,7 @@ except ImportError:  # pragma: no cover
 from analysis.observables import steady_temperature
 
 from . import storage
+from .shear_report import ShearModeResults, format_shear_modes, shear_mode_results
 
 UNITS_NOTE = (
     "Reduced units of Lutsko, Brey & Dufty, PRE 65, 051304 (2002): lengths in ell = 1/(n sigma^(d-1)) "
@@ -461,6 +462,8 @@ class RunResults:
     shear: ShearModes
     provenance: Provenance
     warnings: Tuple[str, ...] = ()
+    #: shear modes and mode coupling (granular.shear_report); None for a dict without those keys
+    shear_modes: Optional[ShearModeResults] = None
 
     @classmethod
     def from_dict(cls, res: dict) -> "RunResults":
@@ -520,8 +523,9 @@ class RunResults:
                            res["shear_mode_label"])
         prov = Provenance(num("collisions_per_second"), num("analysis_seconds_per_block"),
                           res["software_version"], res["git_commit"])
+        modes = ShearModeResults.from_json(res) if "shear_mode_decay_rate" in res else None
         return cls(run, temps, cooling, coll, moments, gk, num("D_sonine"), einstein, mf, shear, prov,
-                   tuple(res.get("warnings") or ()))
+                   tuple(res.get("warnings") or ()), modes)
 
     def to_dict(self) -> dict:
         """The results dict (JSON keys of ``granular analyze --json``; a public contract)."""
@@ -540,6 +544,8 @@ class RunResults:
         res["software_version"] = self.provenance.software_version
         res["git_commit"] = self.provenance.git_commit
         res["warnings"] = list(self.warnings)
+        if self.shear_modes is not None:
+            res.update(self.shear_modes.to_json())
         return res
 
 
@@ -791,7 +797,9 @@ def compute_typed_results(f: h5py.File) -> RunResults:
     prov = Provenance(_f(eng.get("collisions_per_second")), _f(eng.get("analysis_seconds_per_block")),
                       str(pa.get("software_version", "")), str(pa.get("git_commit", "")))
     warns = run_warnings(run, gk, pools_finite, T_series)
-    return RunResults(run, temps, cooling, coll, moments, gk, D_sonine, einstein, mf, shear, prov, tuple(warns))
+    modes = shear_mode_results(f)
+    return RunResults(run, temps, cooling, coll, moments, gk, D_sonine, einstein, mf, shear, prov, tuple(warns),
+                      modes)
 
 
 def compute_results(f: h5py.File) -> dict:
@@ -823,7 +831,10 @@ def store_results(f: h5py.File, res: dict) -> None:
     if "analysis/results" in f:
         del f["analysis/results"]
     g = f.create_group("analysis/results")
-    storage.write_attrs(g, {k: v for k, v in res.items() if k not in ("complete", "path")})
+    attrs = {k: v for k, v in res.items() if k not in ("complete", "path")}
+    if isinstance(attrs.get("shear_modes"), list):  # HDF5 attributes hold per-shell lists, not a list of dicts
+        attrs["shear_modes"] = ShearModeResults.from_json(attrs).to_attrs()["shear_modes"]
+    storage.write_attrs(g, attrs)
 
 
 def results(path, require_complete: bool = True) -> dict:
@@ -943,6 +954,8 @@ def format_results(res: dict) -> str:
         f"({r['shear_mode_label']})",
         f"engine {_pm(r['collisions_per_second'], digits=3)} collisions/s",
     ]
+    if r.get("shear_modes"):
+        lines.append(format_shear_modes(ShearModeResults.from_json(r)))
     return "\n".join(lines)
 
 

@@ -120,6 +120,44 @@ class ShearModeResults:
             "shear_modes": [s.to_json() for s in self.shells],
         }
 
+    @classmethod
+    def from_json(cls, res: dict) -> "ShearModeResults":
+        """The typed results of the keys of :meth:`to_json` in ``res`` (null read as NaN).
+
+        Parameters
+        ----------
+        res : dict
+            A results dict (``granular analyze --json``, or a sweep record's ``result``).
+            ``shear_modes`` may be the list of :meth:`to_json` or the dict of per-shell
+            lists of :meth:`to_attrs`.
+        """
+        def num(key):
+            v = res.get(key)
+            return _nan() if v is None else float(v)
+
+        rows = res.get("shear_modes") or []
+        if isinstance(rows, dict):
+            keys = list(rows)
+            rows = [dict(zip(keys, vals)) for vals in zip(*(rows[k] for k in keys))]
+        shells = []
+        for r in rows:
+            vals = {k: (_nan() if r[k] is None else r[k]) for k in ShearModeShell.__dataclass_fields__}
+            vals["window"] = tuple(float(x) for x in vals["window"])
+            vals["index_squared"], vals["n_points"] = int(vals["index_squared"]), int(vals["n_points"])
+            shells.append(ShearModeShell(**vals))
+        return cls(
+            shells=tuple(shells), decay_rate=num("shear_mode_decay_rate"),
+            decay_rate_error=num("shear_mode_decay_rate_error"),
+            decay_rate_enskog=num("shear_mode_decay_rate_enskog"),
+            decay_rate_enskog_full=num("shear_mode_decay_rate_enskog_full"),
+            viscosity=num("shear_viscosity_measured"), viscosity_error=num("shear_viscosity_measured_error"),
+            viscosity_all_shells=num("shear_viscosity_all_shells"),
+            viscosity_all_shells_error=num("shear_viscosity_all_shells_error"),
+            viscosity_enskog=num("shear_viscosity_enskog"), D_mode_coupling=num("D_mode_coupling"),
+            D_mode_coupling_error=num("D_mode_coupling_error"), D_mode_coupling_enskog=num("D_mode_coupling_enskog"),
+            dominance=num("shear_mode_dominance"), state=str(res.get("shear_state", "no current pools")),
+            n_blocks=int(res.get("shear_mode_blocks") or 0))
+
     def to_attrs(self) -> dict:
         """As :meth:`to_json`, with ``shear_modes`` a dict of per-shell lists (HDF5 attributes)."""
         out = self.to_json()

@@ -62,8 +62,14 @@ def test_typed_results_equal_the_legacy_dict_key_by_key(which, request):
         old = legacy_report.compute_results(f)
         new = report.compute_results(f)
     assert new.pop("warnings") is not None
+    # the shear-mode keys are new (granular.shear_report); every old key is unchanged
+    from granular.shear_report import ShearModeResults
+
+    for key in ShearModeResults().to_json():
+        assert key in new, key
+        new.pop(key)
     _same(new, old)
-    # and the JSON boundary is unchanged apart from the new key
+    # and the JSON boundary is unchanged apart from the new keys
     assert report.to_json(new) == report.to_json(old)
 
 
