@@ -29,13 +29,21 @@ how many), so every pool row is an estimate of equal length and equal weight.
 from __future__ import annotations
 
 from functools import partial
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from . import require_x64
+from .blocks import (  # noqa: F401  (fft_length, PoolStatistics: re-exported, public since 0.1)
+    PoolStatistics,
+    fft_length,
+    mean_power_autocorrelation,
+    normalized_vacf,
+    pool_mean_error,
+    split_blocks,
+)
+from .diffusion import green_kubo
 
 require_x64()
 
@@ -51,25 +59,6 @@ __all__ = [
     "PoolStatistics",
     "VACF",
 ]
-
-
-def fft_length(n: int) -> int:
-    """Smallest power of two ≥ 2n: the zero-padded FFT length for n samples (no wrap-around)."""
-    return 1 << int(max(2 * n - 1, 1)).bit_length()
-
-
-def _mean_power_autocorrelation(x: jnp.ndarray, mean_axes: tuple) -> jnp.ndarray:
-    """Σ_j x(j+lag)x(j), lags 0..n−1, averaged over ``mean_axes``; time is the last axis.
-
-    Zero-padded FFT (length ≥ 2n, no wrap-around). The inverse transform is linear, so
-    the power spectra are averaged first and only one inverse FFT per remaining
-    series is done.
-    """
-    n = x.shape[-1]
-    nfft = fft_length(n)
-    f = jnp.fft.rfft(x, n=nfft, axis=-1)
-    power = jnp.mean(f.real**2 + f.imag**2, axis=mean_axes)
-    return jnp.fft.irfft(power, n=nfft, axis=-1)[..., :n]
 
 
 @jax.jit
@@ -88,7 +77,7 @@ def block_vacf_components(velocity: jnp.ndarray) -> jnp.ndarray:
     v = jnp.asarray(velocity, dtype=jnp.float64)
     nb = v.shape[-3]
     x = jnp.moveaxis(v, -3, -1)  # (..., N, d, nb): FFT along the contiguous axis
-    acf = _mean_power_autocorrelation(x, mean_axes=(-3,))  # (..., d, nb)
+    acf = mean_power_autocorrelation(x, mean_axes=(-3,))  # (..., d, nb)
     origins = nb - jnp.arange(nb, dtype=jnp.float64)
     return jnp.moveaxis(acf / origins, -1, -2)
 
@@ -145,58 +134,12 @@ def vacf_pool(velocity, block_size: int = 1024, components: bool = False):
     return comp if components else jnp.sum(comp, axis=-1)
 
 
-class PoolStatistics(NamedTuple):
-    """Mean over a pool's rows and its standard error std(ddof=1)/√n_blocks."""
-
-    mean: jnp.ndarray
-    error: jnp.ndarray
-    n_blocks: int
-
-
-def pool_mean_error(pool) -> PoolStatistics:
-    """Mean and standard error over the leading (block) axis of a pool (n_blocks, ...).
-
-    The blocks are treated as independent: true when a block (N_Δ Δ** ≈ 51 s* for the
-    paper's protocol) is much longer than the correlation time. With one block the
-    error is NaN.
-    """
-    p = jnp.asarray(pool, dtype=jnp.float64)
-    n = p.shape[0]
-    mean = jnp.mean(p, axis=0)
-    if n < 2:
-        return PoolStatistics(mean, jnp.full_like(mean, jnp.nan), n)
-    return PoolStatistics(mean, jnp.std(p, axis=0, ddof=1) / jnp.sqrt(n), n)
-
-
-def normalized_vacf(pool) -> PoolStatistics:
-    """C_vv*(s) = ⟨v(s)·v(0)⟩/⟨v(0)·v(0)⟩ from a pool (n_blocks, n_lag), with its error.
-
-    The ratio of pooled means; its error uses the delta method on the pool rows,
-    δC = (δtrace(s) − C(s) δtrace(0))/trace(0), so the (small) uncertainty of
-    the initial value is included.
-    """
-    p = jnp.asarray(pool, dtype=jnp.float64)
-    n = p.shape[0]
-    mean = jnp.mean(p, axis=0)
-    c = mean / mean[..., :1]
-    if n < 2:
-        return PoolStatistics(c, jnp.full_like(c, jnp.nan), n)
-    r = (p - c * p[..., :1]) / mean[..., :1]
-    return PoolStatistics(c, jnp.std(r, axis=0, ddof=1) / jnp.sqrt(n), n)
-
-
-def split_blocks(pending, samples, block_size):
-    """Append streamed `samples` (n, N, d) to the `pending` ones (or None): returns the complete
-    blocks of `block_size` samples and the new remainder (None if empty)."""
-    x = samples if pending is None else np.concatenate([pending, samples], axis=0)
-    n_full = x.shape[0] // block_size
-    blocks = [x[b * block_size:(b + 1) * block_size] for b in range(n_full)]
-    rest = x[n_full * block_size:]
-    return blocks, (rest.copy() if rest.shape[0] else None)
-
-
 class VACF:
-    """Streaming VACF accumulator (Futrelle–McGinty), freud-like.
+    """Streaming VACF accumulator (Futrelle–McGinty): each ``compute`` *adds* samples.
+
+    Unlike freud's ``compute(..., reset=True)``, a call accumulates by default
+    (a run arrives block by block); ``compute(v, reset=True)`` or :meth:`reset`
+    starts over. The results raise RuntimeError before the first complete block.
 
     >>> vacf = VACF(block_size=1024, dt=delta)
     >>> for block in run:                    # SampleBlock's, any nb
@@ -245,8 +188,13 @@ class VACF:
         comp = block_vacf_components(block)[: self.n_lag]
         self._rows.append(comp)
 
-    def compute(self, velocity) -> "VACF":
-        """Add samples (nb, N, d) of every particle's velocity (v**); returns self."""
+    def compute(self, velocity, reset: bool = False) -> "VACF":
+        """Add samples (nb, N, d) of every particle's velocity (v**); returns self.
+
+        ``reset=True`` drops everything accumulated before (pool and pending samples).
+        """
+        if reset:
+            self.reset()
         v = np.asarray(velocity, dtype=np.float64)
         if v.ndim != 3:
             raise ValueError(f"velocity block must be (nb, N, d), got {v.shape}")
@@ -298,8 +246,6 @@ class VACF:
 
     def green_kubo(self, dimension: int = 3, **kw):
         """Green–Kubo D** of the pool (:func:`analysis.diffusion.green_kubo`), as NumPy."""
-        from .diffusion import green_kubo  # diffusion imports this module
-
         res = green_kubo(self.pool, self.dt, dimension, **kw)
         return type(res)(*(np.asarray(x) if i < len(res) - 1 else x for i, x in enumerate(res)))
 

@@ -45,7 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import require_x64
-from .correlation import _mean_power_autocorrelation, normalized_vacf, split_blocks
+from .blocks import mean_power_autocorrelation, normalized_vacf, split_blocks
 
 require_x64()
 
@@ -246,7 +246,7 @@ def block_msd_fft(unwrapped: jnp.ndarray) -> jnp.ndarray:
     origins = (nb - m).astype(jnp.float64)[:, None]
     s1 = (upper + lower) / origins
     # position autocorrelation, averaged over particles, summed over components
-    s2 = _mean_power_autocorrelation(jnp.moveaxis(q, ax, -1), mean_axes=(-3,))  # (..., d, nb)
+    s2 = mean_power_autocorrelation(jnp.moveaxis(q, ax, -1), mean_axes=(-3,))  # (..., d, nb)
     s2 = jnp.sum(s2, axis=-2) / (nb - m).astype(jnp.float64)
     return jnp.mean(s1, axis=-1) - 2.0 * s2
 
@@ -463,8 +463,14 @@ class MSD:
     def pending(self) -> int:
         return 0 if self._buffer is None else self._buffer.shape[0]
 
-    def compute(self, unwrapped) -> "MSD":
-        """Add samples of unwrapped positions (nb, N, d) in ℓ; returns self."""
+    def compute(self, unwrapped, reset: bool = False) -> "MSD":
+        """Add samples of unwrapped positions (nb, N, d) in ℓ; returns self.
+
+        Accumulates (a run arrives block by block); ``reset=True`` drops the pool
+        and the pending samples first.
+        """
+        if reset:
+            self._rows, self._buffer = [], None
         q = np.asarray(unwrapped, np.float64)
         if q.ndim != 3:
             raise ValueError(f"positions must be (nb, N, d), got {q.shape}")

@@ -339,7 +339,7 @@ def _fit_batch_covariance(s, curves, omega, mask, covariance, max_steps, gtol):
         inverse = jsl.solve_triangular(chol, jnp.eye(cv.shape[-1]), lower=True)
         # Multiply-and-sum rather than a dot inside the L-BFGS loop: batched
         # dots/triangular solves in XLA:CPU's multithreaded Eigen pool were seen
-        # to hang intermittently on this machine (JAX 0.10.1).
+        # to hang intermittently (JAX 0.10.1, CPU).
         whiten = lambda r: jnp.sum(inverse * r[None, :], axis=-1)
         return _fit_one(s, curve, om, mk, whiten, True, max_steps, gtol)
 

@@ -11,10 +11,12 @@ paper's dimensionless rates (theory-notes §1).
   with a block-averaged standard error (Flyvbjerg–Petersen blocking, see
   :func:`blocking_error`) that accounts for the correlation of successive samples.
 * Cooling rate measured by the simulation, Eq. (10): ζ* = w*/√(2⟨T**⟩)
-  (:func:`cooling_rate`).
+  (:func:`measured_cooling_rate`; ``cooling_rate`` is its deprecated alias,
+  not to be confused with :func:`analysis.theory.cooling_rate`, the Enskog ζ*).
 """
 from __future__ import annotations
 
+import warnings
 from typing import NamedTuple
 
 import jax
@@ -37,6 +39,7 @@ __all__ = [
     "steady_temperature",
     "TemperatureSeries",
     "CoolingRate",
+    "measured_cooling_rate",
     "cooling_rate",
 ]
 
@@ -239,11 +242,35 @@ class TemperatureSeries:
 
 # ------------------------------------------------------------------ ζ*
 class CoolingRate(NamedTuple):
+    """Measured cooling rate ζ* (dimensionless, Eq. 10) and its standard error."""
+
     zeta: float
     error: float
 
 
-def cooling_rate(w_star: float, temperature: float, temperature_error: float = 0.0) -> CoolingRate:
-    """Measured cooling rate ζ* = w*/√(2⟨T**⟩), Eq. (10); error δζ* = ζ*·δT/(2T)."""
+def measured_cooling_rate(w_star: float, temperature: float, temperature_error: float = 0.0) -> CoolingRate:
+    """Cooling rate measured by the simulation, ζ* = w*/√(2⟨T**⟩), paper Eq. (10).
+
+    Parameters
+    ----------
+    w_star : float
+        The thermostat rate w* of the scaled dynamics (dimensionless).
+    temperature : float
+        The steady ⟨T**⟩ of the production run (reduced units, m = 1).
+    temperature_error : float
+        Standard error of ⟨T**⟩.
+
+    Returns
+    -------
+    CoolingRate
+        ζ* and δζ* = ζ*·δT/(2T) (first-order propagation).
+    """
     zeta = float(w_star) / np.sqrt(2.0 * float(temperature))
     return CoolingRate(zeta, abs(zeta) * float(temperature_error) / (2.0 * float(temperature)))
+
+
+def cooling_rate(w_star: float, temperature: float, temperature_error: float = 0.0) -> CoolingRate:
+    """Deprecated alias of :func:`measured_cooling_rate` (Eq. 10); warns (DeprecationWarning)."""
+    warnings.warn("analysis.observables.cooling_rate is renamed measured_cooling_rate "
+                  "(analysis.theory.cooling_rate is the Enskog one)", DeprecationWarning, stacklevel=2)
+    return measured_cooling_rate(w_star, temperature, temperature_error)

@@ -2,8 +2,17 @@
 
 The engine (``granular.engine``) imports without JAX; the analysis stack is the
 separate package ``analysis``; ``granular.run`` and ``granular.cli`` join the two.
+
+Importing ``granular`` configures JAX once (:func:`granular._jax.configure`, which
+imports no JAX itself): float64 (``JAX_ENABLE_X64=1``, unless the user set it) and
+the persistent compilation cache in ``~/.cache/granular/jax`` (opt out with
+``GRANULAR_JAX_CACHE=0``).
 """
-from .params import ParameterError, RunParams
+from ._jax import configure as _configure_jax
+
+_configure_jax()
+
+from .params import ParameterError, RunParams  # noqa: E402
 
 __version__ = "0.1.0"
 __all__ = ["RunParams", "ParameterError", "__version__"]

@@ -1,22 +1,21 @@
 """Command line: ``granular run | analyze | info``.
 
-JAX must be in float64 mode before it is first imported: JAX_ENABLE_X64 is set
-here, before anything imports the analysis stack.
+JAX is configured (float64, persistent compilation cache) once, by
+:func:`granular._jax.configure`, before anything imports the analysis stack;
+``granular info`` imports neither JAX nor Numba.
 """
 from __future__ import annotations
 
+import math
 import os
+import sys
+from pathlib import Path
+from typing import List, Optional
 
-os.environ.setdefault("JAX_ENABLE_X64", "1")
+import typer
 
-import math  # noqa: E402
-import sys  # noqa: E402
-from pathlib import Path  # noqa: E402
-from typing import List, Optional  # noqa: E402
-
-import typer  # noqa: E402
-
-from .params import DEFAULT_SAMPLE_INTERVAL, QUICK_PROTOCOL, ParameterError, RunParams, finite_number  # noqa: E402
+from ._jax import configure as _configure_jax
+from .params import DEFAULT_SAMPLE_INTERVAL, QUICK_PROTOCOL, ParameterError, RunParams, finite_number
 
 app = typer.Typer(
     add_completion=False,
@@ -309,6 +308,7 @@ _register_sweep(app)
 
 
 def main() -> None:
+    _configure_jax()
     app()
 
 

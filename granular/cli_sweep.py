@@ -13,8 +13,6 @@ import sys
 from pathlib import Path
 from typing import List, Optional
 
-# analysis/ refuses float32 JAX: turn float64 on before anything imports JAX.
-os.environ.setdefault("JAX_ENABLE_X64", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 import typer  # noqa: E402

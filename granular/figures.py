@@ -35,7 +35,6 @@ from typing import Dict, Iterable, List, Optional, Sequence
 import numpy as np
 
 os.environ.setdefault("MPLBACKEND", "Agg")
-os.environ.setdefault("JAX_ENABLE_X64", "1")
 
 __all__ = [
     "MissingData",

@@ -44,7 +44,7 @@ from analysis.correlation import normalized_vacf
 from analysis.diffusion import SingleOriginMSD, einstein_from_pool, green_kubo
 from analysis.local_flow import check_shear_modes
 from analysis.memory_kernel import fit_memory_kernel, truncation_mask
-from analysis.observables import VelocityMoments, cooling_rate as measured_cooling_rate
+from analysis.observables import VelocityMoments, measured_cooling_rate
 from analysis.observables import steady_temperature
 
 from . import storage

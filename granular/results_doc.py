@@ -27,7 +27,6 @@ from typing import Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 
-os.environ.setdefault("JAX_ENABLE_X64", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 from .figures import FIGURES, SweepData, enskog_alpha_dependence, normalised_to_elastic, render_figures  # noqa: E402

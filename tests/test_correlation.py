@@ -165,3 +165,29 @@ def test_green_kubo_method_returns_numpy():
     assert isinstance(gk.running, np.ndarray) and gk.running.shape == (64,)
     assert isinstance(gk.D_whole, np.ndarray) and int(gk.n_blocks) == 6
     assert float(gk.D_truncated) <= float(gk.running.max())
+
+
+def test_compute_reset_starts_over():
+    rng = np.random.default_rng(7)
+    a, b = rng.normal(size=(8, 5, 3)), rng.normal(size=(8, 5, 3))
+    acc = VACF(block_size=8).compute(a).compute(b)
+    assert acc.n_blocks == 2
+    acc.compute(b, reset=True)
+    np.testing.assert_array_equal(acc.pool, VACF(block_size=8).compute(b).pool)
+    with pytest.raises(RuntimeError):
+        VACF(block_size=8).pool  # noqa: B018  (no block yet: the property raises)
+
+
+def test_block_tools_import_one_way():
+    """analysis.blocks imports neither correlation nor diffusion; diffusion not correlation."""
+    import ast
+    import pathlib
+
+    root = pathlib.Path(__file__).resolve().parents[1] / "analysis"
+
+    def imports(name):
+        tree = ast.parse((root / f"{name}.py").read_text())
+        return {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+
+    assert not imports("blocks") & {"correlation", "diffusion"}
+    assert "correlation" not in imports("diffusion")

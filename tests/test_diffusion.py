@@ -217,7 +217,8 @@ def test_green_kubo_and_einstein_agree_on_ou():
 def test_line_fit_and_einstein_from_pool_exact():
     x = np.linspace(0, 5, 11)
     s, c = line_fit(x, np.stack([2 * x + 1, -x]))
-    np.testing.assert_allclose(np.asarray(s), [2, -1]) and np.testing.assert_allclose(np.asarray(c), [1, 0], atol=1e-14)
+    np.testing.assert_allclose(np.asarray(s), [2, -1])
+    np.testing.assert_allclose(np.asarray(c), [1, 0], atol=1e-14)
     pool = np.stack([6 * 0.4 * 0.1 * np.arange(40), 6 * 0.6 * 0.1 * np.arange(40)])
     f = einstein_from_pool(pool, 0.1, 3, fit_window=(1.0, 3.0))
     assert f.D == pytest.approx(0.5) and f.D_error == pytest.approx(0.1)

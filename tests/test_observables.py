@@ -11,6 +11,7 @@ from analysis.observables import (
     blocking_error,
     cooling_rate,
     fourth_cumulant,
+    measured_cooling_rate,
     steady_temperature,
     velocity_moments,
 )
@@ -103,13 +104,19 @@ def test_steady_temperature_and_series():
 
 
 def test_cooling_rate_eq10():
-    c = cooling_rate(1.2, 0.5)
+    c = measured_cooling_rate(1.2, 0.5)
     assert c.zeta == pytest.approx(1.2) and c.error == 0.0  # T** = ½ ⇒ ζ* = w*
-    c = cooling_rate(1.0, 2.0, temperature_error=0.1)
+    c = measured_cooling_rate(1.0, 2.0, temperature_error=0.1)
     assert c.zeta == pytest.approx(0.5)
     assert c.error == pytest.approx(0.5 * 0.1 / 4.0)
     # consistency with the steady state of Eq. (10): T**(∞) = ½(w*/ζ*)²
     assert 0.5 * (1.0 / c.zeta) ** 2 == pytest.approx(2.0)
+
+
+def test_cooling_rate_alias_warns_and_agrees():
+    with pytest.warns(DeprecationWarning, match="measured_cooling_rate"):
+        old = cooling_rate(1.0, 2.0, temperature_error=0.1)
+    assert old == measured_cooling_rate(1.0, 2.0, temperature_error=0.1)
 
 
 def test_state_round_trips():

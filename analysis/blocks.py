@@ -1,0 +1,152 @@
+"""Block tools shared by the correlation estimators: FFT lengths, block buffering, pool statistics.
+
+A *pool* is an array (n_blocks, ...) of per-block estimates (one row per block of
+N_Δ samples, Futrelle & McGinty, paper Sec. II); its mean is the estimate and
+std(ddof=1)/√n_blocks its standard error. :mod:`analysis.correlation` (VACF,
+Eq. 13) and :mod:`analysis.diffusion` (MSD, Eqs. 11-12) both build on this
+module; it imports neither of them, so imports run one way:
+blocks → correlation → diffusion.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from . import require_x64
+
+require_x64()
+
+__all__ = [
+    "fft_length",
+    "mean_power_autocorrelation",
+    "split_blocks",
+    "PoolStatistics",
+    "pool_mean_error",
+    "normalized_vacf",
+]
+
+
+def fft_length(n: int) -> int:
+    """Smallest power of two ≥ 2n − 1: the zero-padded FFT length for n samples (no wrap-around).
+
+    Parameters
+    ----------
+    n : int
+        Samples per series.
+
+    Returns
+    -------
+    int
+        The FFT length.
+    """
+    return 1 << int(max(2 * n - 1, 1)).bit_length()
+
+
+def mean_power_autocorrelation(x: jnp.ndarray, mean_axes: tuple) -> jnp.ndarray:
+    """Σ_j x(j+lag)x(j), lags 0..n−1, averaged over ``mean_axes``; time is the last axis.
+
+    Zero-padded FFT (length ≥ 2n, no wrap-around, Wiener–Khinchin). The inverse
+    transform is linear, so the power spectra are averaged first and only one
+    inverse FFT per remaining series is done.
+
+    Parameters
+    ----------
+    x : (..., n) array
+        Series along the last axis (any units u).
+    mean_axes : tuple of int
+        Axes averaged over (e.g. the particle axis).
+
+    Returns
+    -------
+    (..., n) array, in u²
+        The sums over origins (not yet divided by the number of origins n − lag).
+    """
+    n = x.shape[-1]
+    nfft = fft_length(n)
+    f = jnp.fft.rfft(x, n=nfft, axis=-1)
+    power = jnp.mean(f.real**2 + f.imag**2, axis=mean_axes)
+    return jnp.fft.irfft(power, n=nfft, axis=-1)[..., :n]
+
+
+def split_blocks(pending, samples, block_size: int):
+    """Append streamed samples to the pending ones and cut complete blocks.
+
+    Parameters
+    ----------
+    pending : (n_pending, N, d) array or None
+        Samples left over from earlier calls.
+    samples : (n, N, d) array
+        New samples.
+    block_size : int
+        Samples per block, N_Δ.
+
+    Returns
+    -------
+    blocks : list of (block_size, N, d) arrays
+    rest : (n_rest, N, d) array, or None if empty
+    """
+    x = samples if pending is None else np.concatenate([pending, samples], axis=0)
+    n_full = x.shape[0] // block_size
+    blocks = [x[b * block_size:(b + 1) * block_size] for b in range(n_full)]
+    rest = x[n_full * block_size:]
+    return blocks, (rest.copy() if rest.shape[0] else None)
+
+
+class PoolStatistics(NamedTuple):
+    """Mean over a pool's rows and its standard error std(ddof=1)/√n_blocks (same units as the pool)."""
+
+    mean: jnp.ndarray
+    error: jnp.ndarray
+    n_blocks: int
+
+
+def pool_mean_error(pool) -> PoolStatistics:
+    """Mean and standard error over the leading (block) axis of a pool (n_blocks, ...).
+
+    The blocks are treated as independent: true when a block (N_Δ Δ** ≈ 51 s* for the
+    paper's protocol) is much longer than the correlation time. With one block the
+    error is NaN.
+
+    Parameters
+    ----------
+    pool : (n_blocks, ...) array
+
+    Returns
+    -------
+    PoolStatistics
+    """
+    p = jnp.asarray(pool, dtype=jnp.float64)
+    n = p.shape[0]
+    mean = jnp.mean(p, axis=0)
+    if n < 2:
+        return PoolStatistics(mean, jnp.full_like(mean, jnp.nan), n)
+    return PoolStatistics(mean, jnp.std(p, axis=0, ddof=1) / jnp.sqrt(n), n)
+
+
+def normalized_vacf(pool) -> PoolStatistics:
+    """C_vv*(s) = ⟨v(s)·v(0)⟩/⟨v(0)·v(0)⟩ (paper Eq. 13 normalised) from a pool, with its error.
+
+    The ratio of pooled means; its error uses the delta method on the pool rows,
+    δC = (δtrace(s) − C(s) δtrace(0))/trace(0), so the (small) uncertainty of
+    the initial value is included.
+
+    Parameters
+    ----------
+    pool : (n_blocks, n_lag) array
+        Block estimates of the trace VACF ⟨v(s)·v(0)⟩, in v**².
+
+    Returns
+    -------
+    PoolStatistics
+        C_vv*(s) (dimensionless) and its standard error.
+    """
+    p = jnp.asarray(pool, dtype=jnp.float64)
+    n = p.shape[0]
+    mean = jnp.mean(p, axis=0)
+    c = mean / mean[..., :1]
+    if n < 2:
+        return PoolStatistics(c, jnp.full_like(c, jnp.nan), n)
+    r = (p - c * p[..., :1]) / mean[..., :1]
+    return PoolStatistics(c, jnp.std(r, axis=0, ddof=1) / jnp.sqrt(n), n)

@@ -1,0 +1,90 @@
+"""JAX configuration of granular, done once: float64 and the persistent compilation cache.
+
+:func:`configure` is called by ``granular/__init__.py`` (so ``import granular``
+or any ``granular.*`` module sets it up) and again by the command line entry
+point; it is idempotent. It does **not** import JAX (``granular info`` must stay
+light): it sets JAX's configuration through environment variables, which JAX
+reads when it is first imported; if JAX was already imported, the same options
+are set through ``jax.config`` instead.
+
+* ``JAX_ENABLE_X64=1``: the analysis (package ``analysis``) is float64 and refuses
+  to run in JAX's default float32 (:func:`analysis.require_x64`). An explicit
+  ``JAX_ENABLE_X64=0`` of the user is left alone (and then refused there).
+* Persistent compilation cache: every XLA program compiled by a granular process
+  (the per-block analysis program, Green–Kubo, the memory-kernel fit, ...) is
+  written to a per-user folder and read back by the next process, so a second
+  ``granular run`` or ``granular analyze`` does not compile again. Folder:
+  ``$GRANULAR_JAX_CACHE`` if set, else ``$XDG_CACHE_HOME/granular/jax``, else
+  ``~/.cache/granular/jax``. Opt out with ``GRANULAR_JAX_CACHE=0`` (or ``off``,
+  ``none``, ``false``, or an empty string). A folder that cannot be created
+  disables the cache silently: it is a speed-up, never a requirement.
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+__all__ = ["configure", "cache_dir", "CACHE_ENV"]
+
+#: Environment variable naming the cache folder, or turning the cache off ("0", "off", "").
+CACHE_ENV = "GRANULAR_JAX_CACHE"
+_OFF = ("", "0", "off", "none", "false", "no")
+_done = False
+
+
+def cache_dir():
+    """The persistent-cache folder (str), or None when the user opted out.
+
+    ``$GRANULAR_JAX_CACHE``, else ``$XDG_CACHE_HOME/granular/jax``, else
+    ``~/.cache/granular/jax``.
+    """
+    value = os.environ.get(CACHE_ENV)
+    if value is not None:
+        return None if value.strip().lower() in _OFF else os.path.expanduser(value)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "granular", "jax")
+
+
+def configure() -> None:
+    """Set float64 and the persistent compilation cache for JAX (see the module docstring).
+
+    Safe to call more than once and before or after JAX is imported. Options
+    the user set in the environment (``JAX_ENABLE_X64``,
+    ``JAX_COMPILATION_CACHE_DIR``, ...) take precedence.
+    """
+    global _done
+    if _done:
+        return
+    _done = True
+    settings = {"JAX_ENABLE_X64": "1"}
+    folder = cache_dir()
+    if folder is not None:
+        try:
+            os.makedirs(folder, exist_ok=True)
+        except OSError:
+            folder = None
+    if folder is not None:
+        # Cache every program: the analysis programs compile in 0.05-1 s each, below
+        # JAX's default 1 s threshold, and there are dozens of them.
+        settings.update({
+            "JAX_COMPILATION_CACHE_DIR": folder,
+            "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+            "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
+        })
+    for key, value in settings.items():
+        os.environ.setdefault(key, value)
+    if "jax" in sys.modules:  # imported before granular: the environment is read already
+        import jax
+
+        for key in settings:
+            name = key.lower()
+            value = os.environ[key]
+            current = jax.config.values.get(name)
+            if isinstance(current, bool):
+                value = value.strip().lower() not in _OFF
+            elif isinstance(current, (int, float)) and not isinstance(current, bool):
+                value = type(current)(float(value))
+            try:
+                jax.config.update(name, value)
+            except Exception:  # an option this JAX does not know: the cache is optional
+                pass
