@@ -364,13 +364,38 @@ class SingleOriginMSD:
         return self
 
     def _merge(self, t, sd) -> None:
+        ym_b = sd.mean(axis=0)
+        self._merge_moments(t, ym_b, (t - t.mean()) @ (sd - ym_b))
+
+    def add_block_moments(self, time, msd, y_mean, s_ty) -> "SingleOriginMSD":
+        """Add a block whose per-particle moments were computed elsewhere (one pass over |Δq_i|²).
+
+        Parameters
+        ----------
+        time : (nb,) sample times s*.
+        msd : (nb,) the series (1/N)Σ_i|q_i(s) − q_i(0)|², ℓ².
+        y_mean : (N,) mean over the block's samples of |Δq_i|², ℓ².
+        s_ty : (N,) Σ_s (s − s̄)(|Δq_i(s)|² − y_mean_i), ℓ²·s*.
+
+        The origin must have been set (``origin=`` or a first :meth:`compute`), and every
+        sample must be fitted (time ≥ fit_from), else ValueError.
+        """
+        t = np.asarray(time, np.float64).reshape(-1)
+        if self._origin is None:
+            raise ValueError("add_block_moments needs the origin: pass origin= or call compute first")
+        if np.any(t < self.fit_from):
+            raise ValueError("add_block_moments: some samples precede fit_from; use compute")
+        self._times.append(t)
+        self._msd.append(np.asarray(msd, np.float64).reshape(-1))
+        self._merge_moments(t, np.asarray(y_mean, np.float64), np.asarray(s_ty, np.float64))
+        return self
+
+    def _merge_moments(self, t, ym_b, sty_b) -> None:
         # Chan et al. pairwise update of means and co-moments: stable for long runs.
         nb = t.shape[0]
         tm_b = t.mean()
-        ym_b = sd.mean(axis=0)
         dt_b = t - tm_b
         stt_b = dt_b @ dt_b
-        sty_b = dt_b @ (sd - ym_b)
         if self._n == 0:
             self._n, self._tm, self._stt, self._ym, self._sty = nb, tm_b, stt_b, ym_b, sty_b
             return

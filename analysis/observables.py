@@ -98,6 +98,20 @@ class VelocityMoments:
         self._w.append(v.shape[0])
         return self
 
+    def add_moments(self, m2: float, m4: float, samples: int) -> "VelocityMoments":
+        """Add one block given its moments (e.g. from analysis.block_program).
+
+        Parameters
+        ----------
+        m2, m4 : float
+            The block's ⟨v²⟩ and ⟨v⁴⟩ over samples and particles (v**², v**⁴).
+        samples : int
+            Samples in the block (the row's weight).
+        """
+        self._rows.append(np.array([float(m2), float(m4)]))
+        self._w.append(int(samples))
+        return self
+
     @property
     def pool(self) -> np.ndarray:
         return np.array(self._rows).reshape(-1, 2)

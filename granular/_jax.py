@@ -67,6 +67,10 @@ def configure() -> None:
         # Cache every program: the analysis programs compile in 0.05-1 s each, below
         # JAX's default 1 s threshold, and there are dozens of them.
         settings.update({
+            # XLA:CPU logs two E-level lines for every program read back from the cache
+            # (jax-ml/jax#38445: LLVM tuning flags compared as CPU features); the
+            # program is used all the same. Silence XLA's C++ log unless asked for.
+            "TF_CPP_MIN_LOG_LEVEL": "3",
             "JAX_COMPILATION_CACHE_DIR": folder,
             "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
             "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
@@ -77,6 +81,8 @@ def configure() -> None:
         import jax
 
         for key in settings:
+            if not key.startswith("JAX_"):
+                continue
             name = key.lower()
             value = os.environ[key]
             current = jax.config.values.get(name)

@@ -280,39 +280,62 @@ class _Run:
         if left <= 0:
             return
         blocks = eng.sample(left, p.block, progress=lambda k: bar.update(k), start=False)
-        k_traj = self.options.trajectory_every
-        while True:
-            t0 = time.perf_counter()
-            c0 = eng.collisions
-            try:
-                block = next(blocks)
-            except StopIteration:
+        # Block k is analysed (a second thread, StreamingAnalysis.submit) while the engine
+        # produces block k+1; its results are then written in order. Before a checkpoint the
+        # analysis is awaited first, so the checkpointed engine state ends with that block.
+        pending = None
+        try:
+            while True:
+                if pending is not None and self._checkpoint_due(self.blocks + 1):
+                    self._store(*pending, bar)
+                    pending = None
+                t0 = time.perf_counter()
+                c0 = eng.collisions
+                try:
+                    block = next(blocks, None)
+                except BaseException:  # e.g. collapse: block k's results are still written
+                    if pending is not None:
+                        self._store(*pending, bar)
+                    raise
                 self.engine_seconds += time.perf_counter() - t0
                 self.engine_collisions += eng.collisions - c0
-                break
-            self.engine_seconds += time.perf_counter() - t0
-            self.engine_collisions += eng.collisions - c0
-            nb = len(block.time)
-            step = np.arange(self.samples, self.samples + nb, dtype=np.int64)
-            t1 = time.perf_counter()
-            per, rows = self.stream.compute(block)
-            self.analysis_seconds += time.perf_counter() - t1
-            self.analysis_blocks += 1
-            self.rf.append_samples(step, block.time, **per)
-            for name, r in rows.items():
-                self.rf.append_rows(name, r)
-            if k_traj > 0:
-                sel = step % k_traj == 0
-                if sel.any():
-                    self.rf.append_frames(step[sel], block.time[sel], block.position[sel],
-                                          block.image[sel], block.velocity[sel])
-            self.rf.flush()
-            self.samples += nb
-            self.blocks += 1
-            bar.update(0, float(np.mean(block.temperature)))
-            if self.options.checkpoint_every and self.blocks % self.options.checkpoint_every == 0 \
-                    and int(eng.state.counter[K.PROD_COLLISIONS]) < p.production:
-                self.checkpoint()
+                if pending is not None:
+                    self._store(*pending, bar)
+                    pending = None
+                if block is None:
+                    break
+                pending = (block, self.stream.submit(block))
+        finally:
+            self.stream.close()
+
+    def _checkpoint_due(self, blocks: int) -> bool:
+        """Is a checkpoint written after production block number ``blocks``?"""
+        ce = self.options.checkpoint_every
+        return bool(ce) and blocks % ce == 0 \
+            and int(self.eng.state.counter[K.PROD_COLLISIONS]) < self.params.production
+
+    def _store(self, block, future, bar: _Progress) -> None:
+        """Write one analysed block (waits for its analysis), then checkpoint if due."""
+        (per, rows), seconds = future.result()
+        self.analysis_seconds += seconds
+        self.analysis_blocks += 1
+        nb = len(block.time)
+        step = np.arange(self.samples, self.samples + nb, dtype=np.int64)
+        k_traj = self.options.trajectory_every
+        self.rf.append_samples(step, block.time, **per)
+        for name, r in rows.items():
+            self.rf.append_rows(name, r)
+        if k_traj > 0:
+            sel = step % k_traj == 0
+            if sel.any():
+                self.rf.append_frames(step[sel], block.time[sel], block.position[sel],
+                                      block.image[sel], block.velocity[sel])
+        self.rf.flush()
+        self.samples += nb
+        self.blocks += 1
+        bar.update(0, float(np.mean(block.temperature)))
+        if self._checkpoint_due(self.blocks):
+            self.checkpoint()
 
     def _finish(self) -> dict:
         from . import report

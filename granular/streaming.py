@@ -4,24 +4,28 @@ The engine hands the run pipeline (:mod:`granular.run`) blocks of ``params.block
 samples; :class:`StreamingAnalysis` turns each into per-sample series for
 /observables and per-block pool rows for /analysis of the run file, and keeps the
 few accumulators whose state goes into checkpoints.
+
+The per-block work is one compiled program (:func:`analysis.block_program.block_program`),
+and it can run in a second thread (:meth:`StreamingAnalysis.submit`) while the
+engine, whose loop releases the GIL, produces the next block: the run pipeline
+hands block k to the analysis and asks the engine for block k+1 before it waits
+for block k's results, which are then written in order, so the run file is the
+same with and without the overlap. ``GRANULAR_ANALYSIS_THREAD=0`` in the
+environment turns the thread off (everything then runs in the caller's thread).
 """
+
 from __future__ import annotations
 
+import os
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Optional
 
 import numpy as np
 
 import analysis  # noqa: F401  (raises in float32 mode: see analysis/__init__.py)
-from analysis.correlation import block_vacf_components
-from analysis.diffusion import SingleOriginMSD, block_msd_fft, msd_from_origin
-from analysis.local_flow import (
-
-    cell_relative_velocity,
-    fourier_relative_velocity,
-    kinetic_temperature,
-    shear_mode_ratios,
-)
+from analysis.block_program import analyse_block
+from analysis.diffusion import SingleOriginMSD
 from analysis.observables import VelocityMoments
 
 from .engine import SampleBlock
@@ -31,6 +35,18 @@ from .params import RunParams
 LOCAL_FLOW_CELLS = 3
 #: Eq. (18) as printed (analysis.local_flow.fourier_flow projection='sum').
 FOURIER_PROJECTION = "sum"
+#: Pool-row datasets of the run file, by name of the row in analysis.block_program.ROWS
+#: (a row not listed goes to /analysis/<name>/pool).
+ROW_DATASETS = {
+    "vacf_raw": "/analysis/vacf_raw/pool_components",
+    "vacf_cell": "/analysis/vacf_cell/pool_components",
+    "vacf_fourier": "/analysis/vacf_fourier/pool_components",
+    "msd": "/analysis/msd/pool",
+}
+
+
+def _thread_default() -> bool:
+    return os.environ.get("GRANULAR_ANALYSIS_THREAD", "1").strip().lower() not in ("0", "off", "false", "no")
 
 
 # ====================================================================== analysis
@@ -38,27 +54,33 @@ class StreamingAnalysis:
     """The per-block analysis of a production run (all from the same trajectory).
 
     Every SampleBlock (params.block = N_Delta samples; the last one may be short)
-    gives, through :meth:`compute`:
+    gives, through :meth:`compute` (or :meth:`submit`, the same in a second thread):
 
     * per-sample series for /observables: T** raw, relative to the cell flow
       (3^d subcells) and to the Fourier flow (Eqs. 17-18), collisions, the
-      single-origin MSD, the shear-mode ratios;
+      single-origin MSD (Eq. 11), the shear-mode ratios;
     * per-block pool rows for /analysis: the diagonal VACF of the raw, cell and
-      Fourier velocities (analysis.correlation.block_vacf_components, the
-      Futrelle-McGinty estimate of analysis.correlation.VACF), the multi-origin
-      FFT MSD (analysis.diffusion.block_msd_fft, as analysis.diffusion.MSD), and
-      the velocity moments (analysis.observables.VelocityMoments). A short last
-      block is left out of the VACF and MSD pools (as the VACF/MSD accumulators
-      drop a partial block) but counts for the moments and the series.
+      Fourier velocities (Eq. 13, the Futrelle-McGinty estimate of
+      analysis.correlation.VACF), the multi-origin FFT MSD (as
+      analysis.diffusion.MSD), and the velocity moments
+      (analysis.observables.VelocityMoments). A short last block is left out of
+      the VACF and MSD pools (as the VACF/MSD accumulators drop a partial block)
+      but counts for the moments and the series.
 
-    The pool rows go to the run file as they come, so the pools live in the file,
-    not in memory (the VACF/MSD accumulators' ``pool`` stacks its rows with
-    jnp.stack, which compiles anew for every pool length). The streamed
+    All of it is one compiled program per block shape
+    (:mod:`analysis.block_program`). The pool rows go to the run file as they
+    come, so the pools live in the file, not in memory. The streamed
     single-origin fit (analysis.diffusion.SingleOriginMSD) and the moments are
     accumulators whose ``state()`` goes into checkpoints.
+
+    Attributes
+    ----------
+    overlap : bool
+        Class default for :meth:`submit`: analyse in a second thread
+        (``GRANULAR_ANALYSIS_THREAD=0`` turns it off).
     """
 
-    VACFS = ("raw", "cell", "fourier")
+    overlap = _thread_default()
     #: state keys of the accumulators that live in the run file, not in the checkpoint
     FILE_ARRAYS = {
         "msd_single": {"time": "/observables/msd_single_origin/time",
@@ -77,37 +99,81 @@ class StreamingAnalysis:
         self.acc = accumulators
         origin = self.acc["msd_single"].state()["origin"]
         self.origin = None if origin is None else np.asarray(origin, np.float64)
-        self.seconds = 0.0
-        self.blocks = 0
+        self._executor: Optional[ThreadPoolExecutor] = None
 
     def compute(self, block: SampleBlock) -> tuple:
-        """Analyse one SampleBlock: (per-sample series, per-block pool rows), NumPy."""
-        t0 = time.perf_counter()
+        """Analyse one SampleBlock: (per-sample series, per-block pool rows), NumPy.
+
+        Parameters
+        ----------
+        block : SampleBlock
+            nb samples of the production run (s*, ℓ, v**).
+
+        Returns
+        -------
+        series : dict name -> (nb, ...) array, the /observables values of the block.
+        rows : dict dataset path -> (1, ...) array, the /analysis rows of the block.
+        """
         box = self.box
-        x, v = block.position, block.velocity
         q = block.unwrapped(box)
-        v_cell = cell_relative_velocity(x, v, box, m=LOCAL_FLOW_CELLS)
-        v_four = fourier_relative_velocity(x, v, box, projection=FOURIER_PROJECTION)
         if self.origin is None:
             self.origin = q[0].copy()
-        self.acc["msd_single"].compute(block.time, q)
-        mom = self.acc["moments"].compute(v)
-        rows = {"/analysis/moments/pool": mom.pool[-1:], "/analysis/moments/weights": mom.weights[-1:]}
-        if len(block.time) == self.block_size:
-            for name, vel in (("raw", v), ("cell", v_cell), ("fourier", v_four)):
-                rows[f"/analysis/vacf_{name}/pool_components"] = np.asarray(block_vacf_components(vel))[None]
-            rows["/analysis/msd/pool"] = np.asarray(block_msd_fft(q))[None]
+            self.acc["msd_single"] = SingleOriginMSD(
+                dimension=self.acc["msd_single"].dimension, origin=self.origin,
+                fit_from=self.acc["msd_single"].fit_from)
+        nb = len(block.time)
+        full = nb == self.block_size
+        ser, pool, mom = analyse_block(block.time, block.position, q, block.velocity, box,
+                                       self.origin, cells=LOCAL_FLOW_CELLS,
+                                       projection=FOURIER_PROJECTION, rows=full)
+        so = mom["single_origin"]
+        self.acc["msd_single"].add_block_moments(block.time, ser["msd_single_origin"],
+                                                 so["y_mean"], so["s_ty"])
+        m2, m4 = mom["velocity_moments"]
+        moments = self.acc["moments"].add_moments(m2, m4, nb)
+        rows = {"/analysis/moments/pool": moments.pool[-1:],
+                "/analysis/moments/weights": moments.weights[-1:]}
+        for name, row in pool.items():
+            rows[ROW_DATASETS.get(name, f"/analysis/{name}/pool")] = np.asarray(row)[None]
         series = {
             "temperature": np.asarray(block.temperature, np.float64),
-            "temperature_cell": np.asarray(kinetic_temperature(v_cell)),
-            "temperature_fourier": np.asarray(kinetic_temperature(v_four)),
             "collisions": np.asarray(block.collisions, np.int64),
-            "msd_single_origin": np.asarray(msd_from_origin(q, self.origin)),
-            "shear_mode_ratio": np.asarray(shear_mode_ratios(x, v, box)),
+            **{k: np.asarray(v) for k, v in ser.items()},
         }
-        self.seconds += time.perf_counter() - t0
-        self.blocks += 1
         return series, rows
+
+    def submit(self, block: SampleBlock, overlap: Optional[bool] = None) -> Future:
+        """Start :meth:`compute` of a block; returns a Future of ((series, rows), seconds).
+
+        With ``overlap`` (default :attr:`overlap`) the block is analysed in one
+        worker thread, so the caller can run the engine meanwhile; blocks are
+        analysed one after another in the order submitted. Without it the
+        analysis is done before this returns. The caller must not change the
+        block's arrays until the Future is done.
+        """
+        use_thread = self.overlap if overlap is None else overlap
+
+        def timed():
+            t0 = time.perf_counter()
+            out = self.compute(block)
+            return out, time.perf_counter() - t0
+
+        if use_thread:
+            if self._executor is None:
+                self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="granular-analysis")
+            return self._executor.submit(timed)
+        fut: Future = Future()
+        try:
+            fut.set_result(timed())
+        except BaseException as exc:  # the caller's .result() raises it, as from a thread
+            fut.set_exception(exc)
+        return fut
+
+    def close(self) -> None:
+        """Stop the worker thread (waits for a block in progress)."""
+        if self._executor is not None:
+            self._executor.shutdown(wait=True)
+            self._executor = None
 
     # ------------------------------------------------------------ persistence
     def checkpoint_state(self) -> dict:

@@ -175,7 +175,7 @@ def test_compute_reset_starts_over():
     acc.compute(b, reset=True)
     np.testing.assert_array_equal(acc.pool, VACF(block_size=8).compute(b).pool)
     with pytest.raises(RuntimeError):
-        VACF(block_size=8).pool  # noqa: B018  (no block yet: the property raises)
+        _ = VACF(block_size=8).pool  # no block yet: the property raises
 
 
 def test_block_tools_import_one_way():

@@ -1,0 +1,179 @@
+"""The per-block analysis of a production run as one compiled program.
+
+A production run hands its samples over in blocks of N_Δ samples (paper Sec. II:
+N_Δ = 1024, Δ** apart). Everything measured on a block is a pure function of
+the block's arrays, so the whole per-block analysis is traced into **one** XLA
+program per (N, d, nb) shape (:func:`block_program`) instead of a dozen calls
+with NumPy conversions in between; derived fields (unwrapped positions, the
+velocities relative to the cell and Fourier flows, |Δq_i|²) are computed once
+and shared by every estimator that uses them.
+
+Estimators are registered in three tables, each entry one line, a function of
+the :class:`BlockView` returning arrays:
+
+* :data:`SERIES` — per-sample series (leading axis nb), e.g. T** relative to the
+  local flow (Eqs. 17-18), the single-origin MSD (Eq. 11), the shear-mode ratios;
+* :data:`ROWS` — one pool row per *full* block (Futrelle–McGinty estimates): the
+  diagonal VACF of the raw, cell and Fourier velocities (Eq. 13), the
+  multi-origin FFT MSD;
+* :data:`MOMENTS` — per-block sums every block contributes to, short or full:
+  the velocity moments ⟨v²⟩, ⟨v⁴⟩ (a2), and the block moments of the
+  single-origin line fit (Eq. 11), so |Δq_i|² is computed once per block.
+
+Adding an estimator, e.g. a current correlation ``currents.f(position, velocity,
+box)``, is one line in one table::
+
+    ROWS["current_transverse"] = lambda b: currents.f(b.position, b.velocity, b.box)
+
+The numbers equal those of the separate public functions (block_vacf_components,
+block_msd_fft, cell_relative_velocity, fourier_relative_velocity,
+kinetic_temperature, shear_mode_ratios, msd_from_origin, velocity_moments) to
+round-off: the program calls the same functions.
+"""
+from __future__ import annotations
+
+from functools import cached_property, lru_cache
+
+import jax
+import jax.numpy as jnp
+
+from . import require_x64
+from .correlation import block_vacf_components
+from .diffusion import block_msd_fft
+from .local_flow import (
+    cell_relative_velocity,
+    fourier_relative_velocity,
+    kinetic_temperature,
+    shear_mode_ratios,
+)
+from .observables import velocity_moments
+
+require_x64()
+
+__all__ = ["BlockView", "SERIES", "ROWS", "MOMENTS", "block_program", "analyse_block"]
+
+
+class BlockView:
+    """One block's arrays inside the trace; derived fields are computed once, on first use.
+
+    Parameters
+    ----------
+    time : (nb,) sample times s*.
+    position : (nb, N, d) positions wrapped into [0, L)^d, in ℓ.
+    unwrapped : (nb, N, d) unwrapped positions q = position + image·L, in ℓ (made by the
+        caller, as SampleBlock.unwrapped, so q(0) equals the origin bit for bit).
+    velocity : (nb, N, d) velocities v**.
+    box : box side L in ℓ.
+    origin : (N, d) unwrapped positions at the production origin (Eq. 11), in ℓ.
+    cells : subcells per side of the cell method (paper: 3).
+    projection : 'sum' (Eq. 18 as printed) or 'lstsq' (analysis.local_flow.fourier_flow).
+    """
+
+    def __init__(self, time, position, unwrapped, velocity, box, origin, cells: int, projection: str):
+        self.time, self.position, self.unwrapped, self.velocity = time, position, unwrapped, velocity
+        self.box, self.origin, self.cells, self.projection = box, origin, cells, projection
+
+    @cached_property
+    def v_cell(self):
+        """v_i − u_cell(r_i), the cell method of Sec. III (cells^d subcells)."""
+        return cell_relative_velocity(self.position, self.velocity, self.box, m=self.cells)
+
+    @cached_property
+    def v_fourier(self):
+        """v_i − u(r_i), the Fourier flow of Eqs. (17)-(18)."""
+        return fourier_relative_velocity(self.position, self.velocity, self.box, projection=self.projection)
+
+    @cached_property
+    def square_displacement(self):
+        """(nb, N) |q_i(s) − q_i(0)|² from the production origin, in ℓ² (Eq. 11)."""
+        dq = self.unwrapped - self.origin
+        return jnp.sum(dq * dq, axis=-1)
+
+
+def _single_origin_moments(b: BlockView) -> dict:
+    # Block terms of the Chan et al. pairwise update of SingleOriginMSD (line fit of Eq. 11).
+    sd = b.square_displacement
+    t = b.time
+    dt_b = t - jnp.mean(t)
+    y_mean = jnp.mean(sd, axis=0)
+    return {"y_mean": y_mean, "s_ty": dt_b @ (sd - y_mean)}
+
+
+def _velocity_moments(b: BlockView):
+    m2, m4 = velocity_moments(b.velocity)
+    return jnp.stack([jnp.mean(m2), jnp.mean(m4)])
+
+
+#: Per-sample series: name -> f(BlockView) -> (nb, ...).
+SERIES = {
+    "temperature_cell": lambda b: kinetic_temperature(b.v_cell),
+    "temperature_fourier": lambda b: kinetic_temperature(b.v_fourier),
+    "msd_single_origin": lambda b: jnp.mean(b.square_displacement, axis=-1),
+    "shear_mode_ratio": lambda b: shear_mode_ratios(b.position, b.velocity, b.box),
+}
+
+#: One pool row per full block: name -> f(BlockView) -> row.
+ROWS = {
+    "vacf_raw": lambda b: block_vacf_components(b.velocity),
+    "vacf_cell": lambda b: block_vacf_components(b.v_cell),
+    "vacf_fourier": lambda b: block_vacf_components(b.v_fourier),
+    "msd": lambda b: block_msd_fft(b.unwrapped),
+}
+
+#: Per-block sums of every block (short ones too): name -> f(BlockView) -> array or dict.
+MOMENTS = {
+    "velocity_moments": _velocity_moments,
+    "single_origin": _single_origin_moments,
+}
+
+
+@lru_cache(maxsize=None)
+def block_program(cells: int = 3, projection: str = "sum", rows: bool = True):
+    """The jit-compiled per-block analysis for one configuration (compiled once per shape).
+
+    Parameters
+    ----------
+    cells : int
+        Subcells per side of the cell method (paper: 3).
+    projection : str
+        Fourier-flow projection, 'sum' (Eq. 18) or 'lstsq'.
+    rows : bool
+        Also compute the :data:`ROWS` (a full block); False for a short last block.
+
+    Returns
+    -------
+    callable
+        ``f(time, position, unwrapped, velocity, box, origin) -> (series, rows, moments)``,
+        three dicts of arrays keyed as :data:`SERIES`, :data:`ROWS`, :data:`MOMENTS`.
+        The tables are read when the program is first traced for a shape.
+    """
+
+    def program(time, position, unwrapped, velocity, box, origin):
+        b = BlockView(time, position, unwrapped, velocity, box, origin, cells, projection)
+        series = {k: f(b) for k, f in SERIES.items()}
+        pool_rows = {k: f(b) for k, f in ROWS.items()} if rows else {}
+        moments = {k: f(b) for k, f in MOMENTS.items()}
+        return series, pool_rows, moments
+
+    return jax.jit(program)
+
+
+def analyse_block(time, position, unwrapped, velocity, box: float, origin, cells: int = 3,
+                  projection: str = "sum", rows: bool = True):
+    """Run :func:`block_program` on one block and bring the results back as NumPy.
+
+    Parameters
+    ----------
+    time : (nb,) s*; position, unwrapped, velocity : (nb, N, d) in ℓ, ℓ and v**;
+    box : L in ℓ; origin : (N, d) unwrapped production-origin positions in ℓ;
+    cells, projection, rows : see :func:`block_program`.
+
+    Returns
+    -------
+    (series, rows, moments) : dicts of NumPy float64 arrays (one device-to-host transfer).
+    """
+    f = block_program(int(cells), str(projection), bool(rows))
+    out = f(jnp.asarray(time, jnp.float64), jnp.asarray(position, jnp.float64),
+            jnp.asarray(unwrapped, jnp.float64),
+            jnp.asarray(velocity, jnp.float64), jnp.float64(box), jnp.asarray(origin, jnp.float64))
+    return jax.device_get(out)

@@ -1,0 +1,105 @@
+"""The per-block analysis as one compiled program equals the per-function path, and the
+analysis thread changes nothing in the run file (analysis.block_program, granular.streaming)."""
+import numpy as np
+import pytest
+
+from analysis.block_program import ROWS, SERIES, analyse_block, block_program
+from analysis.correlation import block_vacf_components
+from analysis.diffusion import SingleOriginMSD, block_msd_fft, msd_from_origin
+from analysis.local_flow import (
+    cell_relative_velocity,
+    fourier_relative_velocity,
+    kinetic_temperature,
+    shear_mode_ratios,
+)
+from analysis.observables import VelocityMoments
+from granular import run as R
+from granular import storage
+from granular.engine import SampleBlock
+from granular.streaming import StreamingAnalysis
+from granular_runs import tiny_params
+
+
+def _block(nb=32, n=40, d=3, seed=3, box=5.0, t0=0.0):
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(0, box, (nb, n, d))
+    img = rng.integers(-3, 4, (nb, n, d))
+    v = rng.normal(size=(nb, n, d)) + 0.3 * np.sin(2 * np.pi * x[..., 1:2] / box)  # a shear wave
+    t = t0 + 0.05 * np.arange(nb)
+    return SampleBlock(t, x, img, v, np.mean(np.sum(v * v, -1), -1) / d, np.arange(nb) * 10)
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_program_equals_the_separate_functions(d):
+    box = 5.0
+    blk = _block(d=d, box=box)
+    q = blk.unwrapped(box)
+    origin = q[0] - 0.1
+    ser, rows, mom = analyse_block(blk.time, blk.position, q, blk.velocity, box, origin)
+    x, v = blk.position, blk.velocity
+    vc, vf = cell_relative_velocity(x, v, box, m=3), fourier_relative_velocity(x, v, box, projection="sum")
+    close = dict(rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(ser["temperature_cell"], kinetic_temperature(vc), **close)
+    np.testing.assert_allclose(ser["temperature_fourier"], kinetic_temperature(vf), **close)
+    np.testing.assert_allclose(ser["msd_single_origin"], msd_from_origin(q, origin), **close)
+    np.testing.assert_allclose(ser["shear_mode_ratio"], shear_mode_ratios(x, v, box), **close)
+    for name, vel in (("raw", v), ("cell", vc), ("fourier", vf)):
+        np.testing.assert_allclose(rows[f"vacf_{name}"], block_vacf_components(vel), **close)
+    np.testing.assert_allclose(rows["msd"], block_msd_fft(q), rtol=1e-12, atol=1e-12)
+    ref = VelocityMoments(dimension=d).compute(v)
+    np.testing.assert_allclose(mom["velocity_moments"], ref.pool[0], rtol=1e-13)
+    # the single-origin fit from the program's block moments equals SingleOriginMSD.compute
+    a = SingleOriginMSD(dimension=d, origin=origin).compute(blk.time, q)
+    b = SingleOriginMSD(dimension=d, origin=origin)
+    b.add_block_moments(blk.time, ser["msd_single_origin"], **mom["single_origin"])
+    np.testing.assert_allclose(b.particle_D, a.particle_D, rtol=1e-11)
+    np.testing.assert_allclose(b.msd, a.msd, rtol=1e-12, atol=1e-14)
+
+
+def test_short_block_has_no_pool_rows_and_tables_are_read():
+    blk = _block(nb=9)
+    q = blk.unwrapped(5.0)
+    ser, rows, _ = analyse_block(blk.time, blk.position, q, blk.velocity, 5.0, q[0], rows=False)
+    assert rows == {} and set(ser) == set(SERIES)
+    _, rows, _ = analyse_block(blk.time, blk.position, q, blk.velocity, 5.0, q[0])
+    assert set(rows) == set(ROWS) and rows["vacf_raw"].shape == (9, 3)
+    # one more estimator is one line; the program traced anew picks it up
+    ROWS["velocity_sum"] = lambda b: b.velocity.sum(axis=(0, 1))
+    try:
+        block_program.cache_clear()
+        _, rows, _ = analyse_block(blk.time, blk.position, q, blk.velocity, 5.0, q[0])
+        np.testing.assert_allclose(rows["velocity_sum"], blk.velocity.sum(axis=(0, 1)), rtol=1e-13)
+    finally:
+        del ROWS["velocity_sum"]
+        block_program.cache_clear()
+
+
+def test_streaming_thread_gives_the_same_results_in_order():
+    p = tiny_params(block=16)
+    blocks = [_block(nb=16, n=p.n, box=p.box, seed=s, t0=0.8 * s) for s in range(3)]
+    blocks.append(_block(nb=5, n=p.n, box=p.box, seed=9, t0=2.4))  # a short last block
+    out = {}
+    for overlap in (False, True):
+        st = StreamingAnalysis(p)
+        futures = [st.submit(b, overlap=overlap) for b in blocks]
+        out[overlap] = [f.result()[0] for f in futures]
+        st.close()
+        out[overlap, "state"] = st.checkpoint_state()
+    for (sa, ra), (sb, rb) in zip(out[False], out[True], strict=True):
+        assert sa.keys() == sb.keys() and ra.keys() == rb.keys()
+        for k in sa:
+            np.testing.assert_array_equal(sa[k], sb[k])
+        for k in ra:
+            np.testing.assert_array_equal(ra[k], rb[k])
+    assert "/analysis/vacf_raw/pool_components" not in out[False][-1][1]  # short block: no pool row
+    np.testing.assert_array_equal(out[False, "state"]["msd_single"]["s_ty"], out[True, "state"]["msd_single"]["s_ty"])
+
+
+def test_run_file_same_with_and_without_the_analysis_thread(tmp_path, monkeypatch):
+    p = tiny_params(production=20000)
+    opts = R.RunOptions(trajectory_every=7, checkpoint_every=3, progress=False)
+    monkeypatch.setattr(StreamingAnalysis, "overlap", True)
+    R.run(p, tmp_path / "thread.h5", opts)
+    monkeypatch.setattr(StreamingAnalysis, "overlap", False)
+    R.run(p, tmp_path / "serial.h5", opts)
+    assert storage.compare_files(tmp_path / "thread.h5", tmp_path / "serial.h5") == []
