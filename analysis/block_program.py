@@ -50,7 +50,7 @@ from .observables import velocity_moments
 
 require_x64()
 
-__all__ = ["BlockView", "SERIES", "ROWS", "MOMENTS", "block_program", "analyse_block"]
+__all__ = ["BlockView", "SERIES", "ROWS", "FIELDS", "MOMENTS", "block_program", "analyse_block"]
 
 
 class BlockView:
@@ -120,6 +120,12 @@ ROWS = {
     "msd": lambda b: block_msd_fft(b.unwrapped),
 }
 
+#: Derived fields handed back when asked for (``fields=True``), e.g. to a streamed correlator.
+FIELDS = {
+    "velocity_cell": lambda b: b.v_cell,
+    "velocity_fourier": lambda b: b.v_fourier,
+}
+
 #: Per-block sums of every block (short ones too): name -> f(BlockView) -> array or dict.
 MOMENTS = {
     "velocity_moments": _velocity_moments,
@@ -128,7 +134,7 @@ MOMENTS = {
 
 
 @lru_cache(maxsize=None)
-def block_program(cells: int = 3, projection: str = "sum", rows: bool = True):
+def block_program(cells: int = 3, projection: str = "sum", rows: bool = True, fields: bool = False):
     """The jit-compiled per-block analysis for one configuration (compiled once per shape).
 
     Parameters
@@ -139,6 +145,8 @@ def block_program(cells: int = 3, projection: str = "sum", rows: bool = True):
         Fourier-flow projection, 'sum' (Eq. 18) or 'lstsq'.
     rows : bool
         Also compute the :data:`ROWS` (a full block); False for a short last block.
+    fields : bool
+        Also return the :data:`FIELDS` (added to the moments dict).
 
     Returns
     -------
@@ -153,26 +161,28 @@ def block_program(cells: int = 3, projection: str = "sum", rows: bool = True):
         series = {k: f(b) for k, f in SERIES.items()}
         pool_rows = {k: f(b) for k, f in ROWS.items()} if rows else {}
         moments = {k: f(b) for k, f in MOMENTS.items()}
+        if fields:
+            moments.update({k: f(b) for k, f in FIELDS.items()})
         return series, pool_rows, moments
 
     return jax.jit(program)
 
 
 def analyse_block(time, position, unwrapped, velocity, box: float, origin, cells: int = 3,
-                  projection: str = "sum", rows: bool = True):
+                  projection: str = "sum", rows: bool = True, fields: bool = False):
     """Run :func:`block_program` on one block and bring the results back as NumPy.
 
     Parameters
     ----------
     time : (nb,) s*; position, unwrapped, velocity : (nb, N, d) in ℓ, ℓ and v**;
     box : L in ℓ; origin : (N, d) unwrapped production-origin positions in ℓ;
-    cells, projection, rows : see :func:`block_program`.
+    cells, projection, rows, fields : see :func:`block_program`.
 
     Returns
     -------
     (series, rows, moments) : dicts of NumPy float64 arrays (one device-to-host transfer).
     """
-    f = block_program(int(cells), str(projection), bool(rows))
+    f = block_program(int(cells), str(projection), bool(rows), bool(fields))
     out = f(jnp.asarray(time, jnp.float64), jnp.asarray(position, jnp.float64),
             jnp.asarray(unwrapped, jnp.float64),
             jnp.asarray(velocity, jnp.float64), jnp.float64(box), jnp.asarray(origin, jnp.float64))

@@ -217,7 +217,8 @@ def to_uniform_grid(lags, rows, n_lag: int) -> np.ndarray:
     Returns
     -------
     (..., n_lag, d): exact at the level-0 lags 0 … p−1 and at every multiple-tau
-    lag, linear in between.
+    lag, linear in between. Lags with no pair yet (NaN) are skipped; past the
+    last finite lag the last value is carried (np.interp).
     """
     lags = np.asarray(lags, np.float64)
     if n_lag - 1 > lags[-1]:
@@ -226,5 +227,9 @@ def to_uniform_grid(lags, rows, n_lag: int) -> np.ndarray:
     grid = np.arange(n_lag, dtype=np.float64)
     moved = np.moveaxis(r, -2, -1)  # (..., d, n_mt)
     flat = moved.reshape(-1, lags.shape[0])
-    out = np.stack([np.interp(grid, lags, y) for y in flat]).reshape(moved.shape[:-1] + (n_lag,))
+    def one(y):
+        ok = np.isfinite(y)  # lags without pairs yet (the first row's top level) are skipped
+        return np.interp(grid, lags[ok], y[ok]) if ok.any() else np.full(n_lag, np.nan)
+
+    out = np.stack([one(y) for y in flat]).reshape(moved.shape[:-1] + (n_lag,))
     return np.moveaxis(out, -1, -2)

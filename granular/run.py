@@ -279,7 +279,8 @@ class _Run:
         left = p.production - int(eng.state.counter[K.PROD_COLLISIONS])
         if left <= 0:
             return
-        blocks = eng.sample(left, p.block, progress=lambda k: bar.update(k), start=False)
+        # blocks of params.block samples, or smaller chunks for a streamed correlator
+        blocks = eng.sample(left, self.stream.chunk, progress=lambda k: bar.update(k), start=False)
         # Block k is analysed (a second thread, StreamingAnalysis.submit) while the engine
         # produces block k+1; its results are then written in order. Before a checkpoint the
         # analysis is awaited first, so the checkpointed engine state ends with that block.
@@ -310,7 +311,7 @@ class _Run:
 
     def _checkpoint_due(self, blocks: int) -> bool:
         """Is a checkpoint written after production block number ``blocks``?"""
-        ce = self.options.checkpoint_every
+        ce = self.options.checkpoint_every * (self.params.block // self.stream.chunk)  # in N_Delta blocks
         return bool(ce) and blocks % ce == 0 \
             and int(self.eng.state.counter[K.PROD_COLLISIONS]) < self.params.production
 

@@ -26,6 +26,7 @@ import numpy as np
 import analysis  # noqa: F401  (raises in float32 mode: see analysis/__init__.py)
 from analysis.block_program import analyse_block
 from analysis.diffusion import SingleOriginMSD
+from analysis.multitau import MultiTauCorrelator, levels_for, to_uniform_grid
 from analysis.observables import VelocityMoments
 
 from .engine import SampleBlock
@@ -45,8 +46,91 @@ ROW_DATASETS = {
 }
 
 
+#: Environment variable choosing the correlation estimator: 'block' (the paper's
+#: Futrelle-McGinty blocks of N_Delta samples), 'multitau' (analysis.multitau, memory
+#: O(N x lags)) or 'auto' (default: multitau where the block buffers would not fit).
+CORRELATOR_ENV = "GRANULAR_CORRELATOR"
+#: Peak memory of the block program, in (N_Delta, N, d) float64 fields (inputs included;
+#: measured with ru_maxrss at N = 8000: 18.4).
+BLOCK_PROGRAM_FIELDS = 19
+#: Samples per engine hand-off with the multiple-tau correlator (a divisor of N_Delta).
+MULTITAU_CHUNK = 8
+#: Multiple-tau lags per level and averaging factor (Ramirez et al. 2010: p = 16, m = 2).
+MULTITAU_P, MULTITAU_M = 16, 2
+#: Fraction of the available memory the block buffers may use before 'auto' streams.
+MEMORY_FRACTION = 0.5
+#: The four streamed correlators of the multitau mode: name -> (field, kind).
+MULTITAU_CORRELATORS = {
+    "vacf_raw": ("velocity", "product"),
+    "vacf_cell": ("velocity_cell", "product"),
+    "vacf_fourier": ("velocity_fourier", "product"),
+    "msd": ("unwrapped", "square_difference"),
+}
+
+
 def _thread_default() -> bool:
     return os.environ.get("GRANULAR_ANALYSIS_THREAD", "1").strip().lower() not in ("0", "off", "false", "no")
+
+
+def available_memory() -> int:
+    """Bytes of memory available to a new allocation (Linux MemAvailable, else physical memory)."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return 1 << 62
+
+
+def block_bytes(params: RunParams) -> int:
+    """Peak bytes of the block estimate for one block: BLOCK_PROGRAM_FIELDS × N_Delta × N × d × 8."""
+    return BLOCK_PROGRAM_FIELDS * params.block * params.n * params.dimension * 8
+
+
+def multitau_bytes_per_particle(params: RunParams, chunk: int = MULTITAU_CHUNK) -> int:
+    """Bytes per particle of the multitau mode: four correlators plus the chunk's program buffers."""
+    levels = levels_for(params.block - 1, MULTITAU_P, MULTITAU_M)
+    per = MultiTauCorrelator(MULTITAU_P, MULTITAU_M, levels).bytes_per_particle(params.dimension)
+    return len(MULTITAU_CORRELATORS) * per + BLOCK_PROGRAM_FIELDS * chunk * params.dimension * 8
+
+
+def choose_correlator(params: RunParams) -> str:
+    """'block' or 'multitau' from $GRANULAR_CORRELATOR ('auto': multitau if a block would not fit)."""
+    mode = os.environ.get(CORRELATOR_ENV, "auto").strip().lower()
+    if mode not in ("auto", "block", "multitau"):
+        raise ValueError(f"{CORRELATOR_ENV}={mode!r}: must be 'auto', 'block' or 'multitau'")
+    if mode == "auto":
+        mode = "multitau" if block_bytes(params) > MEMORY_FRACTION * available_memory() else "block"
+    return mode
+
+
+def _chunk_for(block: int, target: int = MULTITAU_CHUNK) -> int:
+    """Largest divisor of ``block`` that is ≤ target (rows of N_Delta samples stay whole)."""
+    return max(c for c in range(1, min(target, block) + 1) if block % c == 0)
+
+
+class _RowMoments:
+    """Velocity moments of the multitau row in progress (one VelocityMoments row per N_Delta samples)."""
+
+    def __init__(self, m2=0.0, m4=0.0, samples=0):
+        self.m2, self.m4, self.samples = float(m2), float(m4), int(samples)
+
+    def add(self, m2, m4, nb):
+        self.m2 += float(m2) * nb
+        self.m4 += float(m4) * nb
+        self.samples += int(nb)
+
+    def state(self):
+        return {"m2": self.m2, "m4": self.m4, "samples": self.samples}
+
+    @classmethod
+    def from_state(cls, st):
+        return cls(st["m2"], st["m4"], st["samples"])
 
 
 # ====================================================================== analysis
@@ -88,18 +172,31 @@ class StreamingAnalysis:
         "moments": {"pool": "/analysis/moments/pool", "weights": "/analysis/moments/weights"},
     }
 
-    def __init__(self, params: RunParams, accumulators: Optional[dict] = None):
+    def __init__(self, params: RunParams, accumulators: Optional[dict] = None,
+                 correlator: Optional[str] = None):
         self.params = params
         self.box = params.box
         self.block_size = params.block
+        if correlator is None:
+            correlator = "multitau" if accumulators is not None and "vacf_raw" in accumulators \
+                else choose_correlator(params)
+        self.correlator = correlator
+        #: samples per engine hand-off (run.py asks the engine for blocks of this many)
+        self.chunk = params.block if correlator == "block" else _chunk_for(params.block)
         if accumulators is None:
             d = params.dimension
             accumulators = {"msd_single": SingleOriginMSD(dimension=d),
                             "moments": VelocityMoments(dimension=d)}
+            if correlator == "multitau":
+                levels = levels_for(params.block - 1, MULTITAU_P, MULTITAU_M)
+                for name, (_, kind) in MULTITAU_CORRELATORS.items():
+                    accumulators[name] = MultiTauCorrelator(MULTITAU_P, MULTITAU_M, levels, kind)
+                accumulators["row_moments"] = _RowMoments()
         self.acc = accumulators
         origin = self.acc["msd_single"].state()["origin"]
         self.origin = None if origin is None else np.asarray(origin, np.float64)
         self._executor: Optional[ThreadPoolExecutor] = None
+        self._written: set = set()
 
     def compute(self, block: SampleBlock) -> tuple:
         """Analyse one SampleBlock: (per-sample series, per-block pool rows), NumPy.
@@ -122,17 +219,22 @@ class StreamingAnalysis:
                 dimension=self.acc["msd_single"].dimension, origin=self.origin,
                 fit_from=self.acc["msd_single"].fit_from)
         nb = len(block.time)
-        full = nb == self.block_size
+        streamed = self.correlator == "multitau"
+        full = nb == self.block_size and not streamed
         ser, pool, mom = analyse_block(block.time, block.position, q, block.velocity, box,
                                        self.origin, cells=LOCAL_FLOW_CELLS,
-                                       projection=FOURIER_PROJECTION, rows=full)
+                                       projection=FOURIER_PROJECTION, rows=full, fields=streamed)
         so = mom["single_origin"]
         self.acc["msd_single"].add_block_moments(block.time, ser["msd_single_origin"],
                                                  so["y_mean"], so["s_ty"])
         m2, m4 = mom["velocity_moments"]
-        moments = self.acc["moments"].add_moments(m2, m4, nb)
-        rows = {"/analysis/moments/pool": moments.pool[-1:],
-                "/analysis/moments/weights": moments.weights[-1:]}
+        rows = {}
+        if streamed:
+            pool = self._stream(block, q, mom, nb, m2, m4, rows)
+        else:
+            moments = self.acc["moments"].add_moments(m2, m4, nb)
+            rows["/analysis/moments/pool"] = moments.pool[-1:]
+            rows["/analysis/moments/weights"] = moments.weights[-1:]
         for name, row in pool.items():
             rows[ROW_DATASETS.get(name, f"/analysis/{name}/pool")] = np.asarray(row)[None]
         series = {
@@ -141,6 +243,41 @@ class StreamingAnalysis:
             **{k: np.asarray(v) for k, v in ser.items()},
         }
         return series, rows
+
+    def _stream(self, block, q, mom, nb, m2, m4, rows) -> dict:
+        """Multitau mode: feed the correlators; every N_Delta samples, one row of each pool.
+
+        The rows are the multiple-tau correlations interpolated onto the block
+        estimate's lags 0 … N_Delta−1 (exact at the lags 0 … p−1 and on the
+        multiple-tau grid; analysis.multitau.to_uniform_grid), so the report reads
+        them as it reads block rows; the rows on the native grid go to
+        /analysis/<name>/multitau_pool, their lags to /analysis/multitau_lags.
+        The velocity moments give one row per N_Delta samples too (a last
+        partial row is dropped, as the block estimate drops a partial block).
+        """
+        fields = {"velocity": block.velocity, "unwrapped": q,
+                  "velocity_cell": mom["velocity_cell"], "velocity_fourier": mom["velocity_fourier"]}
+        for name, (field, _) in MULTITAU_CORRELATORS.items():
+            self.acc[name].compute(fields[field])
+        rm = self.acc["row_moments"]
+        rm.add(m2, m4, nb)
+        if rm.samples < self.block_size:
+            return {}
+        moments = self.acc["moments"].add_moments(rm.m2 / rm.samples, rm.m4 / rm.samples, rm.samples)
+        self.acc["row_moments"] = _RowMoments()
+        rows["/analysis/moments/pool"] = moments.pool[-1:]
+        rows["/analysis/moments/weights"] = moments.weights[-1:]
+        pool = {}
+        for name in MULTITAU_CORRELATORS:
+            acc = self.acc[name]
+            if "/analysis/multitau_lags" not in self._written:
+                rows["/analysis/multitau_lags"] = acc.lags[None]
+                self._written.add("/analysis/multitau_lags")
+            native = acc.take_row()
+            rows[f"/analysis/{name}/multitau_pool"] = native[None]
+            grid = to_uniform_grid(acc.lags, native, self.block_size)
+            pool[name] = grid.sum(axis=-1) if name == "msd" else grid
+        return pool
 
     def submit(self, block: SampleBlock, overlap: Optional[bool] = None) -> Future:
         """Start :meth:`compute` of a block; returns a Future of ((series, rows), seconds).
@@ -189,14 +326,20 @@ class StreamingAnalysis:
     @classmethod
     def from_checkpoint(cls, params: RunParams, states: dict, f) -> "StreamingAnalysis":
         """Rebuild from :meth:`checkpoint_state` and the (trimmed) run file ``f``."""
-        kinds = {"msd_single": SingleOriginMSD, "moments": VelocityMoments}
+        kinds = {"msd_single": SingleOriginMSD, "moments": VelocityMoments, "row_moments": _RowMoments,
+                 **{name: MultiTauCorrelator for name in MULTITAU_CORRELATORS}}
         acc = {}
         for name, kind in kinds.items():
+            if name not in states:
+                continue
             st = dict(states[name])
-            for key, path in cls.FILE_ARRAYS[name].items():
+            for key, path in cls.FILE_ARRAYS.get(name, {}).items():
                 st[key] = f[path][()] if path in f else np.zeros((0,))
             acc[name] = kind.from_state(st)
-        return cls(params, acc)
+        obj = cls(params, acc, correlator="multitau" if "vacf_raw" in acc else "block")
+        if "/analysis/multitau_lags" in f and f["/analysis/multitau_lags"].shape[0]:
+            obj._written.add("/analysis/multitau_lags")
+        return obj
 
     def single_origin_group(self) -> tuple:
         """(arrays, attrs) of the single-origin MSD moments for /analysis/msd_single_origin."""

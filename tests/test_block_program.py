@@ -103,3 +103,32 @@ def test_run_file_same_with_and_without_the_analysis_thread(tmp_path, monkeypatc
     monkeypatch.setattr(StreamingAnalysis, "overlap", False)
     R.run(p, tmp_path / "serial.h5", opts)
     assert storage.compare_files(tmp_path / "thread.h5", tmp_path / "serial.h5") == []
+
+
+def test_multitau_mode_resume_is_bit_identical_and_d_agrees(tmp_path, monkeypatch):
+    """The streamed (multiple-tau) correlator: an interrupted, resumed run equals an uninterrupted
+    one bit for bit, and its Green–Kubo D agrees with the block estimate's on the same trajectory."""
+    monkeypatch.setenv("GRANULAR_CORRELATOR", "multitau")
+    p = tiny_params(production=15000, block=32)
+    opts = R.RunOptions(checkpoint_every=2, progress=False)
+    ref = R.run(p, tmp_path / "ref.h5", opts)
+    calls = {"n": 0}
+    store = R._Run._store
+
+    def failing(self, *a, **k):
+        calls["n"] += 1
+        if calls["n"] == 45:  # mid-production, past a few checkpoints
+            raise KeyboardInterrupt
+        return store(self, *a, **k)
+
+    monkeypatch.setattr(R._Run, "_store", failing)
+    with pytest.raises(KeyboardInterrupt):
+        R.run(p, tmp_path / "cut.h5", opts)
+    monkeypatch.setattr(R._Run, "_store", store)
+    assert storage.file_state(tmp_path / "cut.h5")["state"] == "interrupted-resumable"
+    R.resume(tmp_path / "cut.h5", progress=False)
+    assert storage.compare_files(tmp_path / "ref.h5", tmp_path / "cut.h5") == []
+    monkeypatch.setenv("GRANULAR_CORRELATOR", "block")
+    blk = R.run(p, tmp_path / "block.h5", opts)
+    err = np.hypot(ref["D_green_kubo_error"], blk["D_green_kubo_error"])
+    assert abs(ref["D_green_kubo"] - blk["D_green_kubo"]) < 3 * err
