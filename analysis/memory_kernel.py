@@ -36,7 +36,7 @@ import numpy as np
 import optax
 from jax import lax
 
-from . import require_x64
+from . import _exported, require_x64
 
 require_x64()
 
@@ -215,6 +215,10 @@ class MemoryKernelFit(NamedTuple):
     iterations: jax.Array
 
 
+# The fit's result crosses jax.export serialization (analysis._exported).
+jax.export.register_namedtuple_serialization(MemoryKernelFit, serialized_name="analysis.memory_kernel.MemoryKernelFit")
+
+
 def _derived(params, omega):
     """Physical quantities from θ = (a, b): see the module docstring."""
     a, b = params[0], params[1]
@@ -386,8 +390,9 @@ def fit_memory_kernel(
 
     if covariance is not None:
         cov = jnp.broadcast_to(_f64(covariance), batch_shape + (n, n)).reshape(flat, n, n)
-        result = _fit_batch_covariance(
-            s, curves, omega, mask.reshape(flat, n), cov, max_steps, _f64(gtol)
+        result = _exported.call(
+            _fit_batch_covariance, (s, curves, omega, mask.reshape(flat, n), cov),
+            {"max_steps": int(max_steps), "gtol": float(gtol)}, "fit_batch_covariance",
         )
     else:
         if sigma is None:
@@ -396,9 +401,13 @@ def fit_memory_kernel(
             sig = jnp.broadcast_to(_f64(sigma), C.shape)
             mask = mask & (sig > 0.0) & jnp.isfinite(sig)
         weight = jnp.where(mask, 1.0 / jnp.where(mask, sig, 1.0), 0.0)
-        result = _fit_batch_diagonal(
-            s, curves, omega, mask.reshape(flat, n), weight.reshape(flat, n),
-            jnp.asarray(sigma is not None), max_steps, _f64(gtol),
+        # Through a serialized traced program (analysis._exported): tracing the L-BFGS
+        # loop under vmap costs seconds in every new process otherwise.
+        result = _exported.call(
+            _fit_batch_diagonal,
+            (s, curves, omega, mask.reshape(flat, n), weight.reshape(flat, n)),
+            {"absolute_sigma": sigma is not None, "max_steps": int(max_steps), "gtol": float(gtol)},
+            "fit_batch_diagonal",
         )
 
     return jax.tree.map(lambda x: x.reshape(batch_shape + x.shape[1:]), result)

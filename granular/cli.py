@@ -273,13 +273,15 @@ def info_command(
 
     Exit status 0 for a complete file, 2 otherwise (also for unreadable files).
     """
-    from . import report, storage
+    from . import storage  # not report: `granular info` imports neither JAX nor Numba
 
     try:
         info = storage.file_state(file)
     except storage.RunFileError as exc:
         _fail(str(exc))
     if as_json:
+        from . import report  # the JSON writer (and with it JAX)
+
         typer.echo(report.to_json(info))
     else:
         p = info["parameters"]

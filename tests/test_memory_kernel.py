@@ -248,3 +248,32 @@ def test_mask_and_class_front_end(white_fit):
     sig = np.where(mask, NOISE, 0.0)
     again = mk.fit_memory_kernel(S_GRID, bad, TRUE_OMEGA, sigma=sig, mask=mask)
     np.testing.assert_allclose(again.integral, np.asarray(fit.integral), rtol=1e-12)
+
+
+def test_exported_program_is_stored_and_reused(tmp_path, monkeypatch):
+    """analysis._exported: the serialized traced program gives the direct call's numbers."""
+    pytest.importorskip("flatbuffers")
+    import functools
+
+    from analysis import _exported
+
+    MemoryKernelFit = mk.MemoryKernelFit
+
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(_exported, "_memo", {})
+
+    @functools.partial(jax.jit, static_argnames=("k",))
+    def f(x, y, k):
+        return MemoryKernelFit(*([jnp.sum(x * y) * k] * len(MemoryKernelFit._fields)))
+
+    x, y = np.arange(5.0), np.linspace(0, 1, 5)
+    first = _exported.call(f, (x, y), {"k": 3}, "test_f")
+    files = list((tmp_path / "exported").glob("test_f-*.bin"))
+    assert len(files) == 1
+    _exported._memo.clear()
+    again = _exported.call(f, (x, y), {"k": 3}, "test_f")  # read back from disk
+    assert isinstance(again, MemoryKernelFit)
+    np.testing.assert_allclose(again.integral, 3 * np.sum(x * y), rtol=1e-15)
+    np.testing.assert_array_equal(first.integral, again.integral)
+    _exported.call(f, (x, y), {"k": 4}, "test_f")  # another static argument: another program
+    assert len(list((tmp_path / "exported").glob("test_f-*.bin"))) == 2
