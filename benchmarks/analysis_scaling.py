@@ -1,4 +1,4 @@
-"""Seconds per production block: the separate per-function analysis against the one compiled program.
+"""Seconds per production block against N: separate calls, the compiled program, the multitau stream.
 
 The per-block analysis of :class:`granular.streaming.StreamingAnalysis` on a
 synthetic block (uniform positions, Maxwellian velocities; the numbers do not
@@ -7,9 +7,20 @@ call each (compilation excluded; it is reported apart):
 
 * ``separate``: the public functions one by one, with NumPy conversions between
   them (the analysis of a block before analysis.block_program);
-* ``program``: :func:`analysis.block_program.analyse_block`, one XLA program.
+* ``program``: :func:`analysis.block_program.analyse_block`, one XLA program;
+* ``multitau`` (``--multitau``): the streamed estimator of granular.streaming's
+  multitau mode, chunks of 8 samples through the program plus four multiple-tau
+  correlators, reported per N_Δ samples (memory O(N × lags): the mode for
+  N ≳ 10⁵, where a block of N_Δ samples no longer fits).
 
-    python benchmarks/block_compare.py --particles 108 500 4000 --block 1024 --repeat 3 [--json out.json]
+Runs on JAX's default device (a GPU where jax[cuda] is installed) and writes
+JSON (``--json``); ``--plot`` draws docs/figures/perf_analysis_scaling.png from
+one or more JSON files. Paths whose estimated memory exceeds ``--memory-gib``
+are skipped.
+
+    python benchmarks/analysis_scaling.py --particles 108 500 4000 32000 --json cpu.json
+    python benchmarks/analysis_scaling.py --particles 10000 100000 1000000 --multitau --json gpu.json
+    python benchmarks/analysis_scaling.py --plot cpu.json gpu.json --out docs/figures/perf_analysis_scaling.png
 """
 from __future__ import annotations
 
@@ -28,6 +39,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from analysis.block_program import analyse_block  # noqa: E402
+from analysis.multitau import MultiTauCorrelator, levels_for  # noqa: E402
 from analysis.correlation import block_vacf_components  # noqa: E402
 from analysis.diffusion import block_msd_fft, msd_from_origin  # noqa: E402
 from analysis.local_flow import (  # noqa: E402
@@ -81,30 +93,101 @@ def timed(fn, repeat):
     return first, best
 
 
+def multitau_chunks(b, chunk, block, lags=1024):
+    """The multitau mode on ``block`` samples, fed in chunks: program (series, fields) + 4 correlators."""
+    t, x, q, v, box, origin = b
+    levels = levels_for(lags - 1)
+    corr = [MultiTauCorrelator(16, 2, levels, k) for k in ("product",) * 3 + ("square_difference",)]
+    for i in range(0, block, chunk):
+        sl = slice(i, i + chunk)
+        ser, _, mom = analyse_block(t[sl], x[sl], q[sl], v[sl], box, origin, rows=False, fields=True)
+        for c, f in zip(corr, (v[sl], mom["velocity_cell"], mom["velocity_fourier"], q[sl]), strict=True):
+            c.compute(f)
+    return [c.take_row() for c in corr]
+
+
+FIELDS = 19  # peak memory of the block program in (N_Δ, N, d) float64 fields (granular.streaming)
+
+
+def plot(files, out):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    for fn in files:
+        with open(fn) as fh:
+            rows = json.load(fh)
+        dev = rows[0].get("device", "cpu") if rows else "cpu"
+        for key, label, mk in (("separate_seconds", "separate calls", "s"), ("program_seconds", "one program", "o"),
+                               ("multitau_seconds", "multitau stream", "^")):
+            pts = [(r["n"], r[key]) for r in rows if r.get(key) is not None]
+            if pts:
+                n, sec = zip(*sorted(pts), strict=True)
+                ax.loglog(n, sec, marker=mk, label=f"{label} ({dev})")
+    ax.set_xlabel("N (particles)")
+    ax.set_ylabel("analysis seconds per block of 1024 samples")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out, dpi=150)
+    print(f"wrote {out}")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--particles", type=int, nargs="+", default=[108, 500, 4000])
     ap.add_argument("--block", type=int, default=1024)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--json", help="write the table as JSON here")
+    ap.add_argument("--multitau", action="store_true", help="also time the multitau stream")
+    ap.add_argument("--chunk", type=int, default=8, help="multitau chunk (samples)")
+    ap.add_argument("--memory-gib", type=float, default=16.0, help="skip paths estimated above this")
+    ap.add_argument("--plot", nargs="+", help="JSON files to plot (no timing)")
+    ap.add_argument("--out", default="docs/figures/perf_analysis_scaling.png")
     args = ap.parse_args(argv)
+    if args.plot:
+        plot(args.plot, args.out)
+        return
     dev = jax.devices()[0]
     print(f"per-block analysis, N_Δ = {args.block}, d = 3; device {dev.platform} ({dev.device_kind}), "
           f"{os.cpu_count()} CPU threads, load {os.getloadavg()[0]:.1f}")
-    print(f"{'N':>8} {'separate s':>11} {'program s':>10} {'ratio':>6} {'compile sep':>12} {'compile prog':>13}")
+    print(f"{'N':>8} {'separate s':>11} {'program s':>10} {'ratio':>6} {'multitau s':>11} "
+          f"{'compile sep':>12} {'compile prog':>13}")
     rows = []
     for n in args.particles:
-        b = block(n, args.block)
-        f_sep, s_sep = timed(lambda b=b: separate(*b), args.repeat)
-        f_pro, s_pro = timed(lambda b=b: analyse_block(*b), args.repeat)
-        rows.append({"n": n, "block": args.block, "separate_seconds": s_sep, "program_seconds": s_pro,
-                     "separate_first_seconds": f_sep, "program_first_seconds": f_pro,
-                     "device": dev.platform})
-        print(f"{n:8d} {s_sep:11.3f} {s_pro:10.3f} {s_sep / s_pro:6.2f} {f_sep - s_sep:12.2f} {f_pro - s_pro:13.2f}",
-              flush=True)
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(rows, fh, indent=1)
+        fits = FIELDS * args.block * n * 3 * 8 <= args.memory_gib * 2**30
+        row = {"n": n, "block": args.block, "device": dev.platform, "device_kind": dev.device_kind,
+               "separate_seconds": None, "program_seconds": None, "multitau_seconds": None}
+        if fits:
+            b = block(n, args.block)
+            f_sep, s_sep = timed(lambda b=b: separate(*b), args.repeat)
+            f_pro, s_pro = timed(lambda b=b: analyse_block(*b), args.repeat)
+            row.update(separate_seconds=s_sep, program_seconds=s_pro, separate_compile_seconds=f_sep - s_sep,
+                       program_compile_seconds=f_pro - s_pro)
+        if args.multitau:
+            # the stream holds O(N × lags); only the synthetic inputs are a block: time fewer
+            # samples where a whole block of inputs would not fit, and scale to N_Δ samples
+            nsamp = args.block
+            while nsamp > args.chunk and 3 * nsamp * n * 3 * 8 > args.memory_gib * 2**30 / 2:
+                nsamp //= 2
+            b = block(n, nsamp) if (not fits or nsamp != args.block) else b
+            f_mt, s_mt = timed(lambda b=b, k=nsamp: multitau_chunks(b, args.chunk, k), max(1, args.repeat - 2))
+            row.update(multitau_seconds=s_mt * args.block / nsamp, multitau_chunk=args.chunk,
+                       multitau_samples_timed=nsamp)
+        rows.append(row)
+
+        def fmt(x, w, p=3):
+            return f"{x:{w}.{p}f}" if x is not None else f"{'-':>{w}}"
+
+        ratio = (row["separate_seconds"] / row["program_seconds"]) if fits else None
+        print(f"{n:8d} {fmt(row['separate_seconds'], 11)} {fmt(row['program_seconds'], 10)} {fmt(ratio, 6, 2)} "
+              f"{fmt(row['multitau_seconds'], 11)} {fmt(row.get('separate_compile_seconds'), 12, 2)} "
+              f"{fmt(row.get('program_compile_seconds'), 13, 2)}", flush=True)
+        if args.json:  # after every N: a long run that is cut still leaves its table
+            with open(args.json, "w") as fh:
+                json.dump(rows, fh, indent=1)
 
 
 if __name__ == "__main__":
