@@ -10,8 +10,9 @@ and it can run in a second thread (:meth:`StreamingAnalysis.submit`) while the
 engine, whose loop releases the GIL, produces the next block: the run pipeline
 hands block k to the analysis and asks the engine for block k+1 before it waits
 for block k's results, which are then written in order, so the run file is the
-same with and without the overlap. ``GRANULAR_ANALYSIS_THREAD=0`` in the
-environment turns the thread off (everything then runs in the caller's thread).
+same with and without the overlap. ``GRANULAR_ANALYSIS_THREAD=1`` or ``0`` in the
+environment forces the thread on or off; by default it is used only when a core
+is idle (the overlap needs a spare core; on a saturated machine it slows a run).
 """
 
 from __future__ import annotations
@@ -69,7 +70,27 @@ MULTITAU_CORRELATORS = {
 
 
 def _thread_default() -> bool:
-    return os.environ.get("GRANULAR_ANALYSIS_THREAD", "1").strip().lower() not in ("0", "off", "false", "no")
+    """GRANULAR_ANALYSIS_THREAD=1/0 forces; unset or 'auto': a thread only if a core is idle.
+
+    The overlap pays only with a spare core: on a saturated machine (e.g. a sweep
+    with one worker per core) the two threads share a core and the run gets slower.
+    Idle cores: the CPUs this process may use minus the 1-minute load average.
+    The choice changes timings only, never the run file.
+    """
+    value = os.environ.get("GRANULAR_ANALYSIS_THREAD", "auto").strip().lower()
+    if value in ("0", "off", "false", "no"):
+        return False
+    if value in ("1", "on", "true", "yes"):
+        return True
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cpus = os.cpu_count() or 1
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):
+        load = 0.0
+    return cpus - load >= 1.0
 
 
 def available_memory() -> int:
@@ -159,12 +180,13 @@ class StreamingAnalysis:
 
     Attributes
     ----------
-    overlap : bool
-        Class default for :meth:`submit`: analyse in a second thread
-        (``GRANULAR_ANALYSIS_THREAD=0`` turns it off).
+    overlap : bool or None
+        Class default for :meth:`submit`: analyse in a second thread. None (default):
+        decided per run by ``GRANULAR_ANALYSIS_THREAD`` (1, 0, or auto: only when a
+        core is idle, see :func:`_thread_default`).
     """
 
-    overlap = _thread_default()
+    overlap: Optional[bool] = None
     #: state keys of the accumulators that live in the run file, not in the checkpoint
     FILE_ARRAYS = {
         "msd_single": {"time": "/observables/msd_single_origin/time",
@@ -288,7 +310,11 @@ class StreamingAnalysis:
         analysis is done before this returns. The caller must not change the
         block's arrays until the Future is done.
         """
-        use_thread = self.overlap if overlap is None else overlap
+        if overlap is None:
+            if self.overlap is None:
+                self.overlap = _thread_default()  # once per run (instance attribute)
+            overlap = self.overlap
+        use_thread = overlap
 
         def timed():
             t0 = time.perf_counter()
