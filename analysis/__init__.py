@@ -8,7 +8,8 @@ variable ``JAX_ENABLE_X64=1`` or with::
     import jax
     jax.config.update("jax_enable_x64", True)
 
-The ``granular`` command line sets it for you before JAX loads.
+Importing ``granular`` (the package and its command line) sets it for you before
+JAX loads (``granular/_jax.py``, the one place it is set).
 This package never imports Numba; the engine never imports JAX.
 """
 

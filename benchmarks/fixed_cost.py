@@ -54,11 +54,11 @@ def main(argv=None):
     print(f"fixed cost (s, whole processes), {os.cpu_count()} CPU threads, load {os.getloadavg()[0]:.1f}")
     print(f"{'command':16s} {'cold':>7s} {'warm':>7s} {'off':>7s}")
     table = {}
-    cache = os.path.join(work, "cache")
-    env_cache = {**base, "GRANULAR_JAX_CACHE": cache}
     env_off = {**base, "GRANULAR_JAX_CACHE": "0"}
     wall(["run", "--quick", "--no-progress", "--output", path], env_off)  # the file; Numba cache warm
     for name, cmd in commands.items():
+        # a fresh cache folder per command: its cold call compiles everything it needs
+        env_cache = {**base, "GRANULAR_JAX_CACHE": os.path.join(work, "cache-" + name.split()[0])}
         cold = wall(cmd(), env_cache)
         warm = min(wall(cmd(), env_cache) for _ in range(args.repeat))
         off = min(wall(cmd(), env_off) for _ in range(args.repeat))
