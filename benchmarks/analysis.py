@@ -14,6 +14,10 @@ relative velocities, the shear-mode diagnostic, and the velocity moments; and th
 diffusion constants recovered against the exact value.
 
     JAX_ENABLE_X64=1 python benchmarks/analysis.py [--samples 100000] [--particles 500]
+
+Seconds per block of the run pipeline's analysis (the separate calls against the one
+compiled program of analysis.block_program, and the multitau stream), against N:
+benchmarks/analysis_scaling.py.
 """
 from __future__ import annotations
 
