@@ -120,16 +120,24 @@ class VelocityMoments:
     def weights(self) -> np.ndarray:
         return np.array(self._w, dtype=np.float64)
 
+    def _need_rows(self) -> None:
+        if not self._rows:
+            raise RuntimeError("no block yet: call compute() first")
+
     def _a2(self, rows, w):
         m = np.average(rows, axis=0, weights=w)
         return float(a2_from_moments(m[0], m[1], self.dimension))
 
     @property
     def a2(self) -> float:
+        """a2 of everything seen (dimensionless); RuntimeError before the first block."""
+        self._need_rows()
         return self._a2(self.pool, self.weights)
 
     @property
     def a2_error(self) -> float:
+        """Jackknife standard error of a2 over blocks (NaN with one block)."""
+        self._need_rows()
         rows, w = self.pool, self.weights
         n = rows.shape[0]
         if n < 2:
@@ -149,7 +157,8 @@ class VelocityMoments:
 
     @property
     def temperature(self) -> float:
-        """T** = ⟨v²⟩/d over everything seen."""
+        """T** = ⟨v²⟩/d over everything seen; RuntimeError before the first block."""
+        self._need_rows()
         return float(np.average(self.pool[:, 0], weights=self.weights) / self.dimension)
 
 

@@ -144,3 +144,12 @@ def test_analysis_modules_import_neither_numba_nor_granular():
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env = dict(os.environ, JAX_ENABLE_X64="1")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=root, env=env)
+
+
+def test_moments_raise_before_the_first_block():
+    m = VelocityMoments(dimension=3)
+    for name in ("a2", "a2_error", "temperature"):
+        with pytest.raises(RuntimeError, match="compute"):
+            getattr(m, name)
+    m.add_moments(1.5, 3.75, 10)  # a Maxwellian in 3D at T = 1/2: <v^4> = (5/3)<v^2>^2
+    assert m.a2 == pytest.approx(0.0, abs=1e-15) and m.temperature == pytest.approx(0.5)
