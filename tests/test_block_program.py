@@ -105,6 +105,7 @@ def test_run_file_same_with_and_without_the_analysis_thread(tmp_path, monkeypatc
     assert storage.compare_files(tmp_path / "thread.h5", tmp_path / "serial.h5") == []
 
 
+@pytest.mark.slow
 def test_multitau_mode_resume_is_bit_identical_and_d_agrees(tmp_path, monkeypatch):
     """The streamed (multiple-tau) correlator: an interrupted, resumed run equals an uninterrupted
     one bit for bit, and its Green–Kubo D agrees with the block estimate's on the same trajectory."""
@@ -132,3 +133,24 @@ def test_multitau_mode_resume_is_bit_identical_and_d_agrees(tmp_path, monkeypatc
     blk = R.run(p, tmp_path / "block.h5", opts)
     err = np.hypot(ref["D_green_kubo_error"], blk["D_green_kubo_error"])
     assert abs(ref["D_green_kubo"] - blk["D_green_kubo"]) < 3 * err
+
+
+def test_multitau_stream_rows_every_block():
+    """Multitau mode: one row of every pool per N_Δ samples, on the block lags; checkpoint round trip."""
+    p = tiny_params(block=16)
+    st = StreamingAnalysis(p, correlator="multitau")
+    assert st.chunk == 8
+    chunks = [_block(nb=8, n=p.n, box=p.box, seed=s, t0=0.4 * s) for s in range(5)]
+    got = [st.compute(c)[1] for c in chunks]
+    assert [("/analysis/vacf_raw/pool_components" in r) for r in got] == [False, True, False, True, False]
+    row = got[1]
+    assert row["/analysis/vacf_raw/pool_components"].shape == (1, 16, 3)
+    assert row["/analysis/msd/pool"].shape == (1, 16) and row["/analysis/msd/pool"][0, 0] == 0.0
+    assert row["/analysis/moments/weights"].tolist() == [16.0]
+    # lag 0 of the VACF row is ⟨v_a²⟩ over the row's 16 samples, exactly (level 0 of the correlator)
+    v = np.concatenate([c.velocity for c in chunks[:2]])
+    np.testing.assert_allclose(row["/analysis/vacf_raw/pool_components"][0, 0], np.mean(v**2, axis=(0, 1)),
+                               rtol=1e-13)
+    assert "/analysis/multitau_lags" in row and "/analysis/multitau_lags" not in got[3]
+    state = st.checkpoint_state()
+    assert state["vacf_raw"]["levels"] >= 1 and state["row_moments"]["samples"] == 8  # the 5th chunk waits
