@@ -28,7 +28,9 @@ box)``, is one line in one table::
 The numbers equal those of the separate public functions (block_vacf_components,
 block_msd_fft, cell_relative_velocity, fourier_relative_velocity,
 kinetic_temperature, shear_mode_ratios, msd_from_origin, velocity_moments) to
-round-off: the program calls the same functions.
+round-off: the program calls the same functions, except that the Fourier flow
+(Eq. 18) and the shear-mode ratios share one pass over cos k·r_i, sin k·r_i
+(:attr:`BlockView.modes`).
 """
 from __future__ import annotations
 
@@ -44,7 +46,7 @@ from .local_flow import (
     cell_relative_velocity,
     fourier_relative_velocity,
     kinetic_temperature,
-    shear_mode_ratios,
+    smallest_wavevectors,
 )
 from .observables import velocity_moments
 
@@ -79,9 +81,42 @@ class BlockView:
         return cell_relative_velocity(self.position, self.velocity, self.box, m=self.cells)
 
     @cached_property
+    def modes(self):
+        """Momentum density of the smallest wave vectors, shared by Eq. (18) and the shear modes.
+
+        Returns (cos k·r_i, sin k·r_i) of shape (nb, N, n_k), and Σ_i v_i cos k·r_i,
+        Σ_i v_i sin k·r_i of shape (nb, n_k, d), for K₊ = (2π/L)ê_a; one pass of
+        trigonometry for both analysis.local_flow.fourier_flow and shear_mode_ratios.
+        """
+        kvec = smallest_wavevectors(self.velocity.shape[-1], self.box)
+        phase = self.position @ kvec.T
+        c, s = jnp.cos(phase), jnp.sin(phase)
+        return (c, s, jnp.einsum("...nk,...nd->...kd", c, self.velocity),
+                jnp.einsum("...nk,...nd->...kd", s, self.velocity), kvec)
+
+    @cached_property
     def v_fourier(self):
-        """v_i − u(r_i), the Fourier flow of Eqs. (17)-(18)."""
-        return fourier_relative_velocity(self.position, self.velocity, self.box, projection=self.projection)
+        """v_i − u(r_i), the Fourier flow of Eqs. (17)-(18) (as fourier_relative_velocity)."""
+        if self.projection != "sum":
+            return fourier_relative_velocity(self.position, self.velocity, self.box, projection=self.projection)
+        c, s, sum_c, sum_s = self.modes[:4]
+        n = self.velocity.shape[-2]
+        re, im = (2.0 / n) * sum_c, -(2.0 / n) * sum_s  # û(k) = (2/N) Σ_i v_i e^{−ik·r_i}
+        u = jnp.einsum("...nk,...kd->...nd", c, re) - jnp.einsum("...nk,...kd->...nd", s, im)
+        return self.velocity - (u + jnp.mean(self.velocity, axis=-2, keepdims=True))
+
+    @cached_property
+    def shear_mode_ratio(self):
+        """|j⊥(k)|²/((d−1)NT) per sample and k of K₊ (as analysis.local_flow.shear_mode_ratios)."""
+        _, _, sum_c, sum_s, kvec = self.modes
+        n, d = self.velocity.shape[-2:]
+        khat = kvec / jnp.linalg.norm(kvec, axis=-1, keepdims=True)  # (n_k, d)
+
+        def transverse(j):  # j − (j·k̂)k̂, per k
+            return j - jnp.sum(j * khat, axis=-1, keepdims=True) * khat
+
+        jt2 = jnp.sum(transverse(sum_c) ** 2 + transverse(sum_s) ** 2, axis=-1)  # |Re|² + |Im|²
+        return jt2 / ((d - 1) * n * kinetic_temperature(self.velocity)[..., None])
 
     @cached_property
     def square_displacement(self):
@@ -109,7 +144,7 @@ SERIES = {
     "temperature_cell": lambda b: kinetic_temperature(b.v_cell),
     "temperature_fourier": lambda b: kinetic_temperature(b.v_fourier),
     "msd_single_origin": lambda b: jnp.mean(b.square_displacement, axis=-1),
-    "shear_mode_ratio": lambda b: shear_mode_ratios(b.position, b.velocity, b.box),
+    "shear_mode_ratio": lambda b: b.shear_mode_ratio,
 }
 
 #: One pool row per full block: name -> f(BlockView) -> row.
