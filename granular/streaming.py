@@ -10,9 +10,9 @@ and it can run in a second thread (:meth:`StreamingAnalysis.submit`) while the
 engine, whose loop releases the GIL, produces the next block: the run pipeline
 hands block k to the analysis and asks the engine for block k+1 before it waits
 for block k's results, which are then written in order, so the run file is the
-same with and without the overlap. ``GRANULAR_ANALYSIS_THREAD=1`` or ``0`` in the
-environment forces the thread on or off; by default it is used only when a core
-is idle (the overlap needs a spare core; on a saturated machine it slows a run).
+same with and without the overlap. ``GRANULAR_ANALYSIS_THREAD=1`` turns the
+thread on, ``auto`` uses it when a core is idle; it is off by default (measured
+slower so far: docs/performance.md, "Where a run's time goes").
 """
 
 from __future__ import annotations
@@ -70,15 +70,16 @@ MULTITAU_CORRELATORS = {
 
 
 def _thread_default() -> bool:
-    """GRANULAR_ANALYSIS_THREAD=1/0 forces; unset or 'auto': a thread only if a core is idle.
+    """GRANULAR_ANALYSIS_THREAD: 1 (thread), 0 or unset (no thread), 'auto' (a thread if a core is idle).
 
-    The overlap pays only with a spare core: on a saturated machine (e.g. a sweep
-    with one worker per core) the two threads share a core and the run gets slower.
-    Idle cores: the CPUs this process may use minus the 1-minute load average.
-    The choice changes timings only, never the run file.
+    Off by default: in every measurement so far (docs/performance.md) the second
+    thread made the run slower, as XLA's CPU thread pool and the GIL compete with
+    the engine. 'auto' uses it when the CPUs this process may use exceed the
+    1-minute load average by a whole core. The choice changes timings only, never
+    the run file.
     """
-    value = os.environ.get("GRANULAR_ANALYSIS_THREAD", "auto").strip().lower()
-    if value in ("0", "off", "false", "no"):
+    value = os.environ.get("GRANULAR_ANALYSIS_THREAD", "0").strip().lower()
+    if value in ("", "0", "off", "false", "no"):
         return False
     if value in ("1", "on", "true", "yes"):
         return True
@@ -182,8 +183,8 @@ class StreamingAnalysis:
     ----------
     overlap : bool or None
         Class default for :meth:`submit`: analyse in a second thread. None (default):
-        decided per run by ``GRANULAR_ANALYSIS_THREAD`` (1, 0, or auto: only when a
-        core is idle, see :func:`_thread_default`).
+        decided per run by ``GRANULAR_ANALYSIS_THREAD`` (1; 0 or unset: off; auto:
+        only when a core is idle; see :func:`_thread_default`).
     """
 
     overlap: Optional[bool] = None
