@@ -45,7 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import require_x64
-from .correlation import _mean_power_autocorrelation, normalized_vacf, split_blocks
+from .blocks import mean_power_autocorrelation, normalized_vacf, split_blocks
 
 require_x64()
 
@@ -246,7 +246,7 @@ def block_msd_fft(unwrapped: jnp.ndarray) -> jnp.ndarray:
     origins = (nb - m).astype(jnp.float64)[:, None]
     s1 = (upper + lower) / origins
     # position autocorrelation, averaged over particles, summed over components
-    s2 = _mean_power_autocorrelation(jnp.moveaxis(q, ax, -1), mean_axes=(-3,))  # (..., d, nb)
+    s2 = mean_power_autocorrelation(jnp.moveaxis(q, ax, -1), mean_axes=(-3,))  # (..., d, nb)
     s2 = jnp.sum(s2, axis=-2) / (nb - m).astype(jnp.float64)
     return jnp.mean(s1, axis=-1) - 2.0 * s2
 
@@ -364,13 +364,38 @@ class SingleOriginMSD:
         return self
 
     def _merge(self, t, sd) -> None:
+        ym_b = sd.mean(axis=0)
+        self._merge_moments(t, ym_b, (t - t.mean()) @ (sd - ym_b))
+
+    def add_block_moments(self, time, msd, y_mean, s_ty) -> "SingleOriginMSD":
+        """Add a block whose per-particle moments were computed elsewhere (one pass over |Δq_i|²).
+
+        Parameters
+        ----------
+        time : (nb,) sample times s*.
+        msd : (nb,) the series (1/N)Σ_i|q_i(s) − q_i(0)|², ℓ².
+        y_mean : (N,) mean over the block's samples of |Δq_i|², ℓ².
+        s_ty : (N,) Σ_s (s − s̄)(|Δq_i(s)|² − y_mean_i), ℓ²·s*.
+
+        The origin must have been set (``origin=`` or a first :meth:`compute`), and every
+        sample must be fitted (time ≥ fit_from), else ValueError.
+        """
+        t = np.asarray(time, np.float64).reshape(-1)
+        if self._origin is None:
+            raise ValueError("add_block_moments needs the origin: pass origin= or call compute first")
+        if np.any(t < self.fit_from):
+            raise ValueError("add_block_moments: some samples precede fit_from; use compute")
+        self._times.append(t)
+        self._msd.append(np.asarray(msd, np.float64).reshape(-1))
+        self._merge_moments(t, np.asarray(y_mean, np.float64), np.asarray(s_ty, np.float64))
+        return self
+
+    def _merge_moments(self, t, ym_b, sty_b) -> None:
         # Chan et al. pairwise update of means and co-moments: stable for long runs.
         nb = t.shape[0]
         tm_b = t.mean()
-        ym_b = sd.mean(axis=0)
         dt_b = t - tm_b
         stt_b = dt_b @ dt_b
-        sty_b = dt_b @ (sd - ym_b)
         if self._n == 0:
             self._n, self._tm, self._stt, self._ym, self._sty = nb, tm_b, stt_b, ym_b, sty_b
             return
@@ -463,8 +488,14 @@ class MSD:
     def pending(self) -> int:
         return 0 if self._buffer is None else self._buffer.shape[0]
 
-    def compute(self, unwrapped) -> "MSD":
-        """Add samples of unwrapped positions (nb, N, d) in ℓ; returns self."""
+    def compute(self, unwrapped, reset: bool = False) -> "MSD":
+        """Add samples of unwrapped positions (nb, N, d) in ℓ; returns self.
+
+        Accumulates (a run arrives block by block); ``reset=True`` drops the pool
+        and the pending samples first.
+        """
+        if reset:
+            self._rows, self._buffer = [], None
         q = np.asarray(unwrapped, np.float64)
         if q.ndim != 3:
             raise ValueError(f"positions must be (nb, N, d), got {q.shape}")

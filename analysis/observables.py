@@ -11,10 +11,12 @@ paper's dimensionless rates (theory-notes §1).
   with a block-averaged standard error (Flyvbjerg–Petersen blocking, see
   :func:`blocking_error`) that accounts for the correlation of successive samples.
 * Cooling rate measured by the simulation, Eq. (10): ζ* = w*/√(2⟨T**⟩)
-  (:func:`cooling_rate`).
+  (:func:`measured_cooling_rate`; ``cooling_rate`` is its deprecated alias,
+  not to be confused with :func:`analysis.theory.cooling_rate`, the Enskog ζ*).
 """
 from __future__ import annotations
 
+import warnings
 from typing import NamedTuple
 
 import jax
@@ -37,6 +39,7 @@ __all__ = [
     "steady_temperature",
     "TemperatureSeries",
     "CoolingRate",
+    "measured_cooling_rate",
     "cooling_rate",
 ]
 
@@ -95,6 +98,20 @@ class VelocityMoments:
         self._w.append(v.shape[0])
         return self
 
+    def add_moments(self, m2: float, m4: float, samples: int) -> "VelocityMoments":
+        """Add one block given its moments (e.g. from analysis.block_program).
+
+        Parameters
+        ----------
+        m2, m4 : float
+            The block's ⟨v²⟩ and ⟨v⁴⟩ over samples and particles (v**², v**⁴).
+        samples : int
+            Samples in the block (the row's weight).
+        """
+        self._rows.append(np.array([float(m2), float(m4)]))
+        self._w.append(int(samples))
+        return self
+
     @property
     def pool(self) -> np.ndarray:
         return np.array(self._rows).reshape(-1, 2)
@@ -103,16 +120,24 @@ class VelocityMoments:
     def weights(self) -> np.ndarray:
         return np.array(self._w, dtype=np.float64)
 
+    def _need_rows(self) -> None:
+        if not self._rows:
+            raise RuntimeError("no block yet: call compute() first")
+
     def _a2(self, rows, w):
         m = np.average(rows, axis=0, weights=w)
         return float(a2_from_moments(m[0], m[1], self.dimension))
 
     @property
     def a2(self) -> float:
+        """a2 of everything seen (dimensionless); RuntimeError before the first block."""
+        self._need_rows()
         return self._a2(self.pool, self.weights)
 
     @property
     def a2_error(self) -> float:
+        """Jackknife standard error of a2 over blocks (NaN with one block)."""
+        self._need_rows()
         rows, w = self.pool, self.weights
         n = rows.shape[0]
         if n < 2:
@@ -132,7 +157,8 @@ class VelocityMoments:
 
     @property
     def temperature(self) -> float:
-        """T** = ⟨v²⟩/d over everything seen."""
+        """T** = ⟨v²⟩/d over everything seen; RuntimeError before the first block."""
+        self._need_rows()
         return float(np.average(self.pool[:, 0], weights=self.weights) / self.dimension)
 
 
@@ -239,11 +265,35 @@ class TemperatureSeries:
 
 # ------------------------------------------------------------------ ζ*
 class CoolingRate(NamedTuple):
+    """Measured cooling rate ζ* (dimensionless, Eq. 10) and its standard error."""
+
     zeta: float
     error: float
 
 
-def cooling_rate(w_star: float, temperature: float, temperature_error: float = 0.0) -> CoolingRate:
-    """Measured cooling rate ζ* = w*/√(2⟨T**⟩), Eq. (10); error δζ* = ζ*·δT/(2T)."""
+def measured_cooling_rate(w_star: float, temperature: float, temperature_error: float = 0.0) -> CoolingRate:
+    """Cooling rate measured by the simulation, ζ* = w*/√(2⟨T**⟩), paper Eq. (10).
+
+    Parameters
+    ----------
+    w_star : float
+        The thermostat rate w* of the scaled dynamics (dimensionless).
+    temperature : float
+        The steady ⟨T**⟩ of the production run (reduced units, m = 1).
+    temperature_error : float
+        Standard error of ⟨T**⟩.
+
+    Returns
+    -------
+    CoolingRate
+        ζ* and δζ* = ζ*·δT/(2T) (first-order propagation).
+    """
     zeta = float(w_star) / np.sqrt(2.0 * float(temperature))
     return CoolingRate(zeta, abs(zeta) * float(temperature_error) / (2.0 * float(temperature)))
+
+
+def cooling_rate(w_star: float, temperature: float, temperature_error: float = 0.0) -> CoolingRate:
+    """Deprecated alias of :func:`measured_cooling_rate` (Eq. 10); warns (DeprecationWarning)."""
+    warnings.warn("analysis.observables.cooling_rate is renamed measured_cooling_rate "
+                  "(analysis.theory.cooling_rate is the Enskog one)", DeprecationWarning, stacklevel=2)
+    return measured_cooling_rate(w_star, temperature, temperature_error)

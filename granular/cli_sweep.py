@@ -12,8 +12,6 @@ import os
 from pathlib import Path
 from typing import List, Optional
 
-# analysis/ refuses float32 JAX: turn float64 on before anything imports JAX.
-os.environ.setdefault("JAX_ENABLE_X64", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 import typer  # noqa: E402

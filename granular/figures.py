@@ -39,7 +39,6 @@ from analysis.constants import INITIAL_TEMPERATURE, LOG_CUT
 from .replicas import replica_value
 
 os.environ.setdefault("MPLBACKEND", "Agg")
-os.environ.setdefault("JAX_ENABLE_X64", "1")
 
 __all__ = [
     "MissingData",

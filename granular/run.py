@@ -776,47 +776,73 @@ class _Run:
         left = p.production - int(eng.state.counter[K.PROD_COLLISIONS])
         if left <= 0:
             return
-        blocks = eng.sample(left, p.block, progress=lambda k: bar.update(k), start=False)
-        k_traj = self.options.trajectory_every
-        while True:
-            t0 = time.perf_counter()
-            c0 = eng.collisions
-            try:
-                block = next(blocks)
-            except StopIteration:
+        # blocks of params.block samples, or smaller chunks for a streamed correlator
+        blocks = eng.sample(left, self.stream.chunk, progress=lambda k: bar.update(k), start=False)
+        # Block k is analysed (a second thread, StreamingAnalysis.submit) while the engine
+        # produces block k+1; its results are then written in order. Before a checkpoint the
+        # analysis is awaited first, so the checkpointed engine state ends with that block.
+        pending = None
+        try:
+            while True:
+                if pending is not None and self._checkpoint_due(self.blocks + 1):
+                    self._store(*pending, bar)
+                    pending = None
+                t0 = time.perf_counter()
+                c0 = eng.collisions
+                try:
+                    block = next(blocks, None)
+                except BaseException:  # e.g. collapse: block k's results are still written
+                    if pending is not None:
+                        self._store(*pending, bar)
+                    raise
                 self.engine_seconds += time.perf_counter() - t0
                 self.engine_collisions += eng.collisions - c0
-                break
-            self.engine_seconds += time.perf_counter() - t0
-            self.engine_collisions += eng.collisions - c0
-            nb = len(block.time)
-            self._ensure_room(self._block_bytes(nb))
-            step = np.arange(self.samples, self.samples + nb, dtype=np.int64)
-            t1 = time.perf_counter()
-            per, rows = self.stream.compute(block)
-            self.analysis_seconds += time.perf_counter() - t1
-            self.analysis_blocks += 1
-            with storage.write_errors_raised(self.path):
-                self.rf.append_samples(step, block.time, **per)
-                for name, r in rows.items():
-                    self.rf.append_rows(name, r)
-                if k_traj > 0:
-                    sel = step % k_traj == 0
-                    if sel.any():
-                        self.rf.append_frames(step[sel], block.time[sel], block.position[sel],
-                                              block.image[sel], block.velocity[sel])
-                self.rf.flush()
-            self.samples += nb
-            self.blocks += 1
-            bar.update(0, float(np.mean(block.temperature)))
-            if self.options.checkpoint_every and self.blocks % self.options.checkpoint_every == 0 \
-                    and int(eng.state.counter[K.PROD_COLLISIONS]) < p.production:
-                self.checkpoint()
+                if pending is not None:
+                    self._store(*pending, bar)
+                    pending = None
+                if block is None:
+                    break
+                pending = (block, self.stream.submit(block))
+        finally:
+            self.stream.close()
 
-    def _block_bytes(self, nb: int) -> float:
-        """Bytes one block of ``nb`` samples adds to the run file (storage layout)."""
+    def _checkpoint_due(self, blocks: int) -> bool:
+        """Is a checkpoint written after production block number ``blocks``?"""
+        ce = self.options.checkpoint_every * (self.params.block // self.stream.chunk)  # in N_Delta blocks
+        return bool(ce) and blocks % ce == 0 \
+            and int(self.eng.state.counter[K.PROD_COLLISIONS]) < self.params.production
+
+    def _store(self, block, future, bar: _Progress) -> None:
+        """Write one analysed block (waits for its analysis), then checkpoint if due."""
+        (per, rows), seconds = future.result()
+        self.analysis_seconds += seconds
+        self.analysis_blocks += 1
+        nb = len(block.time)
+        self._ensure_room(self._block_bytes(nb, per, rows))
+        step = np.arange(self.samples, self.samples + nb, dtype=np.int64)
+        k_traj = self.options.trajectory_every
+        with storage.write_errors_raised(self.path):
+            self.rf.append_samples(step, block.time, **per)
+            for name, r in rows.items():
+                self.rf.append_rows(name, r)
+            if k_traj > 0:
+                sel = step % k_traj == 0
+                if sel.any():
+                    self.rf.append_frames(step[sel], block.time[sel], block.position[sel],
+                                          block.image[sel], block.velocity[sel])
+            self.rf.flush()
+        self.samples += nb
+        self.blocks += 1
+        bar.update(0, float(np.mean(block.temperature)))
+        if self._checkpoint_due(self.blocks):
+            self.checkpoint()
+
+    def _block_bytes(self, nb: int, series: dict, rows: dict) -> float:
+        """Bytes one block of ``nb`` samples adds to the run file: its series and pool rows,
+        the step and time columns, and the trajectory frames it selects."""
         p, d = self.params, self.params.dimension
-        out = nb * 8 * (2 + 5 + d) + 8 * (3 * p.block * d + p.block + 3)
+        out = 16 * nb + sum(np.asarray(v).nbytes for v in series.values()) \
+            + sum(np.asarray(r).nbytes for r in rows.values())
         k = self.options.trajectory_every
         if k > 0:
             out += (nb // k + 1) * 8 * (3 * p.n * d + d + 2)

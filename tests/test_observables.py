@@ -11,6 +11,7 @@ from analysis.observables import (
     blocking_error,
     cooling_rate,
     fourth_cumulant,
+    measured_cooling_rate,
     steady_temperature,
     velocity_moments,
 )
@@ -103,13 +104,19 @@ def test_steady_temperature_and_series():
 
 
 def test_cooling_rate_eq10():
-    c = cooling_rate(1.2, 0.5)
+    c = measured_cooling_rate(1.2, 0.5)
     assert c.zeta == pytest.approx(1.2) and c.error == 0.0  # T** = ½ ⇒ ζ* = w*
-    c = cooling_rate(1.0, 2.0, temperature_error=0.1)
+    c = measured_cooling_rate(1.0, 2.0, temperature_error=0.1)
     assert c.zeta == pytest.approx(0.5)
     assert c.error == pytest.approx(0.5 * 0.1 / 4.0)
     # consistency with the steady state of Eq. (10): T**(∞) = ½(w*/ζ*)²
     assert 0.5 * (1.0 / c.zeta) ** 2 == pytest.approx(2.0)
+
+
+def test_cooling_rate_alias_warns_and_agrees():
+    with pytest.warns(DeprecationWarning, match="measured_cooling_rate"):
+        old = cooling_rate(1.0, 2.0, temperature_error=0.1)
+    assert old == measured_cooling_rate(1.0, 2.0, temperature_error=0.1)
 
 
 def test_state_round_trips():
@@ -137,3 +144,12 @@ def test_analysis_modules_import_neither_numba_nor_granular():
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env = dict(os.environ, JAX_ENABLE_X64="1")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=root, env=env)
+
+
+def test_moments_raise_before_the_first_block():
+    m = VelocityMoments(dimension=3)
+    for name in ("a2", "a2_error", "temperature"):
+        with pytest.raises(RuntimeError, match="compute"):
+            getattr(m, name)
+    m.add_moments(1.5, 3.75, 10)  # a Maxwellian in 3D at T = 1/2: <v^4> = (5/3)<v^2>^2
+    assert m.a2 == pytest.approx(0.0, abs=1e-15) and m.temperature == pytest.approx(0.5)
