@@ -298,7 +298,8 @@ def analyze_command(
 
 def _analyze_one(path) -> dict:
     """report.results(path), after the checks ``info`` makes too (storage.file_state);
-    a file that is readable but not what analyze needs raises DamagedFileError."""
+    a file that is readable but not what analyze needs raises DamagedFileError.
+    """
     from . import report, storage
 
     if os.path.isfile(path):

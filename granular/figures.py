@@ -340,7 +340,8 @@ def _legend(ax, **kw):
 
 def _log_axis_if_wide(ax, values) -> bool:
     """Log y axis when the positive ``values`` span more than LOG_AXIS_SPAN (e.g. the
-    shear-flow states of Fig. 8 reach D/D_E ~ 70 beside ~1); returns whether it did."""
+    shear-flow states of Fig. 8 reach D/D_E ~ 70 beside ~1); returns whether it did.
+    """
     v = np.asarray([x for x in np.ravel(values) if np.isfinite(x) and x > 0], float)
     if v.size >= 2 and v.max() / v.min() > LOG_AXIS_SPAN:
         ax.set_yscale("log")

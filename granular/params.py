@@ -195,7 +195,7 @@ class RunParams:
     # Geometry in the paper's units (lengths in ell = 1/(n sigma^{d-1})).
     @property
     def diameter(self) -> float:
-        """sigma / ell = n*."""
+        """Sigma / ell = n*."""
         return self.density
 
     @property

@@ -180,7 +180,8 @@ class Claim(NamedTuple):
 @dataclass
 class ClaimContext:
     """What the claim functions share: the main and the largest system size, and the facts
-    (numbers the report's later sections reuse) that the claims collect."""
+    (numbers the report's later sections reuse) that the claims collect.
+    """
 
     n_main: int
     n_big: Optional[int]

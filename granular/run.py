@@ -99,7 +99,8 @@ class RunOptions:
 
 def stored_options(f, progress: bool = True) -> RunOptions:
     """The RunOptions a run file was made with (``/parameters``); files written before
-    ``compress`` was stored were compressed (the default then)."""
+    ``compress`` was stored were compressed (the default then).
+    """
     pa = f["parameters"].attrs
     try:
         return RunOptions(int(pa["trajectory_every"]), int(pa["checkpoint_every"]), progress,
@@ -116,7 +117,8 @@ class Interrupted(KeyboardInterrupt):
 def _sigterm_as_interrupt():
     """While a run goes, SIGTERM raises :class:`Interrupted` instead of ending the process
     on the spot, so that the file records status "interrupted" (main thread only, and
-    only where SIGTERM has its default action)."""
+    only where SIGTERM has its default action).
+    """
     if threading.current_thread() is not threading.main_thread() \
             or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
         yield
@@ -187,7 +189,8 @@ OUTPUT_EXTENSION = ".h5md"
 
 def default_output_name(params: RunParams) -> str:
     """File name derived from the parameters (same parameters -> same name), ending
-    in :data:`OUTPUT_EXTENSION`."""
+    in :data:`OUTPUT_EXTENSION`.
+    """
     name = (f"hcs_N{params.n}_n{params.density:g}_a{params.restitution:g}_d{params.dimension}"
             f"_seed{params.seed}_eq{_count(params.equilibration)}_pr{_count(params.production)}")
     if params.w_star is not None:
@@ -559,7 +562,8 @@ class _Run:
     def fresh(cls, params: RunParams, path, options: RunOptions, force: bool = False) -> "_Run":
         """A new run file at ``path``, built under a temporary name and moved into place
         (storage.publish) only once its header is complete: an existing ``path`` is
-        replaced only with ``force`` and only if no live writer holds it."""
+        replaced only with ``force`` and only if no live writer holds it.
+        """
         path = os.fspath(path)
         if os.path.exists(path) and not force:
             raise FileExistsError(f"{path} exists (use force=True / --force to overwrite)")
@@ -634,7 +638,8 @@ class _Run:
         limit leave room for ``data_bytes`` more (twice over, plus a new chunk of every
         growing dataset and a reserve for the final metadata); ``checkpoint``: room for
         a checkpoint file instead. HDF5 has no journal: a write that fails half-way can
-        leave its metadata inconsistent, so the run stops while it still fits."""
+        leave its metadata inconsistent, so the run stops while it still fits.
+        """
         if checkpoint:
             ck = storage.checkpoint_path(self.path)
             size = os.path.getsize(ck) if os.path.exists(ck) else self._checkpoint_bytes
@@ -742,7 +747,8 @@ class _Run:
     def _close_quietly(self, exc: BaseException) -> None:
         """Close the file after the failed write ``exc``. Freeing the datasets that the
         traceback's frames hold, and closing the file, make HDF5 report each buffer it
-        could not write, once per object: those reports go nowhere (one line says it all)."""
+        could not write, once per object: those reports go nowhere (one line says it all).
+        """
         import gc
 
         hook = sys.unraisablehook

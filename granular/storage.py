@@ -869,7 +869,8 @@ class RunFile:
     def chunk_bytes(self) -> int:
         """Bytes of one chunk of every growing dataset: what the next appends may
         allocate at once, on top of the data themselves (cached until a dataset is
-        created or removed)."""
+        created or removed).
+        """
         cached = getattr(self, "_chunk_bytes", None)
         if cached is not None:
             return cached
@@ -911,7 +912,8 @@ class RunFile:
 
     def trim(self, positions: Dict[str, int], drop: Iterable[str] = ()) -> int:
         """Cut every resizable dataset back to ``positions`` (deleting those created later)
-        and delete the groups in ``drop``. Returns the number of rows removed."""
+        and delete the groups in ``drop``. Returns the number of rows removed.
+        """
         removed = 0
         now = self.positions()
         for name, n in now.items():
@@ -1030,7 +1032,7 @@ def _read_tree(g: h5py.Group) -> dict:
 
 
 def fsync_path(path) -> None:
-    """fsync a file by name (flushes its dirty pages whoever wrote them)."""
+    """Fsync a file by name (flushes its dirty pages whoever wrote them)."""
     fd = os.open(os.fspath(path), os.O_RDONLY)
     try:
         os.fsync(fd)
@@ -1159,7 +1161,8 @@ def _repack_copy(src_path, tmp, compression, level) -> None:
 # ------------------------------------------------------------------ comparison
 def compare_files(a, b, ignore_attributes=VOLATILE_ATTRIBUTES) -> list:
     """Differences between two HDF5 files: every dataset (shape, dtype, bytes) and every
-    attribute except ``ignore_attributes``. An empty list means bit-identical contents."""
+    attribute except ``ignore_attributes``. An empty list means bit-identical contents.
+    """
     diffs = []
 
     def same(x, y):
