@@ -80,7 +80,20 @@ def max_density(n: int, dimension: int) -> float:
 
 
 def lattice_cells(n: int, dimension: int) -> int:
-    """Unit cells per side of the start lattice (FCC: 4 sites a cell; square: 1)."""
+    """Return the number of unit cells per side of the start lattice.
+
+    Parameters
+    ----------
+    n : int
+        Number of particles N.
+    dimension : int
+        3 (FCC lattice, 4 sites a cell) or 2 (square lattice, 1 site a cell).
+
+    Returns
+    -------
+    int
+        The smallest k with 4 k³ >= N (d = 3) or k² >= N (d = 2).
+    """
     if dimension == 3:
         k = max(1, round((n / 4.0) ** (1.0 / 3.0)))
         while 4 * k**3 < n:
@@ -195,7 +208,7 @@ class RunParams:
     # Geometry in the paper's units (lengths in ell = 1/(n sigma^{d-1})).
     @property
     def diameter(self) -> float:
-        """Sigma / ell = n*."""
+        """Hard-sphere diameter σ in units of ℓ: σ/ℓ = n* (ℓ = 1/(n σ^{d-1}))."""
         return self.density
 
     @property
@@ -204,7 +217,9 @@ class RunParams:
         return self.density * (self.n / self.density) ** (1.0 / self.dimension)
 
     def replace(self, **changes) -> "RunParams":
+        """Return a copy with the given fields changed (validated again, like a new RunParams)."""
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
+        """Return the fields as a plain dict (the ``/parameters`` attributes of a run file)."""
         return dataclasses.asdict(self)

@@ -176,7 +176,7 @@ NO_SPACE_ERRNOS = frozenset({errno.ENOSPC, errno.EFBIG, errno.EDQUOT})
 
 
 def is_no_space(exc: BaseException) -> bool:
-    """Is ``exc`` (an OSError, or the RuntimeError/OSError HDF5 raises) a disk-full error?"""
+    """Return True if ``exc`` (an OSError, or the RuntimeError/OSError HDF5 raises) is a disk-full error."""
     if isinstance(exc, OSError) and exc.errno in NO_SPACE_ERRNOS:
         return True
     text = str(exc).lower()
@@ -215,7 +215,7 @@ def git_commit() -> tuple:
 
 
 def utc_now() -> str:
-    """The current time, UTC, ISO 8601 to the second: ``2026-12-15T14:08:40Z``."""
+    """Return the current time, UTC, ISO 8601 to the second: ``2026-12-15T14:08:40Z``."""
     return _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
@@ -292,12 +292,12 @@ def open_run_file(path) -> h5py.File:
 
 
 def is_complete(f: h5py.File) -> bool:
-    """The file's ``complete`` flag (set only at the very end of a run)."""
+    """Return the file's ``complete`` flag (set only at the very end of a run)."""
     return bool(f.attrs.get("complete", False))
 
 
 def read_params(f: h5py.File) -> RunParams:
-    """The RunParams a file was made with (``/parameters``).
+    """Return the RunParams a file was made with (``/parameters``).
 
     Raises DamagedFileError (one line) when the stored values are missing or
     outside their allowed ranges (a ParameterError would name the parameter).
@@ -435,8 +435,9 @@ def check_analyzable(path) -> None:
 
 
 def file_state(path) -> dict:
-    """What ``granular info`` reports: status, resumability, progress; never raises for a
-    readable granular file (raises RunFileError otherwise).
+    """Return what ``granular info`` reports: status, resumability and progress.
+
+    Never raises for a readable granular file (raises RunFileError otherwise).
 
     ``state`` is one of ``complete`` (and :func:`validate` finds nothing wrong),
     ``damaged`` (``problems`` says why), ``running`` (a live writer holds the
@@ -490,7 +491,7 @@ def file_state(path) -> dict:
 
 
 def locked_by_writer(path) -> bool:
-    """True if another process has the file open for writing (HDF5 file lock)."""
+    """Return True if another process has the file open for writing (HDF5 file lock)."""
     try:
         with h5py.File(os.fspath(path), "r"):
             return False
@@ -505,8 +506,10 @@ _locked_by_writer = locked_by_writer  # the old private name
 
 # ------------------------------------------------------------------ locks, space, debris
 def lock_exclusive(path):
-    """An open descriptor of ``path`` holding an exclusive flock, or None if another
-    process holds a lock on it (HDF5 locks its files with flock: a live writer).
+    """Open ``path`` and take an exclusive flock on it; return the descriptor, or None.
+
+    None means another process holds a lock on it (HDF5 locks its files with
+    flock: a live writer).
 
     The caller closes the descriptor to release the lock.
     """
@@ -554,8 +557,10 @@ def publish(tmp, path, replace: bool) -> None:
 
 
 def free_bytes(path) -> float:
-    """Bytes that may still be written to the file ``path``: the smaller of the free
-    space of its file system and what the file-size limit (``ulimit -f``) leaves.
+    """Return the bytes that may still be written to the file ``path``.
+
+    That is the smaller of the free space of its file system and what the
+    file-size limit (``ulimit -f``) leaves.
 
     Parameters
     ----------
@@ -707,8 +712,10 @@ class RunFile:
     def create(cls, path, params: RunParams, w_star: float, w_star_source: str,
                trajectory_every: int = 0, checkpoint_every: int = 0,
                settings: Optional[dict] = None, compress: bool = False) -> "RunFile":
-        """A new file at ``path`` (replaced if it exists: the caller builds it under
-        :func:`new_file_path` and moves it into place with :func:`publish`).
+        """Create a new run file at ``path`` and return it open for writing.
+
+        An existing file is replaced: the caller builds it under
+        :func:`new_file_path` and moves it into place with :func:`publish`.
 
         ``compress`` is stored in /parameters so that a resumed run repacks too.
         """
@@ -844,6 +851,21 @@ class RunFile:
             self._append(obs[name]["value"], values[name])
 
     def append_frames(self, step, time, position, image, velocity) -> None:
+        """Append trajectory frames to ``/particles/all`` (H5MD layout).
+
+        Parameters
+        ----------
+        step : array_like of int, shape (F,)
+            Global sample index k of each frame.
+        time : array_like of float, shape (F,)
+            Sample times s* of the frames.
+        position : array_like of float, shape (F, N, d)
+            Wrapped positions in units of ℓ.
+        image : array_like of int, shape (F, N, d)
+            Periodic image counters (unwrapped position = position + image · L).
+        velocity : array_like of float, shape (F, N, d)
+            Scaled velocities v** of the frames.
+        """
         part = self.f["particles/all"]
         self._append(part["position/step"], step)
         self._append(part["position/time"], time)
@@ -867,9 +889,10 @@ class RunFile:
         self._append(self.f[name], rows)
 
     def chunk_bytes(self) -> int:
-        """Bytes of one chunk of every growing dataset: what the next appends may
-        allocate at once, on top of the data themselves (cached until a dataset is
-        created or removed).
+        """Return the bytes of one chunk of every growing dataset, summed.
+
+        That is what the next appends may allocate at once, on top of the data
+        themselves (cached until a dataset is created or removed).
         """
         cached = getattr(self, "_chunk_bytes", None)
         if cached is not None:
@@ -886,6 +909,7 @@ class RunFile:
         return out
 
     def rows(self, name: str) -> int:
+        """Return the number of rows of the dataset ``name`` (0 if it does not exist yet)."""
         return int(self.f[name].shape[0]) if name in self.f else 0
 
     def write_group(self, name: str, arrays: Optional[dict] = None, attrs: Optional[dict] = None) -> None:
@@ -911,8 +935,10 @@ class RunFile:
         return out
 
     def trim(self, positions: Dict[str, int], drop: Iterable[str] = ()) -> int:
-        """Cut every resizable dataset back to ``positions`` (deleting those created later)
-        and delete the groups in ``drop``. Returns the number of rows removed.
+        """Cut every resizable dataset back to ``positions`` and return the rows removed.
+
+        Datasets created after ``positions`` was taken are deleted, and so are
+        the groups in ``drop``.
         """
         removed = 0
         now = self.positions()
@@ -938,6 +964,7 @@ class RunFile:
         return removed
 
     def set_status(self, status: str, complete: bool = False, **attrs) -> None:
+        """Set the root attributes ``status``, ``complete``, ``updated`` (now, UTC) and ``attrs``."""
         self.f.attrs["status"] = status
         self.f.attrs["complete"] = bool(complete)
         self.f.attrs["updated"] = utc_now()
@@ -945,9 +972,11 @@ class RunFile:
             self.f.attrs[k] = v
 
     def flush(self) -> None:
+        """Flush the HDF5 file's buffers to the operating system."""
         self.f.flush()
 
     def close(self) -> None:
+        """Close the HDF5 file (a no-op if it is already closed)."""
         if self.f.id.valid:
             self.f.close()
 
@@ -1082,6 +1111,7 @@ def read_checkpoint(path) -> tuple:
 
 
 def remove_checkpoint(path) -> None:
+    """Remove the checkpoint of the run file ``path`` and its temporary file, if they exist."""
     for p in (checkpoint_path(path), checkpoint_path(path) + ".tmp"):
         try:
             os.remove(p)
@@ -1160,8 +1190,10 @@ def _repack_copy(src_path, tmp, compression, level) -> None:
 
 # ------------------------------------------------------------------ comparison
 def compare_files(a, b, ignore_attributes=VOLATILE_ATTRIBUTES) -> list:
-    """Differences between two HDF5 files: every dataset (shape, dtype, bytes) and every
-    attribute except ``ignore_attributes``. An empty list means bit-identical contents.
+    """Return the differences between two HDF5 files, one string each.
+
+    Every dataset (shape, dtype, bytes) and every attribute except
+    ``ignore_attributes`` is compared. An empty list means bit-identical contents.
     """
     diffs = []
 
