@@ -59,7 +59,8 @@ CAPTIONS = {
                        "red ×: shear-mode diagnostic flags the state as inhomogeneous.",
     "fig06_log_vacf_alpha1": "Fig. 6 — −ln C_vv* vs ω₁**s* at α = 1, cut at ln C = −4; full line: Enskog.",
     "fig07_log_vacf_alpha07": "Fig. 7 — as Fig. 6 at α = 0.7; orange: the exponential-memory fits (Eq. 16).",
-    "fig08_system_size": "Fig. 8 — D/D_E vs α for N = 108 (full) and 500 (open) at n* = 0.25 (circles) and 0.5 (squares).",
+    "fig08_system_size": "Fig. 8 — D/D_E vs α for N = 108 (full) and 500 (open) at n* = 0.25 (circles) "
+                         "and 0.5 (squares).",
     "fig09_local_flow_n025": "Fig. 9 — n* = 0.25, N = 108: Green–Kubo (line, error bars), Fourier modes removed "
                              "(◇), cell method (○), as D*(α)/D*(1); heavy line: Enskog.",
     "fig10_local_flow_n050": "Fig. 10 — as Fig. 9 for n* = 0.5.",
@@ -179,8 +180,10 @@ class Claim(NamedTuple):
 
 @dataclass
 class ClaimContext:
-    """What the claim functions share: the main and the largest system size, and the facts
-    (numbers the report's later sections reuse) that the claims collect.
+    """State shared by the claim functions: the main and the largest system size, and the facts.
+
+    The facts are the numbers the claims collect and the report's later
+    sections reuse.
     """
 
     n_main: int
@@ -189,7 +192,7 @@ class ClaimContext:
 
     @classmethod
     def of(cls, data: SweepData) -> "ClaimContext":
-        """The context of a non-empty sweep: N = 108 if present (else the smallest), and the largest N."""
+        """Return the context of a non-empty sweep: N = 108 if present (else the smallest), and the largest N."""
         sizes = data.sizes()
         n_main = 108 if 108 in sizes else sizes[0]
         n_big = sizes[-1] if len(sizes) > 1 else None
@@ -215,7 +218,7 @@ def _elastic(data, n):
 
 
 def _within(x, e, lo, hi, k=2.0):
-    """True if [x − k e, x + k e] meets [lo, hi]."""
+    """Return True if [x − k e, x + k e] meets [lo, hi]."""
     e = e if np.isfinite(e) else 0.0
     return (x + k * e >= lo) and (x - k * e <= hi)
 
@@ -374,8 +377,8 @@ def claim_einstein_vs_green_kubo(data: SweepData, ctx: ClaimContext) -> Optional
         worst = pairs[int(np.argmax(dev))]
         within = sum(d <= 0.10 for d in dev)
         comb = [math.hypot(p[1], p[2]) for p in pairs]
-        within2 = sum(abs(p[0] - 1) <= 2 * c for p, c in zip(pairs, comb))
-        n_ok = sum(abs(p[0] - 1) <= max(0.10, 2 * c) for p, c in zip(pairs, comb))
+        within2 = sum(abs(p[0] - 1) <= 2 * c for p, c in zip(pairs, comb, strict=True))
+        n_ok = sum(abs(p[0] - 1) <= max(0.10, 2 * c) for p, c in zip(pairs, comb, strict=True))
         all_ok = n_ok == len(pairs)
         facts["einstein"] = {"median_gk_rel": _median([p[1] for p in pairs]),
                              "median_ein_rel": _median([p[2] for p in pairs])}
@@ -424,7 +427,8 @@ def claim_system_size(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
             lc_big = data.value(big, 0.25, 0.5, "L_over_Lc")[0]
             shear_big = data.value(big, 0.25, 0.5, "shear_mode_energy")[0]
             return Claim(f"n* = 0.25, α = 0.5: D({big}) almost twice D(108) (Fig. 8)",
-                         f"in D/D_E (the Fig. 8 normalisation, i.e. D* = D**/√(2T**)): {_fmt(q_de, q_de_e, 2)}; in D**: "
+                         f"in D/D_E (the Fig. 8 normalisation, i.e. D* = D**/√(2T**)): {_fmt(q_de, q_de_e, 2)}; "
+                         f"in D**: "
                          f"{q_d:.2f} (T** = {t1:.3f} for N = {n108}, {t2:.3f} for N = {big})",
                          HOLDS if _within(q_de, q_de_e, 1.6, 2.4) else
                          (PARTLY if (1.6 <= q_d <= 2.4 or q_de > 1.2) else FAILS),
@@ -434,13 +438,14 @@ def claim_system_size(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
                             "T**, its 'factor 2' is the D** ratio. " if (1.6 <= q_d <= 2.4 and not
                                                                          _within(q_de, q_de_e, 1.6, 2.4)) else "")
                          + f"L/L_c at N = {big}: {lc_big:.2f}, shear-mode energy {shear_big:.1f}× equipartition"
-                         + (": beyond the Enskog instability, as the paper half-suspects for n* = 0.5" if lc_big > 1 else ""))
+                         + (": beyond the Enskog instability, as the paper half-suspects for n* = 0.5"
+                            if lc_big > 1 else ""))
     else:
         return Claim("n* = 0.25, α = 0.5: D(500) ≈ 2 D(108)", "one system size only", NOT_TESTABLE, "")
 
 
 def claim_cell_method_shift(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
-    """The 3³-cell method lowers the elastic D by about 10 % at N = 108, not at 500.
+    """3³ cells: the local-flow cell method lowers the elastic D by about 10 % at N = 108, not at 500.
 
     Parameters
     ----------
@@ -478,10 +483,13 @@ def claim_cell_method_shift(data: SweepData, ctx: ClaimContext) -> Optional[Clai
                      "D_cell/D − 1 at α = 1: " + ", ".join(f"n*={rho:g}: {_pct(s)}" for rho, s in sh)
                      + (f"; N = {big}: " + ", ".join(f"n*={rho:g}: {_pct(s)}" for rho, s in shb) if shb else ""),
                      HOLDS if ok and okb is not False else (PARTLY if ok or okb else FAILS),
-                     "tolerance: a mean shift in [−15 %, −5 %] at N = 108 and |shift| < 3 % at N = 500. Our cell flow is "
+                     "tolerance: a mean shift in [−15 %, −5 %] at N = 108 and |shift| < 3 % at N = 500. "
+                     "Our cell flow is "
                      "the mean velocity of the particles in the cell, the particle itself included "
-                     "(analysis.local_flow): with 4 particles per cell at N = 108 the static loss alone is 27/N = 25 % of "
-                     "T, and D loses more because the particle's own velocity is in the subtracted mean. A 10 % loss is "
+                     "(analysis.local_flow): with 4 particles per cell at N = 108 the static loss alone is "
+                     "27/N = 25 % of "
+                     "T, and D loses more because the particle's own velocity is in the subtracted mean. "
+                     "A 10 % loss is "
                      "not reachable with this definition at N = 108; the paper must have defined the cell flow "
                      "differently (not stated). The normalised Figs. 9–11 divide this constant shift out")
 
@@ -545,10 +553,13 @@ def claim_elastic_literature(data: SweepData, ctx: ClaimContext) -> Optional[Cla
                         "; ".join(f"n*={x[0]:g}: N={n108} {x[1]:.3f} ± {x[2]:.3f}, with the hydrodynamic size "
                                   f"correction {x[4]:.3f}" for x in lit),
                         NOT_TESTABLE,
-                        "no published table of elastic hard-sphere D (Alder, Gass & Wainwright, J. Chem. Phys. 53, 3813 "
-                        "(1970); Erpenbeck & Wood, Phys. Rev. A 43, 4254 (1991)) is reproduced in this project, so there is "
+                        "no published table of elastic hard-sphere D (Alder, Gass & Wainwright, "
+                        "J. Chem. Phys. 53, 3813 "
+                        "(1970); Erpenbeck & Wood, Phys. Rev. A 43, 4254 (1991)) is reproduced in this project, "
+                        "so there is "
                         "no reference value to test against. The size correction ξkT/(6πηL) (Yeh & Hummer 2004, "
-                        "ξ = 2.837297) uses the Enskog η, which is below the MD viscosity at n* ≥ 0.5: an upper bound there")
+                        "ξ = 2.837297) uses the Enskog η, which is below the MD viscosity at n* ≥ 0.5: "
+                        "an upper bound there")
 
 
 def claim_local_flow(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
@@ -591,7 +602,7 @@ def claim_local_flow(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
             i = [k for k, a in enumerate(a_) if _close(a, amin)]
             if i:
                 out[sfx] = (y[i[0]], ye[i[0]])
-            inner[sfx] = {a: v for a, v in zip(a_, y) if 0.5 < a < 1.0}
+            inner[sfx] = {a: v for a, v in zip(a_, y, strict=True) if 0.5 < a < 1.0}
         if "" in out:
             ens = float(enskog_alpha_dependence(amin))
             common = set(inner.get("_cell", {})) & set(inner.get("_fourier", {}))
@@ -614,7 +625,8 @@ def claim_local_flow(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
                      "closer to Enskog; the two methods are mutually consistent",
                      "; ".join(parts) + " (D*(α)/D*(1))",
                      HOLDS if good == len(lf) and consistent == len(lf) else (PARTLY if good or consistent else FAILS),
-                     f"closer to Enskog than the raw D at the smallest α at {good}/{len(lf)} densities; cell and Fourier "
+                     f"closer to Enskog than the raw D at the smallest α at {good}/{len(lf)} densities; "
+                     f"cell and Fourier "
                      f"within 10 % of each other over 0.5 < α < 1 (the paper's range) at {consistent}/{len(lf)}")
 
 
@@ -712,7 +724,7 @@ def point_warnings(data: SweepData) -> List[Tuple[str, List[str]]]:
 
 
 def summarize(data: SweepData) -> Tuple[_Claims, dict]:
-    """The paper's quantitative statements, our numbers and verdicts.
+    """Return the paper's quantitative statements, our numbers and verdicts.
 
     Parameters
     ----------
@@ -805,7 +817,8 @@ def write_results_md(sweep_dir, out="docs/results.md", figures_dir="docs/figures
     L = []
     L.append("# Reproduction report: Lutsko, Brey & Dufty, PRE 65, 051304 (2002)\n")
     L.append(f"*Generated by `granular report-md {sweep_dir}` on "
-             f"{_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')} (git {storage.git_commit()[0][:12]}). "
+             f"{_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')} "
+             f"(git {storage.git_commit()[0][:12]}). "
              "Do not edit by hand: rerun the generator.*\n")
     L.append("## Protocol of this report\n")
     L.append(f"Sweep **{name}** (`{manifest.get('config', '?')}`), {len(data)} finished points, "
