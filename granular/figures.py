@@ -152,19 +152,19 @@ class SweepData:
         return float(v)
 
     def sizes(self) -> List[int]:
-        """The system sizes N of the finished points, ascending."""
+        """Return the system sizes N of the finished points, ascending."""
         return sorted({self._p(r, "n") for r in self.records})
 
     def densities(self, n=None) -> List[float]:
-        """The densities n* (at size ``n``, or all), ascending."""
+        """Return the densities n* (at size ``n``, or all), ascending."""
         return sorted({self._p(r, "density") for r in self.records if n is None or self._p(r, "n") == n})
 
     def restitutions(self, n=None, density=None) -> List[float]:
-        """The restitutions α at (``n``, ``density``) (None: any), ascending."""
+        """Return the restitutions α at (``n``, ``density``) (None: any), ascending."""
         return sorted({self._p(r, "restitution") for r in self.select(n=n, density=density)})
 
     def main_size(self, n=None) -> int:
-        """``n`` if the sweep has it, else (n None) the smallest N; raises MissingData."""
+        """Return ``n`` if the sweep has it, else (n None) the smallest N; raises MissingData."""
         sizes = self.sizes()
         if not sizes:
             raise MissingData(f"no finished points in {self.dir}")
@@ -175,7 +175,7 @@ class SweepData:
         return n
 
     def nearest_density(self, density, n=None):
-        """The sweep's n* closest to ``density`` (at size ``n``); raises MissingData."""
+        """Return the sweep's n* closest to ``density`` (at size ``n``); raises MissingData."""
         have = self.densities(n)
         if not have:
             raise MissingData(f"no points with N={n}")
@@ -183,7 +183,7 @@ class SweepData:
         return best
 
     def select(self, n=None, density=None, restitution=None, dimension=None) -> List[dict]:
-        """Records matching every given value (n*, α within 1e-6), sorted by (α, replica)."""
+        """Return the records matching every given value (n*, α within 1e-6), sorted by (α, replica)."""
         out = []
         for r in self.records:
             if n is not None and self._p(r, "n") != int(n):
@@ -243,7 +243,7 @@ class SweepData:
         return np.array(a), np.array(v), np.array(e)
 
     def flagged(self, n, density, restitution) -> bool:
-        """True if the shear-mode diagnostic marks any replica of (N, n*, α) as not homogeneous."""
+        """Return True if the shear-mode diagnostic marks any replica of (N, n*, α) as not homogeneous."""
         for r in self.select(n=n, density=density, restitution=restitution):
             res = r.get("result") or {}
             if res.get("shear_mode_flagged") or (res.get("homogeneous") is False):
@@ -339,8 +339,10 @@ def _legend(ax, **kw):
 
 
 def _log_axis_if_wide(ax, values) -> bool:
-    """Log y axis when the positive ``values`` span more than LOG_AXIS_SPAN (e.g. the
-    shear-flow states of Fig. 8 reach D/D_E ~ 70 beside ~1); returns whether it did.
+    """Switch to a log y axis when the positive ``values`` span more than LOG_AXIS_SPAN.
+
+    The shear-flow states of Fig. 8, e.g., reach D/D_E ~ 70 beside ~1.
+    Returns whether it switched.
     """
     v = np.asarray([x for x in np.ravel(values) if np.isfinite(x) and x > 0], float)
     if v.size >= 2 and v.max() / v.min() > LOG_AXIS_SPAN:
@@ -518,8 +520,9 @@ def fig03_vacf(data: SweepData, ax=None, n=None, density=0.5, alphas=(1.0, 0.7, 
 
 
 def fig04_einstein_vs_green_kubo(data: SweepData, ax=None, n=None, densities=(0.1, 0.5)):
-    """Fig. 4: Einstein (open) and Green-Kubo (full) D, each normalised to its alpha = 1 value
-    (as D*(alpha)/D*(1)), at n* = 0.1 (circles) and 0.5 (diamonds).
+    """Draw Fig. 4: Einstein (open) and Green-Kubo (full) D, each normalised to its alpha = 1 value.
+
+    Both are shown as D*(alpha)/D*(1), at n* = 0.1 (circles) and 0.5 (diamonds).
 
     Parameters
     ----------
@@ -546,7 +549,7 @@ def fig04_einstein_vs_green_kubo(data: SweepData, ax=None, n=None, densities=(0.
     ax = _axes(ax)
     n = data.main_size(n)
     drawn = 0
-    for rho, marker in zip(densities, ("o", "D")):
+    for rho, marker in zip(densities, ("o", "D"), strict=False):
         if not any(_close(x, rho, 1e-6) for x in data.densities(n)):
             continue
         for key, err, filled, name in (("D_green_kubo", "D_green_kubo_error", True, "GK"),
@@ -576,9 +579,10 @@ def fig04_einstein_vs_green_kubo(data: SweepData, ax=None, n=None, densities=(0.
 
 def fig05_theory_ratio(data: SweepData, ax=None, n=None, densities=(0.1, 0.25, 0.5, 0.75),
                        mark_flagged=True):
-    """Fig. 5: D_MD/D_E vs alpha at the four densities (N = 108); x marks states the
-    shear-mode diagnostic flags as inhomogeneous. Log y axis when the values span
-    more than LOG_AXIS_SPAN.
+    """Draw Fig. 5: D_MD/D_E vs alpha at the four densities (N = 108).
+
+    An x marks the states the shear-mode diagnostic flags as inhomogeneous. The
+    y axis is logarithmic when the values span more than LOG_AXIS_SPAN.
 
     Parameters
     ----------
@@ -618,7 +622,7 @@ def fig05_theory_ratio(data: SweepData, ax=None, n=None, densities=(0.1, 0.25, 0
                                reference=1.0, **_marker_kw(rho, "k"))
         shown.extend(v)
         if mark_flagged:
-            for alpha, y in zip(a, v):
+            for alpha, y in zip(a, v, strict=True):
                 if data.flagged(n, rho, alpha):
                     ax.plot([alpha], [y], "x", color="r", ms=9, mew=1.5)
         drawn += 1
@@ -679,8 +683,9 @@ def _log_vacf(data, ax, n, alpha, densities, fits):
 
 
 def fig06_log_vacf_elastic(data: SweepData, ax=None, n=None, densities=(0.1, 0.25, 0.5, 0.75)):
-    """Fig. 6: -ln C_vv* vs omega_1** s* at alpha = 1 for the four densities, with the
-    Enskog line (cut at ln C = -4).
+    """Draw Fig. 6: -ln C_vv* vs omega_1** s* at alpha = 1 for the four densities.
+
+    The Enskog line is drawn too; the curves are cut at ln C = -4.
 
     Parameters
     ----------
@@ -711,8 +716,10 @@ def fig06_log_vacf_elastic(data: SweepData, ax=None, n=None, densities=(0.1, 0.2
 
 def fig07_log_vacf_inelastic(data: SweepData, ax=None, n=None, alpha=0.7,
                              densities=(0.1, 0.25, 0.5, 0.75)):
-    """Fig. 7: as Fig. 6 at alpha = 0.7, lines: the exponential-memory fits (Eq. 16)
-    stored by the report (``memory_fit``).
+    """Draw Fig. 7: as Fig. 6 at alpha = 0.7.
+
+    The lines are the exponential-memory fits (Eq. 16) stored by the report
+    (``memory_fit``).
 
     Parameters
     ----------
@@ -750,8 +757,9 @@ def fig07_log_vacf_inelastic(data: SweepData, ax=None, n=None, alpha=0.7,
 
 
 def fig08_system_size(data: SweepData, ax=None, densities=(0.25, 0.5), sizes=None):
-    """Fig. 8: D/D_E vs alpha for N = 108 (full) and N = 500 (open) at n* = 0.25 (circles)
-    and 0.5 (squares). The y axis is logarithmic when the values span more than
+    """Draw Fig. 8: D/D_E vs alpha for N = 108 (full) and N = 500 (open).
+
+    The densities are n* = 0.25 (circles) and 0.5 (squares). The y axis is logarithmic when the values span more than
     LOG_AXIS_SPAN (the N = 500 shear-flow states reach D/D_E ~ 70).
 
     Parameters
@@ -784,8 +792,8 @@ def fig08_system_size(data: SweepData, ax=None, densities=(0.25, 0.5), sizes=Non
         sizes = (all_sizes[0], all_sizes[-1])
     drawn = 0
     shown: list = []
-    for rho, marker in zip(densities, ("o", "s")):
-        for n, filled in zip(sizes, (True, False)):
+    for rho, marker in zip(densities, ("o", "s"), strict=False):
+        for n, filled in zip(sizes, (True, False), strict=False):
             if not any(_close(rho, x, 1e-6) for x in data.densities(n)):
                 continue
             a, v, e = data.series(n, rho, "D_over_D_enskog", "D_over_D_enskog_error")
@@ -840,8 +848,10 @@ def _local_flow(data: SweepData, ax, density, n, number):
 
 
 def fig09_local_flow_025(data: SweepData, ax=None, n=None):
-    """Fig. 9: n* = 0.25, Green-Kubo D (line, error bars), Fourier-mode subtraction
-    (diamonds), cell method (circles), all normalised to alpha = 1; heavy line: Enskog.
+    """Draw Fig. 9 at n* = 0.25: Green-Kubo D and its two local-flow corrections.
+
+    Green-Kubo D (line, error bars), Fourier-mode subtraction (diamonds), cell
+    method (circles), all normalised to alpha = 1; heavy line: Enskog.
 
     Parameters
     ----------
