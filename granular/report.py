@@ -129,7 +129,7 @@ class RunInfo:
     w_star_source: str
 
     def to_dict(self) -> dict:
-        """The JSON keys ``n`` ... ``w_star_source``."""
+        """Return the JSON keys ``n`` ... ``w_star_source``."""
         return dataclasses.asdict(self)
 
 
@@ -155,7 +155,7 @@ class Temperatures:
     fourier_error: float
 
     def to_dict(self) -> dict:
-        """The JSON keys ``temperature*``."""
+        """Return the JSON keys ``temperature*``."""
         return {"temperature": self.temperature, "temperature_error": self.temperature_error,
                 "temperature_sampled": self.temperature_sampled,
                 "temperature_cell": self.cell, "temperature_cell_error": self.cell_error,
@@ -178,7 +178,7 @@ class CoolingRates:
     enskog_sonine: float
 
     def to_dict(self) -> dict:
-        """The JSON keys ``cooling_rate*``."""
+        """Return the JSON keys ``cooling_rate*``."""
         return {"cooling_rate": self.measured, "cooling_rate_error": self.measured_error,
                 "cooling_rate_enskog": self.enskog, "cooling_rate_enskog_sonine": self.enskog_sonine}
 
@@ -201,7 +201,7 @@ class CollisionStatistics:
     tc_elastic_collisions: int
 
     def to_dict(self) -> dict:
-        """The JSON keys ``compressibility*``, ``collision_rate*``, ``tc_elastic_collisions``."""
+        """Return the JSON keys ``compressibility*``, ``collision_rate*``, ``tc_elastic_collisions``."""
         return dataclasses.asdict(self)
 
 
@@ -220,7 +220,7 @@ class Moments:
     a2_sonine: float
 
     def to_dict(self) -> dict:
-        """The JSON keys ``a2``, ``a2_error``, ``a2_sonine``."""
+        """Return the JSON keys ``a2``, ``a2_error``, ``a2_sonine``."""
         return dataclasses.asdict(self)
 
 
@@ -268,7 +268,7 @@ class GreenKuboEstimate:
         return self.D_error / self.D_enskog if self.D_enskog > 0 else _NAN
 
     def to_dict(self) -> dict:
-        """The JSON keys ``D_green_kubo{sfx}*``, ``D_enskog{sfx}``, ``D_over_D_enskog{sfx}*``.
+        """Return the JSON keys ``D_green_kubo{sfx}*``, ``D_enskog{sfx}``, ``D_over_D_enskog{sfx}*``.
 
         ``sfx`` is empty for the raw velocities and ``_cell`` / ``_fourier`` otherwise.
         """
@@ -330,7 +330,7 @@ class Einstein:
     METHOD = "single-origin (paper Eq. 11: one origin, one line through the whole run)"
 
     def to_dict(self) -> dict:
-        """The JSON keys ``D_einstein*``."""
+        """Return the JSON keys ``D_einstein*``."""
         out = {"D_einstein": self.D, "D_einstein_error": self.D_error, "D_einstein_method": self.METHOD,
                "D_einstein_single_origin": self.D, "D_einstein_single_origin_error": self.D_error,
                "D_einstein_multi_origin": self.multi_origin,
@@ -379,7 +379,7 @@ class MemoryFit:
         return self.values.get("integral", _NAN) * self.temperature
 
     def to_dict(self) -> dict:
-        """The JSON object ``memory_fit`` (its keys depend on whether a fit was made)."""
+        """Return the JSON object ``memory_fit`` (its keys depend on whether a fit was made)."""
         out = {"omega1": self.omega1, "log_cut": LOG_CUT}
         if self.n_points is not None:
             out["n_points"] = self.n_points
@@ -414,7 +414,7 @@ class ShearModes:
     label: str
 
     def to_dict(self) -> dict:
-        """The JSON keys ``L_over_Lc``, ``shear_mode_*``, ``homogeneous``."""
+        """Return the JSON keys ``L_over_Lc``, ``shear_mode_*``, ``homogeneous``."""
         return {"L_over_Lc": self.L_over_Lc, "shear_mode_energy": self.energy,
                 "shear_mode_flagged": self.flagged, "shear_mode_label": self.label,
                 "homogeneous": not self.flagged}
@@ -467,7 +467,7 @@ class RunResults:
 
     @classmethod
     def from_dict(cls, res: dict) -> "RunResults":
-        """The typed results of a results dict (:meth:`to_dict`, or its JSON with null for NaN).
+        """Return the typed results of a results dict (:meth:`to_dict`, or its JSON with null for NaN).
 
         Parameters
         ----------
@@ -528,7 +528,7 @@ class RunResults:
                    tuple(res.get("warnings") or ()), modes)
 
     def to_dict(self) -> dict:
-        """The results dict (JSON keys of ``granular analyze --json``; a public contract)."""
+        """Return the results dict (JSON keys of ``granular analyze --json``; a public contract)."""
         res = {**self.run.to_dict(), **self.temperatures.to_dict(), **self.cooling.to_dict(),
                **self.collisions.to_dict(), **self.moments.to_dict()}
         for k in VELOCITY_KINDS:
@@ -709,7 +709,7 @@ def run_warnings(run: RunInfo, gk: Dict[str, GreenKuboEstimate], pools_finite: D
 
 
 def compute_typed_results(f: h5py.File) -> RunResults:
-    """The :class:`RunResults` of an open run file (complete, or at least finished producing).
+    """Return the :class:`RunResults` of an open run file (complete, or at least finished producing).
 
     Parameters
     ----------
@@ -803,7 +803,7 @@ def compute_typed_results(f: h5py.File) -> RunResults:
 
 
 def compute_results(f: h5py.File) -> dict:
-    """The results dict of an open run file (the JSON of ``granular analyze --json``).
+    """Return the results dict of an open run file (the JSON of ``granular analyze --json``).
 
     Parameters
     ----------

@@ -69,6 +69,7 @@ class ShearModeShell:
     viscosity: float
 
     def to_json(self) -> dict:
+        """Return the shell as one entry of the ``shear_modes`` list of ``granular analyze --json``."""
         return {"wavenumber": self.wavenumber, "index_squared": self.index_squared,
                 "decay_rate": self.decay_rate, "decay_rate_error": self.decay_rate_error,
                 "decay_rate_enskog": self.decay_rate_enskog, "mode_energy": self.mode_energy,
@@ -100,7 +101,7 @@ class ShearModeResults:
     n_blocks: int = 0
 
     def to_json(self) -> dict:
-        """The ``granular analyze --json`` keys (module docstring); NaN where not available."""
+        """Return the ``granular analyze --json`` keys (module docstring); NaN where not available."""
         return {
             "shear_mode_decay_rate": self.decay_rate,
             "shear_mode_decay_rate_error": self.decay_rate_error,
@@ -122,7 +123,7 @@ class ShearModeResults:
 
     @classmethod
     def from_json(cls, res: dict) -> "ShearModeResults":
-        """The typed results of the keys of :meth:`to_json` in ``res`` (null read as NaN).
+        """Return the typed results of the keys of :meth:`to_json` in ``res`` (null read as NaN).
 
         Parameters
         ----------
@@ -138,7 +139,8 @@ class ShearModeResults:
         rows = res.get("shear_modes") or []
         if isinstance(rows, dict):
             keys = list(rows)
-            rows = [dict(zip(keys, vals)) for vals in zip(*(rows[k] for k in keys))]
+            # the per-shell lists of one run have one entry per shell each
+            rows = [dict(zip(keys, vals, strict=True)) for vals in zip(*(rows[k] for k in keys), strict=True)]
         shells = []
         for r in rows:
             vals = {k: (_nan() if r[k] is None else r[k]) for k in ShearModeShell.__dataclass_fields__}
@@ -243,7 +245,8 @@ def shear_mode_results(f: h5py.File) -> ShearModeResults:
     return ShearModeResults(
         shells=shells, decay_rate=float(rate[0]), decay_rate_error=float(rate_err[0]),
         decay_rate_enskog=float(rate_e[0]),
-        decay_rate_enskog_full=float(theory.shear_mode_decay_rate_enskog(k[0], rho, alpha, T, d)), viscosity=float(eta_shell[0]),
+        decay_rate_enskog_full=float(theory.shear_mode_decay_rate_enskog(k[0], rho, alpha, T, d)),
+        viscosity=float(eta_shell[0]),
         viscosity_error=float(np.asarray(ev.per_shell_error)[0]), viscosity_all_shells=float(ev.viscosity),
         viscosity_all_shells_error=float(ev.viscosity_error),
         viscosity_enskog=eta_e, D_mode_coupling=dmc, D_mode_coupling_error=dmc_err, D_mode_coupling_enskog=dmc_e,
