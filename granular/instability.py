@@ -189,7 +189,7 @@ def format_critical_table(rows: Sequence[dict]) -> str:
 
 
 def record_state(rec: dict) -> str:
-    """The state of a record: its ``shear_state`` if present, else :func:`classify_state`."""
+    """Return the state of a record: its ``shear_state`` if present, else :func:`classify_state`."""
     if rec.get("shear_state") in STATES:
         return rec["shear_state"]
     modes = rec.get("shear_modes") or [{}]
@@ -207,7 +207,7 @@ _STATE_STYLE = {
 
 
 def plot_instability_map(records: Sequence[dict], n: int, ax=None):
-    """The (n*, α) plane for N = ``n``: states, the measured α_c (± error) and Enskog's L = L_c line."""
+    """Plot the (n*, α) plane for N = ``n``: states, the measured α_c (± error) and Enskog's L = L_c line."""
     from analysis import theory
 
     if ax is None:
@@ -243,7 +243,7 @@ def plot_instability_map(records: Sequence[dict], n: int, ax=None):
 
 
 def record_from_run(path) -> dict:
-    """A record (state point + shear-mode keys) from a run file, without the full report."""
+    """Return a record (state point + shear-mode keys) read from a run file, without the full report."""
     from . import storage
     from .shear_report import shear_mode_results
 
@@ -255,7 +255,7 @@ def record_from_run(path) -> dict:
 
 
 def records_from_sweep(results: Sequence[dict], keep: Optional[Sequence[str]] = None) -> list:
-    """Records from report dicts (e.g. a sweep's results): the keys this module uses."""
+    """Return records made of report dicts (e.g. a sweep's results): the keys this module uses."""
     keys = keep or ("n", "density", "restitution", "shear_mode_decay_rate", "shear_mode_decay_rate_error",
                     "shear_mode_decay_rate_enskog", "shear_modes", "shear_mode_dominance", "shear_state")
     return [{k: r.get(k) for k in keys} for r in results]

@@ -27,7 +27,8 @@ except ImportError:  # pragma: no cover - not POSIX: no directory lock
 
 __all__ = [
     "SweepDirectoryError", "SweepLockedError", "SweepLock", "check_sweep_dir",
-    "load_records", "load_errors", "plan_sweep", "utc_now", "utc_stamp", "to_jsonable", "nan_for_null", "write_json", "read_json",
+    "load_records", "load_errors", "plan_sweep", "utc_now", "utc_stamp", "to_jsonable", "nan_for_null", "write_json",
+    "read_json",
     "RUNS", "RESULTS", "ERRORS", "MANIFEST", "LOCK", "SUPERSEDED",
 ]
 
