@@ -221,7 +221,7 @@ def enskog_cooling_rate(density, restitution, dimension, sonine=False):
 
 
 def cooling_rate(density, restitution, dimension, sonine=False):
-    """Deprecated alias of :func:`enskog_cooling_rate` (the name now says which rate).
+    """Return :func:`enskog_cooling_rate` (deprecated alias; the new name says which rate).
 
     Parameters and Returns as :func:`enskog_cooling_rate`. Warns with
     DeprecationWarning; the measured rate is analysis.observables.cooling_rate.
@@ -233,7 +233,7 @@ def cooling_rate(density, restitution, dimension, sonine=False):
 
 @_jit_d
 def default_w_star(density, restitution, dimension, temperature=INITIAL_TEMPERATURE):
-    """The paper's protocol for the scaling frequency, w* = ζ_E*(α)·√(2T**(0)).
+    """Return the paper's scaling frequency w* = ζ_E*(α)·√(2T**(0)) (its protocol, Sec. II).
 
     Sec. II: the run starts from an elastic fluid at T**(0) = ``temperature`` (½),
     and w* uses the Gaussian Enskog ζ_E* ("Eq. (74) of Ref. [1]"). Units of s*⁻¹.
