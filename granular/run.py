@@ -98,8 +98,9 @@ class RunOptions:
 
 
 def stored_options(f, progress: bool = True) -> RunOptions:
-    """The RunOptions a run file was made with (``/parameters``); files written before
-    ``compress`` was stored were compressed (the default then).
+    """Return the RunOptions a run file was made with (``/parameters``).
+
+    Files written before ``compress`` was stored were compressed (the default then).
     """
     pa = f["parameters"].attrs
     try:
@@ -115,9 +116,10 @@ class Interrupted(KeyboardInterrupt):
 
 @contextlib.contextmanager
 def _sigterm_as_interrupt():
-    """While a run goes, SIGTERM raises :class:`Interrupted` instead of ending the process
-    on the spot, so that the file records status "interrupted" (main thread only, and
-    only where SIGTERM has its default action).
+    """Make SIGTERM raise :class:`Interrupted` while a run goes, instead of ending the process.
+
+    The file then records status "interrupted" (main thread only, and only where
+    SIGTERM has its default action).
     """
     if threading.current_thread() is not threading.main_thread() \
             or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
@@ -135,8 +137,10 @@ def _sigterm_as_interrupt():
 
 
 def check_resumable(path, progress: bool = True) -> tuple:
-    """(stored RunParams, stored RunOptions, storage.file_state) of a run file that
-    ``--resume`` may continue, or that is already complete (``state == "complete"``).
+    """Return (stored RunParams, stored RunOptions, storage.file_state) of a resumable run file.
+
+    The file is one that ``--resume`` may continue, or that is already complete
+    (``state == "complete"``).
 
     Raises storage.RunFileError (one line) for a missing, unreadable, damaged
     file, one that a live process writes, or one without a usable checkpoint.
@@ -188,8 +192,9 @@ OUTPUT_EXTENSION = ".h5md"
 
 
 def default_output_name(params: RunParams) -> str:
-    """File name derived from the parameters (same parameters -> same name), ending
-    in :data:`OUTPUT_EXTENSION`.
+    """Return the file name derived from the parameters (same parameters -> same name).
+
+    The name ends in :data:`OUTPUT_EXTENSION`.
     """
     name = (f"hcs_N{params.n}_n{params.density:g}_a{params.restitution:g}_d{params.dimension}"
             f"_seed{params.seed}_eq{_count(params.equilibration)}_pr{_count(params.production)}")
@@ -267,7 +272,7 @@ def _enskog_cooling_rate(density, restitution, dimension) -> float:
 
 
 def estimate(params: RunParams, options: Optional["RunOptions"] = None) -> RunEstimate:
-    """Samples, bytes, memory and time of a run, from its parameters alone.
+    """Estimate the samples, bytes, memory and time of a run, from its parameters alone.
 
     The steady state of Eq. (7) has zeta* = w*/sqrt(2 T**) = zeta_E*(alpha)
     (Eq. 10), so T** = w*^2 / (2 zeta_E*^2); the Enskog collision frequency at
@@ -462,7 +467,8 @@ def preflight(params: RunParams, options: Optional["RunOptions"] = None, path=No
         lo = MIN_SAMPLES_PER_FREE_TIME / est.collision_rate
         raise ParameterError(
             "sample_interval", p.sample_interval,
-            f"it is {p.sample_interval * est.collision_rate:.3g} mean free times (Enskog, T**={est.steady_temperature:.3g}): "
+            f"it is {p.sample_interval * est.collision_rate:.3g} mean free times "
+            f"(Enskog, T**={est.steady_temperature:.3g}): "
             f"about {est.samples:.3g} samples, {human_bytes(est.file_bytes)}, for {p.production:g} collisions; "
             f"use sample_interval >= {lo:.3g} (the paper's is {DEFAULT_SAMPLE_INTERVAL:.4g})")
     if p.production == 0 or est.full_blocks < 1:
@@ -560,7 +566,9 @@ class _Run:
     # ----------------------------------------------------------- construction
     @classmethod
     def fresh(cls, params: RunParams, path, options: RunOptions, force: bool = False) -> "_Run":
-        """A new run file at ``path``, built under a temporary name and moved into place
+        """Start a new run writing the run file ``path``.
+
+        The file is built under a temporary name and moved into place
         (storage.publish) only once its header is complete: an existing ``path`` is
         replaced only with ``force`` and only if no live writer holds it.
         """
@@ -606,7 +614,7 @@ class _Run:
             pa = rf.f["parameters"].attrs
             pos = tree["positions"]
             positions = {str(n.decode() if isinstance(n, bytes) else n): int(k)
-                         for n, k in zip(pos["names"], pos["lengths"])}
+                         for n, k in zip(pos["names"], pos["lengths"], strict=True)}
             rf.trim(positions, drop=("/analysis/msd_single_origin", "/analysis/engine", "/analysis/results"))
             rf.f.attrs["resumes"] = int(rf.f.attrs.get("resumes", 0)) + 1
             commit, _ = storage.git_commit()
@@ -634,11 +642,13 @@ class _Run:
 
     # ----------------------------------------------------------- checkpoints
     def _ensure_room(self, data_bytes: float, checkpoint: bool = False) -> None:
-        """Stop with DiskFullError, before writing, unless the disk and the file-size
-        limit leave room for ``data_bytes`` more (twice over, plus a new chunk of every
-        growing dataset and a reserve for the final metadata); ``checkpoint``: room for
-        a checkpoint file instead. HDF5 has no journal: a write that fails half-way can
-        leave its metadata inconsistent, so the run stops while it still fits.
+        """Stop with DiskFullError, before writing, unless there is room for ``data_bytes`` more.
+
+        The disk and the file-size limit must leave room for ``data_bytes`` twice
+        over, plus a new chunk of every growing dataset and a reserve for the final
+        metadata; ``checkpoint``: room for a checkpoint file instead. HDF5 has no
+        journal: a write that fails half-way can leave its metadata inconsistent, so
+        the run stops while it still fits.
         """
         if checkpoint:
             ck = storage.checkpoint_path(self.path)
@@ -660,7 +670,7 @@ class _Run:
         pos = self.rf.positions()
         names = sorted(pos)
         tree = {
-            "engine": {k: np.asarray(v) for k, v in zip(State._fields, self.eng.state)},
+            "engine": {k: np.asarray(v) for k, v in zip(State._fields, self.eng.state, strict=True)},
             "driver": self.eng.driver_state(),
             "accumulators": self.stream.checkpoint_state(),
             "positions": {"names": np.array(names, dtype=object).astype("S"),
@@ -671,7 +681,8 @@ class _Run:
         }
         meta = {"run_id": str(self.rf.f.attrs["run_id"]), "phase": self.phase,
                 "collisions": self.eng.collisions,
-                "production_collisions": int(self.eng.state.counter[K.PROD_COLLISIONS]) if self.phase == "production" else 0,
+                "production_collisions": (int(self.eng.state.counter[K.PROD_COLLISIONS])
+                                          if self.phase == "production" else 0),
                 "samples": self.samples, "blocks": self.blocks, "written": storage.utc_now()}
         storage.write_checkpoint(self.path, tree, meta)
         self._checkpoint_bytes = os.path.getsize(storage.checkpoint_path(self.path))
@@ -745,8 +756,9 @@ class _Run:
                 self.rf.close()
 
     def _close_quietly(self, exc: BaseException) -> None:
-        """Close the file after the failed write ``exc``. Freeing the datasets that the
-        traceback's frames hold, and closing the file, make HDF5 report each buffer it
+        """Close the file after the failed write ``exc``.
+
+        Freeing the datasets that the traceback's frames hold, and closing the file, make HDF5 report each buffer it
         could not write, once per object: those reports go nowhere (one line says it all).
         """
         import gc
@@ -896,7 +908,7 @@ _resume = resume  # run_point's parameter ``resume`` shadows the function
 
 def run_point(params: RunParams, path, resume: bool = True, force: bool = False,
               options: Optional[RunOptions] = None) -> dict:
-    """What a sweep calls per state point: always returns the report dict.
+    """Run, resume or read one state point of a sweep, and return its report dict.
 
     * no file: run it;
     * a complete file with the same parameters: its results (recomputed from the
