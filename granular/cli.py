@@ -31,7 +31,7 @@ QUICK = QUICK_PROTOCOL
 
 
 def _given(ctx, name: str) -> bool:
-    """Was the option given on the command line? (Typer vendors click: compare by name.)"""
+    """Return True if the option ``name`` was given on the command line (Typer vendors click: compare by name)."""
     src = ctx.get_parameter_source(name)
     return src is not None and getattr(src, "name", str(src)) not in ("DEFAULT", "DEFAULT_MAP")
 
@@ -49,7 +49,7 @@ _number = finite_number
 
 
 def _integer(name: str, text: str, allowed: str) -> int:
-    """An integer given as '108', '1e7' or '1.0e7'; anything else names the parameter."""
+    """Parse an integer given as '108', '1e7' or '1.0e7'; anything else raises a ParameterError naming ``name``."""
     s = str(text).strip()
     try:
         return int(s)
@@ -92,12 +92,15 @@ def run_command(
     ctx: typer.Context,
     n: str = typer.Option("108", "--n", metavar="INT", help="Number of particles N (integer >= 2)."),
     density: str = typer.Option("0.5", "--density", metavar="FLOAT", help="n* = n sigma^d, in (0, lattice limit]."),
-    restitution: str = typer.Option("0.9", "--restitution", metavar="FLOAT", help="Coefficient of restitution alpha in (0, 1]."),
+    restitution: str = typer.Option("0.9", "--restitution", metavar="FLOAT",
+                                    help="Coefficient of restitution alpha in (0, 1]."),
     dimension: str = typer.Option("3", "--dimension", metavar="2|3", help="2 (disks) or 3 (spheres)."),
     seed: str = typer.Option("1", "--seed", metavar="INT", help="Seed of the initial velocities (integer >= 0)."),
     melt: str = typer.Option("1e5", "--melt", metavar="COLLISIONS", help="Elastic melt collisions (alpha=1, w*=0)."),
-    equilibration: str = typer.Option("1e7", "--equilibration", metavar="COLLISIONS", help="Collisions before sampling (paper: 1e7)."),
-    production: str = typer.Option("1e7", "--production", metavar="COLLISIONS", help="Collisions while sampling (paper: 1e7)."),
+    equilibration: str = typer.Option("1e7", "--equilibration", metavar="COLLISIONS",
+                                      help="Collisions before sampling (paper: 1e7)."),
+    production: str = typer.Option("1e7", "--production", metavar="COLLISIONS",
+                                   help="Collisions while sampling (paper: 1e7)."),
     sample_interval: str = typer.Option(repr(DEFAULT_SAMPLE_INTERVAL), "--sample-interval", metavar="FLOAT",
                                         help="Delta** in s* (paper: sqrt(2)/(16 sqrt(pi)))."),
     block: str = typer.Option("1024", "--block", metavar="INT", help="Samples per block N_Delta (paper: 1024)."),
@@ -110,7 +113,8 @@ def run_command(
     force: bool = typer.Option(False, "--force", help="Overwrite an existing output file."),
     trajectory: Optional[str] = typer.Option(None, "--trajectory", metavar="every=K",
                                              help="every=K: store positions, images, velocities every K samples."),
-    trajectory_every: Optional[str] = typer.Option(None, "--trajectory-every", metavar="K", help="Same as --trajectory every=K."),
+    trajectory_every: Optional[str] = typer.Option(None, "--trajectory-every", metavar="K",
+                                                   help="Same as --trajectory every=K."),
     checkpoint_every: str = typer.Option("20", "--checkpoint-every", metavar="K",
                                          help="Checkpoint every K production blocks (0: never)."),
     quick: bool = typer.Option(False, "--quick",
@@ -226,18 +230,18 @@ def run_command(
     except CollapseError as exc:
         typer.echo(f"granular: {exc}", err=True)
         typer.echo(f"granular: {path} is left incomplete; {again}", err=True)
-        raise typer.Exit(1)
+        raise typer.Exit(1) from exc
     except pipeline.Interrupted as exc:
         typer.echo(f"granular: {exc}; {path} is left interrupted; {again}", err=True)
-        raise typer.Exit(143)
+        raise typer.Exit(143) from exc
     except KeyboardInterrupt:
         typer.echo(f"\ngranular: interrupted; {again}", err=True)
-        raise typer.Exit(130)
+        raise typer.Exit(130) from None
     except storage.DiskFullError as exc:
         typer.echo(f"granular: error: {exc}", err=True)
         if exc.write_failed:
             _EXIT["without_hdf5_cleanup"] = True
-        raise typer.Exit(1)
+        raise typer.Exit(1) from exc
     except ParameterError as exc:
         _fail(str(exc))
     except FileExistsError as exc:
@@ -247,7 +251,7 @@ def run_command(
     except (OSError, RuntimeError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         typer.echo(f"granular: error: writing {path} failed: {first}", err=True)
-        raise typer.Exit(1)
+        raise typer.Exit(1) from exc
     _emit(res, as_json, path)
 
 
@@ -297,8 +301,9 @@ def analyze_command(
 
 
 def _analyze_one(path) -> dict:
-    """report.results(path), after the checks ``info`` makes too (storage.file_state);
-    a file that is readable but not what analyze needs raises DamagedFileError.
+    """Return report.results(path), after the checks ``info`` makes too (storage.file_state).
+
+    A file that is readable but not what analyze needs raises DamagedFileError.
     """
     from . import report, storage
 
@@ -321,8 +326,10 @@ def info_command(
     file: Path = typer.Argument(..., help="Run file (.h5md, .h5)."),
     as_json: bool = typer.Option(False, "--json", help="As one JSON line."),
 ):
-    """Parameters and state of a run file: complete, damaged, running, interrupted-resumable
-    or incomplete. "complete" means that ``granular analyze`` can read it (the same check).
+    """Show the parameters and state of a run file.
+
+    The state is complete, damaged, running, interrupted-resumable or
+    incomplete. "complete" means that ``granular analyze`` can read it (the same check).
 
     Exit status 0 for a complete file, 2 otherwise (also for unreadable files).
     """
@@ -369,7 +376,7 @@ _EXIT = {"without_hdf5_cleanup": False}
 
 
 def main() -> None:
-    """The ``granular`` command."""
+    """Run the ``granular`` command (and exit at once after a failed HDF5 write)."""
     try:
         app()
     except SystemExit as exc:
