@@ -128,7 +128,7 @@ def test_streaming_irregular_blocks_equals_stored_array():
 def test_empty_and_bad_input():
     acc = VACF(block_size=16)
     with pytest.raises(RuntimeError):
-        acc.pool
+        _ = acc.pool
     with pytest.raises(ValueError):
         acc.compute(np.zeros((4, 3)))
     acc.compute(np.zeros((10, 2, 3)))

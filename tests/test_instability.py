@@ -63,7 +63,7 @@ def test_shear_report_recovers_known_rates_and_predicts_D(tmp_path):
                 "shear_viscosity_measured", "D_mode_coupling", "shear_modes"):
         assert key in out
     assert len(out["shear_modes"]) == 4
-    for shell, r, e in zip(out["shear_modes"], rates, energies):
+    for shell, r, e in zip(out["shear_modes"], rates, energies, strict=True):
         assert shell["decay_rate_enskog"] == pytest.approx(r, rel=1e-10)
         assert abs(shell["decay_rate"] - r) < 4 * shell["decay_rate_error"] + 1e-3 * r
         assert shell["mode_energy"] == pytest.approx(e, rel=0.02)

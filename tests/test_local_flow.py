@@ -97,7 +97,9 @@ def test_cell_method_counts_and_thermal_loss():
     idx = np.clip((r[0] / L * m).astype(int), 0, m - 1)
     flat = idx[:, 0] + m * idx[:, 1] + m * m * idx[:, 2]
     for c in (0, 13, 26):
-        np.testing.assert_allclose(u[0, flat == c], np.broadcast_to(v[0, flat == c].mean(axis=0), u[0, flat == c].shape), atol=1e-13)
+        in_cell = flat == c
+        np.testing.assert_allclose(u[0, in_cell], np.broadcast_to(v[0, in_cell].mean(axis=0), u[0, in_cell].shape),
+                                   atol=1e-13)
     rel = cell_relative_velocity(r, v, L, m=m)
     t_rem = float(np.mean(kinetic_temperature(rel)))
     assert abs(t_rem - float(np.mean(kinetic_temperature(v))) * (1 - m**3 / N)) < 4 * T * np.sqrt(2 / (nb * N * 3))

@@ -23,11 +23,15 @@ def paper_eq16(s, omega, gp, gm):
 @pytest.mark.parametrize("m,l", KERNELS)
 def test_initial_value_and_slope(m, l):
     omega = 3.7
-    c = lambda t: mk.vacf_model_from_kernel(t, omega, m, l)
+
+    def c(t):
+        return mk.vacf_model_from_kernel(t, omega, m, l)
+
     np.testing.assert_allclose(c(0.0), 1.0, rtol=0, atol=1e-15)
     np.testing.assert_allclose(jax.grad(c)(0.0), -omega, rtol=1e-13)
     gp, gm = mk.gammas_from_kernel(m, l)
-    np.testing.assert_allclose(mk.vacf_model(S_GRID, omega, gp, gm), mk.vacf_model_from_kernel(S_GRID, omega, m, l), atol=1e-15)
+    np.testing.assert_allclose(mk.vacf_model(S_GRID, omega, gp, gm), mk.vacf_model_from_kernel(S_GRID, omega, m, l),
+                               atol=1e-15)
 
 
 def test_matches_printed_eq16_and_gamma_algebra():
@@ -53,7 +57,8 @@ def test_matches_printed_eq16_and_gamma_algebra():
     )
     # The complex branch equals Eq. (16) evaluated in complex arithmetic.
     z = paper_eq16(S_GRID[None, :], 2.3, np.asarray(gp)[~real][:, None], np.asarray(gm)[~real][:, None])
-    np.testing.assert_allclose(np.asarray(mk.vacf_model(S_GRID[None, :], 2.3, gp[:, None], gm[:, None]))[~real], z.real, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(mk.vacf_model(S_GRID[None, :], 2.3, gp[:, None], gm[:, None]))[~real], z.real,
+                               atol=1e-12)
     assert np.abs(z.imag).max() < 1e-12 and x.shape == (1, 64)
 
 
@@ -67,7 +72,8 @@ def test_enskog_limit():
 def test_integral_closed_form(m, l):
     omega = 2.1
     gp, gm = mk.gammas_from_kernel(m, l)
-    numeric, _ = integrate.quad(lambda t: float(mk.vacf_model_from_kernel(t, omega, m, l)), 0, np.inf, epsabs=1e-13, epsrel=1e-12, limit=400)
+    numeric, _ = integrate.quad(lambda t: float(mk.vacf_model_from_kernel(t, omega, m, l)), 0, np.inf,
+                                epsabs=1e-13, epsrel=1e-12, limit=400)
     np.testing.assert_allclose(mk.model_integral_from_kernel(omega, m, l), numeric, rtol=1e-9)
     np.testing.assert_allclose(mk.model_integral(omega, gp, gm), numeric, rtol=1e-9)
 
@@ -77,7 +83,10 @@ def test_solves_eq15(m, l):
     """C' + ω₁C + ∫₀^s M(s − s')C(s')ds' = 0 with M = M(0)e^{−λs} (Simpson convolution)."""
     omega = 3.0
     m0, lam = m * omega**2, l * omega
-    c = lambda t: mk.vacf_model_from_kernel(t, omega, m, l)
+
+    def c(t):
+        return mk.vacf_model_from_kernel(t, omega, m, l)
+
     for s in (0.1, 0.5, 1.3, 2.7):
         grid = np.linspace(0.0, s, 2001)
         memory = integrate.simpson(np.asarray(mk.memory_function(s - grid, m0, lam) * c(grid)), x=grid)
@@ -135,7 +144,11 @@ def synthetic(noise_cov=None, seed=2024, n=N_CURVES):
     return curves
 
 
-def binomial_band(n, p=stats.norm.cdf(1) - stats.norm.cdf(-1), level=0.999):
+#: Probability that a Gaussian estimate lies within 1σ of the truth.
+ONE_SIGMA_PROBABILITY = stats.norm.cdf(1) - stats.norm.cdf(-1)
+
+
+def binomial_band(n, p=ONE_SIGMA_PROBABILITY, level=0.999):
     """Two-sided acceptance band for the count of 1σ hits out of n."""
     lo, hi = stats.binom.interval(level, n, p)
     return lo, hi
@@ -217,8 +230,9 @@ def test_against_scipy_least_squares(white_fit):
     for i in range(3):
         mask = np.asarray(mk.truncation_mask(curves[i])) & (S_GRID > 0)
 
-        def residual(p):
-            return (np.asarray(mk.vacf_model_from_kernel(S_GRID, TRUE_OMEGA, math.exp(p[1]) - math.exp(p[0]), math.exp(p[0]))) - curves[i])[mask] / NOISE
+        def residual(p, curve=curves[i], mask=mask):
+            model = mk.vacf_model_from_kernel(S_GRID, TRUE_OMEGA, math.exp(p[1]) - math.exp(p[0]), math.exp(p[0]))
+            return (np.asarray(model) - curve)[mask] / NOISE
 
         ls = optimize.least_squares(residual, x0=[0.0, 0.0], xtol=1e-15, ftol=1e-15, gtol=1e-15)
         cov = np.linalg.inv(ls.jac.T @ ls.jac)

@@ -203,7 +203,8 @@ def test_collision_frequency_fixes_sampling_interval():
     """Δ** = √2/(16√π) is ¼ of the Boltzmann mean free time at T** = ½ (Sec. II)."""
     gamma = th.collision_frequency(0.0, 0.5, 3)
     np.testing.assert_allclose(0.25 / gamma, math.sqrt(2) / (16 * SQRT_PI), rtol=1e-15)
-    np.testing.assert_allclose(th.collision_frequency(0.5, 2.0, 3), 4 * cs_chi(0.5) * math.sqrt(2 * math.pi), rtol=1e-14)
+    np.testing.assert_allclose(th.collision_frequency(0.5, 2.0, 3), 4 * cs_chi(0.5) * math.sqrt(2 * math.pi),
+                               rtol=1e-14)
     np.testing.assert_allclose(th.collision_frequency(0.0, 1.0, 2), 2 * SQRT_PI, rtol=1e-15)
 
 
@@ -241,11 +242,13 @@ def test_diffusion_scalings():
     t = jnp.array([0.25, 0.5, 1.0, 4.0])
     d = th.diffusion_enskog(0.5, 0.6, t, 3)
     np.testing.assert_allclose(d / jnp.sqrt(t), d[0] / 0.5, rtol=1e-14)
-    np.testing.assert_allclose(th.diffusion_sonine(0.5, 0.6, t, 3) / jnp.sqrt(t), th.diffusion_sonine(0.5, 0.6, 1.0, 3), rtol=1e-14)
+    np.testing.assert_allclose(th.diffusion_sonine(0.5, 0.6, t, 3) / jnp.sqrt(t), th.diffusion_sonine(0.5, 0.6, 1.0, 3),
+                               rtol=1e-14)
     # D_E = [4/(1+α)²] × elastic value.
     alpha = jnp.linspace(0.3, 1.0, 8)
     np.testing.assert_allclose(
-        th.diffusion_enskog(0.25, alpha, 1.0, 3) / th.diffusion_enskog(0.25, 1.0, 1.0, 3), 4 / (1 + alpha) ** 2, rtol=1e-14
+        th.diffusion_enskog(0.25, alpha, 1.0, 3) / th.diffusion_enskog(0.25, 1.0, 1.0, 3), 4 / (1 + alpha) ** 2,
+        rtol=1e-14,
     )
     # * ↔ ** : D*_E = T*/ω₁* with T* = 1/2, and D** = √(2T**) D*.
     d_star = 0.5 / th.vacf_decay_rate(0.5, 0.6, 0.5, 3)
@@ -258,17 +261,21 @@ def test_diffusion_sonine_notes_values():
     np.testing.assert_allclose(ratio * 100, [0.55, 0.20, 0.01, -0.07, -0.06], atol=0.006)
     a2 = np.asarray(th.sonine_a2(alpha, 3))
     closed = 4 / ((1 + alpha) ** 2 - (1 + alpha) * (4 - 3 * alpha) * a2 / 16)
-    np.testing.assert_allclose(th.diffusion_sonine(0.5, alpha, 1.0, 3) / th.diffusion_enskog(0.5, 1.0, 1.0, 3), closed, rtol=1e-13)
+    np.testing.assert_allclose(th.diffusion_sonine(0.5, alpha, 1.0, 3) / th.diffusion_enskog(0.5, 1.0, 1.0, 3), closed,
+                               rtol=1e-13)
 
 
 def test_d2_rates_reduce():
     n, alpha, temp = 0.3, 0.7, 0.9
     chi = float(th.contact_value(n, 2))
-    np.testing.assert_allclose(th.enskog_cooling_rate(n, alpha, 2), math.sqrt(math.pi / 2) * (1 - alpha**2) * chi, rtol=1e-14)
-    np.testing.assert_allclose(th.vacf_decay_rate(n, alpha, temp, 2), SQRT_PI / 2 * (1 + alpha) ** 2 * chi * math.sqrt(temp), rtol=1e-14)
+    np.testing.assert_allclose(th.enskog_cooling_rate(n, alpha, 2), math.sqrt(math.pi / 2) * (1 - alpha**2) * chi,
+                               rtol=1e-14)
+    np.testing.assert_allclose(th.vacf_decay_rate(n, alpha, temp, 2),
+                               SQRT_PI / 2 * (1 + alpha) ** 2 * chi * math.sqrt(temp), rtol=1e-14)
     np.testing.assert_allclose(th.collision_frequency(n, temp, 2), 2 * chi * math.sqrt(math.pi * temp), rtol=1e-14)
     # Elastic 2D Enskog D = (1/(2nσχ))√(kT/πm), converted to ** units (D** = D_σ n* √T**).
-    np.testing.assert_allclose(th.diffusion_enskog(n, 1.0, temp, 2), 1 / (2 * chi) * math.sqrt(temp / math.pi), rtol=1e-14)
+    np.testing.assert_allclose(th.diffusion_enskog(n, 1.0, temp, 2), 1 / (2 * chi) * math.sqrt(temp / math.pi),
+                               rtol=1e-14)
 
 
 # ------------------------------------------------------------- protocol
@@ -276,7 +283,8 @@ def test_d2_rates_reduce():
 
 def test_default_w_star():
     np.testing.assert_allclose(th.default_w_star(0.5, 0.7, 3), th.enskog_cooling_rate(0.5, 0.7, 3), rtol=1e-15)
-    np.testing.assert_allclose(th.default_w_star(0.5, 0.7, 3, temperature=2.0), 2 * th.enskog_cooling_rate(0.5, 0.7, 3), rtol=1e-15)
+    np.testing.assert_allclose(th.default_w_star(0.5, 0.7, 3, temperature=2.0), 2 * th.enskog_cooling_rate(0.5, 0.7, 3),
+                               rtol=1e-15)
     assert float(th.default_w_star(0.5, 1.0, 3)) == 0.0
 
 
@@ -289,7 +297,8 @@ def test_temperature_transient_solves_a10(w_star, zeta, t0):
     )
     np.testing.assert_allclose(th.temperature_transient(s, w_star, zeta, t0), sol.y[0], rtol=1e-9)
     # Eq. (10) as printed.
-    printed = 0.5 * (w_star / zeta) ** 2 / (1 + (w_star / (zeta * math.sqrt(2 * t0)) - 1) * np.exp(-w_star * s / 2)) ** 2
+    printed = (0.5 * (w_star / zeta) ** 2
+               / (1 + (w_star / (zeta * math.sqrt(2 * t0)) - 1) * np.exp(-w_star * s / 2)) ** 2)
     np.testing.assert_allclose(th.temperature_transient(s, w_star, zeta, t0), printed, rtol=1e-13)
     np.testing.assert_allclose(th.temperature_transient(1e4, w_star, zeta, t0), 0.5 * (w_star / zeta) ** 2, rtol=1e-14)
 
@@ -363,7 +372,8 @@ def test_critical_length_limits():
     # The printed 2πℓ/√(2η*/ζ*) would vanish as α → 1; ours is 2πℓ√(2η*/ζ*).
     eta, zeta = th.shear_viscosity(0.5, 0.7, 3), th.enskog_cooling_rate(0.5, 0.7, 3, sonine=True)
     np.testing.assert_allclose(th.critical_length(0.5, 0.7, 3), 2 * math.pi * jnp.sqrt(2 * eta / zeta), rtol=1e-15)
-    np.testing.assert_allclose(th.critical_length(0.5, 0.7, 3, cooling_rate_star=zeta / 2), math.sqrt(2) * th.critical_length(0.5, 0.7, 3), rtol=1e-14)
+    np.testing.assert_allclose(th.critical_length(0.5, 0.7, 3, cooling_rate_star=zeta / 2),
+                               math.sqrt(2) * th.critical_length(0.5, 0.7, 3), rtol=1e-14)
 
 
 def test_box_length_table():
@@ -466,7 +476,8 @@ def test_broadcasting_grid():
     assert grid.shape == (7, 5) and grid.dtype == jnp.float64
     for i in range(7):
         for j in range(5):
-            np.testing.assert_allclose(grid[i, j], th.diffusion_enskog(float(n[i, 0]), float(alpha[0, j]), 1.2, 3), rtol=1e-15)
+            np.testing.assert_allclose(grid[i, j], th.diffusion_enskog(float(n[i, 0]), float(alpha[0, j]), 1.2, 3),
+                                       rtol=1e-15)
     assert th.critical_length(n, alpha, 3).shape == (7, 5)
     assert th.box_over_critical(jnp.array([108, 500])[:, None, None], n, alpha, 3).shape == (2, 7, 5)
 
