@@ -100,7 +100,8 @@ def cells():
             "['transverse']))\n"
             "pool = np.stack(rows)\n"
             "T = eng.observables()['temperature']\n"
-            "print(f'{len(rows)} blocks, T** = {T:.4f}, L/L_c = {float(theory.box_over_critical(108, 0.5, 0.8)):.2f}')"),
+            "print(f'{len(rows)} blocks, T** = {T:.4f}, "
+            "L/L_c = {float(theory.box_over_critical(108, 0.5, 0.8)):.2f}')"),
         new_code_cell(
             "dt = params.sample_interval\n"
             "k = shell_wavenumbers(params.box, 3)\n"
@@ -139,7 +140,8 @@ def cells():
             "fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), layout='constrained', sharey=True)\n"
             "for ax, n in zip(axes, (108, 500)):\n"
             "    for rho in (0.1, 0.25, 0.5, 0.75):\n"
-            "        ax.plot(alpha, np.asarray(theory.mode_coupling_enhancement(rho, alpha, n)), label=f'MC n*={rho}')\n"
+            "        ax.plot(alpha, np.asarray(theory.mode_coupling_enhancement(rho, alpha, n)), "
+            "label=f'MC n*={rho}')\n"
             "    ax.set(title=f'N = {n}', xlabel=r'$\\alpha$', ylabel=r'$D/D_E$', ylim=(0.6, 4))\n"
             "records = []\n"
             "if SWEEP is not None:\n"

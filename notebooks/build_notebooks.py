@@ -69,7 +69,8 @@ def nb01():
             "ℓ = 1/(nσ²), time s*, T** = ⟨v**²⟩/3.\n\n"
             "Set `GRANULAR_SWEEP` to the sweep directory before starting the kernel (default `sweeps/paper`)."),
         new_code_cell(SETUP),
-        new_markdown_cell("## The results table\n\nOne row per finished point (`granular table SWEEP_DIR` prints the same)."),
+        new_markdown_cell("## The results table\n\n"
+                          "One row per finished point (`granular table SWEEP_DIR` prints the same)."),
         new_code_cell('rows = results_table(SWEEP)\nprint(format_table(rows, columns=("N", "density", "restitution", '
                       '"collisions", "temperature", "cooling_ratio", "a2", "D_green_kubo", "D_green_kubo_error", '
                       '"D_einstein", "D_einstein_error", "einstein_over_gk", "flag")))'),
@@ -98,8 +99,10 @@ def nb01():
             "show(F.fig04_einstein_vs_green_kubo)\n"
             "for r in rows:\n"
             "    if r['N'] == data.main_size():\n"
-            "        print(f\"n*={r['density']:.2f} alpha={r['restitution']:.1f}: Einstein/GK = {r['einstein_over_gk']:.3f}  \"\n"
-            "              f\"(GK +-{r['D_green_kubo_error'] / r['D_green_kubo']:.1%}, Einstein +-{r['D_einstein_error'] / r['D_einstein']:.1%})\")"),
+            "        print(f\"n*={r['density']:.2f} alpha={r['restitution']:.1f}: "
+            "Einstein/GK = {r['einstein_over_gk']:.3f}  \"\n"
+            "              f\"(GK +-{r['D_green_kubo_error'] / r['D_green_kubo']:.1%}, "
+            "Einstein +-{r['D_einstein_error'] / r['D_einstein']:.1%})\")"),
     ]
     return new_notebook(cells=cells, metadata=_meta())
 
@@ -156,14 +159,16 @@ def nb02():
             "    print(f'gamma+ = {float(fit.gamma_plus):.4f}, gamma- = {float(fit.gamma_minus):.4f}, '\n"
             "          f'M(0) = {float(fit.memory_amplitude):.4g}, lambda = {float(fit.memory_decay_rate):.4g}')\n"
             "    print(f'D model = {T * float(fit.integral):.5g} +- {T * float(fit.integral_err):.2g},  '\n"
-            "          f\"D Green-Kubo = {rec['result']['D_green_kubo']:.5g} +- {rec['result']['D_green_kubo_error']:.2g}\")\n"
+            "          f\"D Green-Kubo = {rec['result']['D_green_kubo']:.5g} "
+            "+- {rec['result']['D_green_kubo_error']:.2g}\")\n"
             "    keep = C > np.exp(LOG_CUT)\n"
             "    keep &= np.cumprod(keep).astype(bool)\n"
             "    fig, ax = plt.subplots(figsize=(5.5, 4), layout='constrained')\n"
             "    ok = keep & (C > 0)\n"
             "    ax.plot(omega * s[ok], -np.log(C[ok]), '.', ms=3, label='MD')\n"
             "    gi = float(fit.gamma_imag)\n"
-            "    model = np.asarray(vacf_model(s[keep], omega, complex(float(fit.gamma_plus), gi), complex(float(fit.gamma_minus), -gi)))\n"
+            "    model = np.asarray(vacf_model(s[keep], omega, complex(float(fit.gamma_plus), gi), "
+            "complex(float(fit.gamma_minus), -gi)))\n"
             "    ax.plot(omega * s[keep][model > 0], -np.log(model[model > 0]), '-', label='Eq. (16) fit')\n"
             "    x = omega * s[keep]\n"
             "    ax.plot(x, x, 'k-', lw=1, label='Enskog')\n"
@@ -212,7 +217,8 @@ def nb03():
             "    for a in data.restitutions(n, rho):\n"
             "        res = data.point(n, rho, a)['result']\n"
             "        print(f\"n*={rho:g} alpha={a:g}: T**/T(0) raw {res['temperature'] / INITIAL_TEMPERATURE:.3f}, \"\n"
-            "              f\"cell {res['temperature_cell'] / INITIAL_TEMPERATURE:.3f}, Fourier {res['temperature_fourier'] / INITIAL_TEMPERATURE:.3f};  \"\n"
+            "              f\"cell {res['temperature_cell'] / INITIAL_TEMPERATURE:.3f}, "
+            "Fourier {res['temperature_fourier'] / INITIAL_TEMPERATURE:.3f};  \"\n"
             "              f\"D_cell/D = {res['D_green_kubo_cell'] / res['D_green_kubo']:.3f}, \"\n"
             "              f\"D_Fourier/D = {res['D_green_kubo_fourier'] / res['D_green_kubo']:.3f}, \"\n"
             "              f\"shear R = {res['shear_mode_energy']:.2f}, L/Lc = {res['L_over_Lc']:.2f}\")"),
