@@ -549,6 +549,7 @@ def fig04_einstein_vs_green_kubo(data: SweepData, ax=None, n=None, densities=(0.
     ax = _axes(ax)
     n = data.main_size(n)
     drawn = 0
+    # one marker per density of the figure: densities beyond the second are not drawn
     for rho, marker in zip(densities, ("o", "D"), strict=False):
         if not any(_close(x, rho, 1e-6) for x in data.densities(n)):
             continue
@@ -792,6 +793,7 @@ def fig08_system_size(data: SweepData, ax=None, densities=(0.25, 0.5), sizes=Non
         sizes = (all_sizes[0], all_sizes[-1])
     drawn = 0
     shown: list = []
+    # Fig. 8 has two densities (circles, squares) and two sizes (full, open): further ones are not drawn
     for rho, marker in zip(densities, ("o", "s"), strict=False):
         for n, filled in zip(sizes, (True, False), strict=False):
             if not any(_close(rho, x, 1e-6) for x in data.densities(n)):
