@@ -23,7 +23,6 @@ def _two_body(d, alpha, w, separation, g):
     st.body[:, K.S_LAST] = -np.inf
     st.body[0, :d] = box / 2 - separation / 2
     st.body[1, :d] = box / 2 + separation / 2
-    st.body[1, 0] += 0.0
     st.body[0, K.U:K.U + d] = 0.5 * np.asarray(g)
     st.body[1, K.U:K.U + d] = -0.5 * np.asarray(g)
     K.initialize(st)
@@ -41,7 +40,7 @@ def test_collision_rule(d, alpha):
     rng = np.random.default_rng(3)
     qhat = rng.standard_normal(d)
     qhat /= np.linalg.norm(qhat)
-    c = st.param[K.P_BOX] / 2
+    c = st.param["box"] / 2
     st.body[0, :d] = c - 0.5 * sigma * qhat
     st.body[1, :d] = c + 0.5 * sigma * qhat
     v1, v2 = rng.standard_normal(d), rng.standard_normal(d)
@@ -49,8 +48,8 @@ def test_collision_rule(d, alpha):
         v1, v2 = v2, v1
     st.body[0, K.U:K.U + d], st.body[1, K.U:K.U + d] = v1, v2
     st.body[:, K.T_LOCAL] = 0.0
-    st.clock[K.KINETIC] = v1 @ v1 + v2 @ v2
-    status = K._collide(st, 0, 1, 0.0, d)
+    st.clock["kinetic"] = v1 @ v1 + v2 @ v2
+    status = K.collide_pair(st, 0, 1, 0.0)
     assert status == K.OK_SAMPLES
     w1, w2 = st.body[0, K.U:K.U + d], st.body[1, K.U:K.U + d]
     g, gp = v1 - v2, w1 - w2
@@ -60,7 +59,7 @@ def test_collision_rule(d, alpha):
     loss = 0.5 * (v1 @ v1 + v2 @ v2) - 0.5 * (w1 @ w1 + w2 @ w2)
     np.testing.assert_allclose(loss, (1 - alpha**2) / 4 * (g @ qhat) ** 2, rtol=1e-12, atol=1e-14)
     # the kernel's own bookkeeping of sum u^2 agrees
-    np.testing.assert_allclose(st.clock[K.KINETIC], w1 @ w1 + w2 @ w2, rtol=1e-12)
+    np.testing.assert_allclose(st.clock["kinetic"], w1 @ w1 + w2 @ w2, rtol=1e-12)
 
 
 @pytest.mark.parametrize("w", [0.0, 0.8, 3.0])
@@ -70,7 +69,7 @@ def test_collision_time_in_accelerating_frame(w):
     eng, sigma = _two_body(3, 1.0, w, 0.0, np.zeros(3))
     gap, g = 0.3 * sigma, 1.7
     st = eng.state
-    c = st.param[K.P_BOX] / 2
+    c = st.param["box"] / 2
     st.body[0, :3] = [c - 0.5 * (sigma + gap), c, c]
     st.body[1, :3] = [c + 0.5 * (sigma + gap), c, c]
     st.body[0, K.U:K.U + 3] = [0.5 * g, 0, 0]
@@ -112,11 +111,11 @@ def test_no_overlap_dense(d, density):
 @pytest.mark.parametrize("d", [2, 3])
 def test_elastic_energy_and_momentum(d):
     """alpha = 1, w = 0: kinetic energy conserved to 1e-10 over 10^6 collisions; momentum at round-off."""
-    eng = _engine(n=256 if d == 3 else 256, density=0.5 if d == 3 else 0.4, dimension=d)
+    eng = _engine(n=500 if d == 3 else 256, density=0.5 if d == 3 else 0.4, dimension=d)
     t0 = eng.temperature()
-    pos, _, v = eng.snapshot()
     eng.run(1_000_000)
-    pos, _, v = eng.snapshot()
+    assert eng.collisions == 1_000_000
+    _, _, v = eng.snapshot()
     t1 = (v**2).sum() / v.size
     assert abs(t1 / t0 - 1) < 1e-10
     assert np.abs(v.sum(0)).max() < 1e-12 * math.sqrt(t1) * len(v)
@@ -301,6 +300,8 @@ def test_tc_model_makes_quick_recollisions_elastic():
 
 
 def test_inelastic_collapse_is_detected_with_last_good_state():
+    """The error names the collapse point (collision count, s*, the pair when the normal-speed
+    guard fired), which lies beyond the last good state the engine is put back to."""
     from granular.engine import CollapseError
 
     eng = _engine(n=108, density=0.5, restitution=0.05)
@@ -310,5 +311,40 @@ def test_inelastic_collapse_is_detected_with_last_good_state():
         eng.run(2_000_000)
     msg = str(info.value)
     assert "n*=0.5" in msg and "alpha=0.05" in msg and "s*=" in msg and "collisions" in msg
+    point = info.value.point
+    assert point.detected_by in ("normal_speed", "collision_rate")
+    # the engine is back at the start of the chunk, strictly before the collapse point
+    assert eng.collisions < point.collisions < 5000 + 2_000_000
+    assert eng.s < point.s
+    assert f"after {point.collisions} collisions" in msg
+    if point.detected_by == "normal_speed":
+        i, j = point.pair
+        assert i != j and 0 <= i < 108 and 0 <= j < 108
+        assert point.normal_speed < 1e-9  # below COLLAPSE_SPEED times the thermal speed (T ~ 1)
+        assert f"particles {i} and {j}" in msg
     # the last good state is a valid configuration
     assert _min_distance(eng) >= eng.params.diameter * (1 - 1e-10)
+    np.testing.assert_array_equal(eng.state.body, info.value.state.body)
+
+
+def test_state_from_legacy_flat_arrays():
+    """A state whose clock/counter/param are the former flat arrays (fields in order) or
+    one-element records (as read back from a file) continues exactly like the original."""
+    a = _engine(n=108, density=0.5, restitution=0.8, seed=2)
+    a.run(3000)
+    a.set_dynamics(0.8, 1.0)
+    a.run(3000)
+    st = copy_state(a.state)
+    flat = st._replace(
+        clock=np.array([st.clock[f] for f in K.CLOCK_DTYPE.names], np.float64),
+        counter=np.array([st.counter[f] for f in K.COUNTER_DTYPE.names][:9], np.int64),
+        param=np.array([st.param[f] for f in K.PARAM_DTYPE.names], np.float64))
+    b = Engine(a.params, flat)
+    one = copy_state(st)
+    c = Engine(a.params, one._replace(clock=one.clock.reshape(1), counter=one.counter.reshape(1),
+                                      param=one.param.reshape(1)))
+    for e in (a, b, c):
+        e.run(5000)
+    for x, y, z in zip(a.state, b.state, c.state):
+        assert np.array_equal(x, y) and np.array_equal(x, z)
+    assert b.counters() == a.counters() and b.collisions == 11_000

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from typing import Callable, Iterator, NamedTuple, Optional
+from typing import Callable, Iterator, NamedTuple, Optional, Tuple
 
 import numpy as np
 
@@ -21,12 +21,32 @@ class EngineError(RuntimeError):
     """The dynamics cannot go on (overlap found, inelastic collapse)."""
 
 
-class CollapseError(EngineError):
-    """Inelastic collapse; ``state`` holds the last good state."""
+class CollapsePoint(NamedTuple):
+    """Where and when inelastic collapse was found.
 
-    def __init__(self, message: str, state: State):
+    collisions: collision count (all phases) at the collapse; s: s* there; pair: the two
+    particle numbers of the failed collision (None when the collision-rate guard found it:
+    then the point is the end of the chunk whose rate was too high); normal_speed: the
+    pair's normal relative speed g.q in v** units (None for the rate guard); rate: the
+    chunk's collisions per particle per unit s*; detected_by: "normal_speed" or "collision_rate".
+    """
+
+    collisions: int
+    s: float
+    pair: Optional[Tuple[int, int]]
+    normal_speed: Optional[float]
+    rate: float
+    detected_by: str
+
+
+class CollapseError(EngineError):
+    """Inelastic collapse; ``point`` says where (:class:`CollapsePoint`), ``state`` holds
+    the last good state (the start of the chunk in which the collapse happened)."""
+
+    def __init__(self, message: str, state: State, point: Optional[CollapsePoint] = None):
         super().__init__(message)
         self.state = state
+        self.point = point
 
 
 class SampleBlock(NamedTuple):
@@ -96,14 +116,16 @@ def new_state(params: RunParams) -> State:
     m = cells_per_side(params)
     offsets, wrap, wrap_shift = _stencil(m, d, box)
     half = 1 << max(1, (n - 1).bit_length())
-    param = np.zeros(8)
-    param[K.P_SIGMA] = sigma
-    param[K.P_BOX] = box
-    param[K.P_ALPHA] = 1.0
-    param[K.P_W] = 0.0
-    param[K.P_CELL] = box / m
-    param[K.P_DT] = params.sample_interval
-    param[K.P_M] = m
+    param = np.zeros((), K.PARAM_DTYPE)
+    param["sigma"] = sigma
+    param["box"] = box
+    param["alpha"] = 1.0
+    param["w"] = 0.0
+    param["cell_side"] = box / m
+    param["sample_interval"] = params.sample_interval
+    param["cells_per_side"] = m
+    counter = np.zeros((), K.COUNTER_DTYPE)
+    counter["fault_first"] = counter["fault_second"] = -1
     st = State(
         body=body, image=np.zeros((n, 3), np.int64), cell=np.zeros((n, 4), np.int64),
         cell_head=np.full(m**d, -1, np.int64), cell_link=np.full((n, 2), -1, np.int64),
@@ -112,7 +134,7 @@ def new_state(params: RunParams) -> State:
         count=np.zeros(n, np.int64), tree=np.zeros(2 * half, np.int64), tree_time=np.full(2 * half, np.inf),
         neigh_offset=offsets, wrap=wrap, wrap_shift=wrap_shift, all_slots=np.arange(3**d, dtype=np.int64),
         face_slots=_face_slots(d),
-        clock=np.zeros(8), counter=np.zeros(9, np.int64), param=param,
+        clock=np.zeros((), K.CLOCK_DTYPE), counter=counter, param=param,
         dimension=np.array([d], np.int64), ids=np.arange(n, dtype=np.int64),
     )
     K.initialize(st)
@@ -120,6 +142,7 @@ def new_state(params: RunParams) -> State:
 
 
 def copy_state(st: State) -> State:
+    """A deep copy of ``st`` (every array copied)."""
     return State(*(np.array(a, copy=True) for a in st))
 
 
@@ -135,7 +158,7 @@ class Engine:
 
     def __init__(self, params: RunParams, state: Optional[State] = None):
         self.params = params
-        self.state = new_state(params) if state is None else state
+        self.state = new_state(params) if state is None else K.as_records(state)
         self._reference_rate = None  # collisions per particle per s* at T = 1/2 (from the melt)
 
     # ----------------------------------------------------------- checkpoints
@@ -164,32 +187,37 @@ class Engine:
 
     @property
     def box(self) -> float:
-        return float(self.state.param[K.P_BOX])
+        return float(self.state.param["box"])
 
     @property
     def restitution(self) -> float:
-        return float(self.state.param[K.P_ALPHA])
+        return float(self.state.param["alpha"])
 
     @property
     def w_star(self) -> float:
-        return float(self.state.param[K.P_W])
+        return float(self.state.param["w"])
 
     @property
     def collisions(self) -> int:
         """Collisions since the start (all phases)."""
-        return int(self.state.counter[K.COLLISIONS])
+        return int(self.state.counter["collisions"])
+
+    @property
+    def production_collisions(self) -> int:
+        """Collisions since the production origin (:meth:`start_production`)."""
+        return int(self.state.counter["prod_collisions"])
 
     @property
     def s(self) -> float:
         """Current s* (time of the last event), from the very start."""
         c = self.state.clock
-        return float(c[K.S_REF] + K.s_of_tau(c[K.TAU_NOW], self.w_star))
+        return float(c["s_ref"] + K.s_of_tau(float(c["tau_now"]), self.w_star))
 
     def temperature(self) -> float:
         """Instantaneous T** = sum v**^2/(dN) at the time of the last event."""
         c = self.state.clock
-        scale = 1.0 + 0.5 * self.w_star * c[K.TAU_NOW]
-        return float(c[K.KINETIC] * scale**2 / (self.n * self.dimension))
+        scale = 1.0 + 0.5 * self.w_star * float(c["tau_now"])
+        return float(c["kinetic"] * scale**2 / (self.n * self.dimension))
 
     def set_dynamics(self, restitution: float, w_star: float, tc: float = 0.0) -> None:
         """Switch alpha and w* (the paper's start of the HCS dynamics)."""
@@ -199,12 +227,28 @@ class Engine:
     def _chunk(self) -> int:
         return max(20 * self.n, 20_000)
 
+    def _fault_pair(self):
+        """Particle numbers of the failed collision and its normal relative speed g.q (v**)."""
+        st = self.state
+        i, j = int(st.counter["fault_first"]), int(st.counter["fault_second"])
+        if i < 0 or j < 0:
+            return None, None
+        d = self.dimension
+        r = st.body[j, K.X:K.X + d] - st.body[i, K.X:K.X + d]
+        r -= self.box * np.round(r / self.box)
+        g = st.body[i, K.U:K.U + d] - st.body[j, K.U:K.U + d]
+        scale = 1.0 + 0.5 * self.w_star * float(st.clock["tau_now"])
+        speed = float(g @ r / np.linalg.norm(r) * scale)
+        return (int(st.ids[i]), int(st.ids[j])), speed
+
     def _check(self, status: int, s0: float, c0: int, good: State) -> None:
         p = self.params
         if status == K.ERR_OVERLAP:
+            pair, _ = self._fault_pair()
             raise EngineError(
                 f"overlap beyond round-off found at s*={self.s:.6g} after {self.collisions} collisions "
-                f"(n*={p.density}, alpha={self.restitution}): this is a bug, please report it")
+                f"between particles {pair} (n*={p.density}, alpha={self.restitution}): "
+                "this is a bug, please report it")
         ds = self.s - s0
         rate = 2.0 * (self.collisions - c0) / (self.n * ds) if ds > 0 else np.inf
         collapse = status == K.ERR_COLLAPSE
@@ -212,11 +256,19 @@ class Engine:
             expected = self._reference_rate * math.sqrt(max(self.temperature(), 1e-300) / INITIAL_TEMPERATURE)
             collapse = rate > COLLAPSE_RATE_FACTOR * expected
         if collapse:
+            if status == K.ERR_COLLAPSE:
+                pair, speed = self._fault_pair()
+                point = CollapsePoint(self.collisions, self.s, pair, speed, rate, "normal_speed")
+                where = f"in the collision of particles {pair[0]} and {pair[1]} (normal speed {speed:.3g})"
+            else:
+                point = CollapsePoint(self.collisions, self.s, None, None, rate, "collision_rate")
+                where = f"by the collision rate of the last {self.collisions - c0} collisions"
             self.state = good
             raise CollapseError(
-                f"inelastic collapse at n*={p.density}, alpha={self.restitution}, s*={self.s:.6g} after "
-                f"{self.collisions} collisions ({rate:.3g} collisions per particle per unit s*): "
-                "try the TC model (--tc) or a larger restitution", good)
+                f"inelastic collapse at n*={p.density}, alpha={self.restitution}, s*={point.s:.6g} after "
+                f"{point.collisions} collisions, found {where} ({rate:.3g} collisions per particle per unit s*); "
+                f"the engine is back at its last good state (s*={self.s:.6g}, {self.collisions} collisions): "
+                "try the TC model (--tc) or a larger restitution", good, point)
 
     def run(self, collisions: int, progress: Optional[Callable[[int], None]] = None) -> None:
         """Advance by `collisions` collisions without sampling."""
@@ -256,13 +308,13 @@ class Engine:
         n, d = self.n, self.dimension
         if start:
             self.start_production()
-        target = int(self.state.counter[K.PROD_COLLISIONS]) + int(collisions)
+        target = self.production_collisions + int(collisions)
         while True:
             out = (np.empty(nb), np.empty((nb, n, d)), np.empty((nb, n, d), np.int64),
                    np.empty((nb, n, d)), np.empty(nb), np.empty(nb, np.int64))
             filled = 0
             while filled < nb:
-                left = target - int(self.state.counter[K.PROD_COLLISIONS])
+                left = target - self.production_collisions
                 if left <= 0:
                     break
                 good = copy_state(self.state)
@@ -289,8 +341,8 @@ class Engine:
         cooling_rate: zeta* = w*/sqrt(2 <T**>) (Eq. 10).
         """
         st = self.state
-        s_elapsed = self.s - float(st.clock[K.S_ORIGIN])
-        coll = int(st.counter[K.PROD_COLLISIONS])
+        s_elapsed = self.s - float(st.clock["s_origin"])
+        coll = self.production_collisions
         t_int = float(K.temperature_integral(st))
         mean_t = t_int / s_elapsed if s_elapsed > 0 else float("nan")
         return {
@@ -298,22 +350,24 @@ class Engine:
             "duration": s_elapsed,
             "collision_rate": 2.0 * coll / (self.n * s_elapsed) if s_elapsed > 0 else float("nan"),
             "temperature": mean_t,
-            "compressibility": 1.0 + float(st.clock[K.VIRIAL]) / (self.dimension * self.n * t_int)
+            "compressibility": 1.0 + float(st.clock["virial"]) / (self.dimension * self.n * t_int)
             if t_int > 0 else float("nan"),
             "cooling_rate": self.w_star / math.sqrt(2.0 * mean_t) if mean_t > 0 else float("nan"),
-            "tc_elastic_collisions": int(st.counter[K.ELASTIC_TC]),
+            "tc_elastic_collisions": int(st.counter["elastic_tc"]),
         }
 
     def counters(self) -> dict:
+        """Event counts since the start: collisions, events (all popped), crossings (cell
+        crossings), invalid (stale candidates popped), rebases (clock restarts and cell sorts)."""
         c = self.state.counter
-        return {"collisions": int(c[K.COLLISIONS]), "events": int(c[K.EVENTS]),
-                "crossings": int(c[K.CROSSINGS]), "invalid": int(c[K.INVALID]),
-                "rebases": int(c[K.REBASES])}
+        return {"collisions": int(c["collisions"]), "events": int(c["events"]),
+                "crossings": int(c["crossings"]), "invalid": int(c["invalid"]),
+                "rebases": int(c["rebases"])}
 
     def snapshot(self):
         """Positions (wrapped), images and v** of every particle at the current time."""
         st, d = self.state, self.dimension
-        t = st.clock[K.TAU_NOW]
+        t = float(st.clock["tau_now"])
         order = np.argsort(st.ids)  # slot of each particle number
         body = st.body[order]
         u = body[:, K.U:K.U + d]

@@ -45,21 +45,61 @@ OVERLAP_TOLERANCE = 1.0e-9
 #: thermal speed signals inelastic collapse.
 COLLAPSE_SPEED = 1.0e-10
 
-# Columns of State.body
+# Columns of State.body: one cache line per particle (x y z, u_x u_y u_z, tau_i, s_last)
 X, U, T_LOCAL, S_LAST = 0, 3, 6, 7
-# Indices into State.clock (float64)
-TAU_NOW, S_REF, TAU_REBASE, KINETIC, T_INTEGRAL, TAU_ACC, VIRIAL, S_ORIGIN = range(8)
-# Indices into State.counter (int64)
-COLLISIONS, EVENTS, CROSSINGS, REBASES, PROD_COLLISIONS, INVALID, SAMPLE_INDEX, ELASTIC_TC, NEXT_SORT = range(9)
-# Indices into State.param (float64)
-P_SIGMA, P_BOX, P_ALPHA, P_W, P_TC, P_CELL, P_DT, P_M = range(8)
+
+#: State.clock, a 0-d record (float64 fields): the tau clock and the exact time integrals.
+CLOCK_DTYPE = np.dtype([
+    ("tau_now", np.float64),     # clock reading of the last event
+    ("s_ref", np.float64),       # s* at tau = 0 (moves at each rebase)
+    ("tau_rebase", np.float64),  # clock reading of the next rebase
+    ("kinetic", np.float64),     # sum u^2 (exact bookkeeping through the collisions)
+    ("t_integral", np.float64),  # int T** ds* since the production origin, up to tau_acc
+    ("tau_acc", np.float64),     # clock reading up to which t_integral is accumulated
+    ("virial", np.float64),      # sum sigma |dp**| since the production origin
+    ("s_origin", np.float64),    # s* of the production origin
+])
+#: State.counter, a 0-d record (int64 fields).
+COUNTER_DTYPE = np.dtype([
+    ("collisions", np.int64),       # all collisions since the start
+    ("events", np.int64),           # all events popped from the queue
+    ("crossings", np.int64),        # cell crossings
+    ("rebases", np.int64),          # rebases (and cell-order sorts)
+    ("prod_collisions", np.int64),  # collisions since the production origin
+    ("invalid", np.int64),          # stale collision candidates popped
+    ("sample_index", np.int64),     # index k of the next sample time s_origin + k Delta**
+    ("elastic_tc", np.int64),       # collisions made elastic by the TC model
+    ("next_sort", np.int64),        # collision count of the next sort into cell order
+    ("fault_first", np.int64),      # slot of the first particle of a failed collision, -1 if none
+    ("fault_second", np.int64),     # slot of its partner
+])
+#: State.param, a 0-d record: the run's parameters as the kernel reads them.
+PARAM_DTYPE = np.dtype([
+    ("sigma", np.float64),            # diameter, in ell
+    ("box", np.float64),              # box length L, in ell
+    ("alpha", np.float64),            # restitution coefficient (Eq. 9)
+    ("w", np.float64),                # w* of Eq. (8)
+    ("tc", np.float64),               # TC-model time, in s* (0: off)
+    ("cell_side", np.float64),        # L/m
+    ("sample_interval", np.float64),  # Delta**, in s*
+    ("cells_per_side", np.int64),     # m
+])
+
+#: Field names kept under their former index-constant names (read with ``st.counter[K.PROD_COLLISIONS]``).
+PROD_COLLISIONS = "prod_collisions"
 
 # Status codes returned by advance()
 OK_SAMPLES, OK_BUDGET, ERR_OVERLAP, ERR_COLLAPSE = 0, 1, -2, -3
+# Kinds of event popped from the queue
+EV_COLLISION, EV_CROSSING, EV_STALE = 0, 1, 2
 
 
 class State(NamedTuple):
-    """Full dynamic state of the engine (plain arrays: a checkpoint is these arrays)."""
+    """Full dynamic state of the engine (plain arrays: a checkpoint is these arrays).
+
+    ``clock``, ``counter`` and ``param`` are 0-d records (CLOCK_DTYPE, COUNTER_DTYPE,
+    PARAM_DTYPE); the kernel reads them as ``st.clock[()].tau_now``.
+    """
 
     body: np.ndarray         # (N, 8) x y z, u_x u_y u_z, local clock tau_i, s* of last collision
     image: np.ndarray        # (N, 3) int64 periodic image counters
@@ -80,31 +120,59 @@ class State(NamedTuple):
     wrap_shift: np.ndarray   # (m+2,) float64 the image shift (times L) that goes with it
     all_slots: np.ndarray    # (3^d,) int64 every stencil slot
     face_slots: np.ndarray   # (2d, 3^(d-1)) int64 slots newly adjacent after crossing a face
-    clock: np.ndarray        # (8,) float64, see TAU_NOW...
-    counter: np.ndarray      # (9,) int64, see COLLISIONS...
-    param: np.ndarray        # (8,) float64, see P_SIGMA...
+    clock: np.ndarray        # () CLOCK_DTYPE
+    counter: np.ndarray      # () COUNTER_DTYPE
+    param: np.ndarray        # () PARAM_DTYPE
     dimension: np.ndarray    # (1,) int64
     ids: np.ndarray          # (N,) int64 particle number stored in each slot (slots are cell-sorted)
 
 
+_LEGACY = ((CLOCK_DTYPE, "clock"), (COUNTER_DTYPE, "counter"), (PARAM_DTYPE, "param"))
+
+
+def as_records(st: State) -> State:
+    """The same state with ``clock``/``counter``/``param`` as 0-d records.
+
+    Accepts records of any shape with one element (as read back from a file) and the
+    former flat float/int arrays, whose entries are the fields in order.
+    """
+    fix = {}
+    for dtype, name in _LEGACY:
+        a = np.asarray(getattr(st, name))
+        rec = np.zeros((), dtype)
+        if a.dtype.names is not None:
+            if a.size != 1:
+                raise ValueError(f"state.{name}: expected one record, got shape {a.shape}")
+            a = a.reshape(())
+            for f in dtype.names:
+                rec[f] = a[f] if f in a.dtype.names else rec[f]
+        else:
+            if dtype is COUNTER_DTYPE:
+                rec["fault_first"] = rec["fault_second"] = -1
+            for f, v in zip(dtype.names, a.ravel()):
+                rec[f] = v
+        fix[name] = rec
+    return st._replace(**fix)
+
+
 # ----------------------------------------------------------------------- clock
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def tau_of_s(ds, w):
-    """Clock reading for s - s_ref = ds."""
+    """Clock reading for s - s_ref = ds (both in s* units); tau = (2/w)(e^{w ds/2} - 1)."""
     if w == 0.0:
         return ds
     return (2.0 / w) * math.expm1(0.5 * w * ds)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def s_of_tau(tau, w):
-    """s - s_ref for a clock reading tau."""
+    """s - s_ref (s* units) for a clock reading tau; the inverse of :func:`tau_of_s`."""
     if w == 0.0:
         return tau
     return (2.0 / w) * math.log1p(0.5 * w * tau)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def rebase_time(w):
     """Clock reading at which the next rebase is due."""
     if w == 0.0:
@@ -112,8 +180,51 @@ def rebase_time(w):
     return tau_of_s(min(2.0 * math.log(REBASE_FACTOR) / w, REBASE_SPAN), w)
 
 
+# ------------------------------------------------------------- hot-path views
+class Cells(NamedTuple):
+    """The cell list and its stencil tables (views of State arrays, see State)."""
+
+    cell: np.ndarray
+    head: np.ndarray
+    link: np.ndarray
+    offset: np.ndarray
+    wrap: np.ndarray
+    wrap_shift: np.ndarray
+    all_slots: np.ndarray
+    face_slots: np.ndarray
+
+
+class Events(NamedTuple):
+    """Each particle's scheduled event, its validity stamps, and the queue over them."""
+
+    ev_time: np.ndarray
+    coll_time: np.ndarray
+    coll_partner: np.ndarray
+    coll_stamp: np.ndarray
+    cross_time: np.ndarray
+    cross_face: np.ndarray
+    count: np.ndarray
+    tree: np.ndarray
+    tree_time: np.ndarray
+
+
+# The hot helpers take these groups and unpack them positionally: reading a field of a
+# tuple by name inside the event loop costs a reference-count update per read in Numba
+# (measured: the loop ran at 0.6x), a positional unpack does not.
+@njit(cache=True, nogil=True, inline="always")
+def _cells(st):
+    return Cells(st.cell, st.cell_head, st.cell_link, st.neigh_offset, st.wrap, st.wrap_shift, st.all_slots,
+                 st.face_slots)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _events(st):
+    return Events(st.ev_time, st.coll_time, st.coll_partner, st.coll_stamp, st.cross_time, st.cross_face, st.count,
+                  st.tree, st.tree_time)
+
+
 # ----------------------------------------------------------------------- queue
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _tree_update(tree, tree_time, ev_time, i):
     """Particle i's event time changed: replay its matches up the tree.
 
@@ -137,7 +248,7 @@ def _tree_update(tree, tree_time, ev_time, i):
         node >>= 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _tree_build(tree, tree_time, ev_time):
     half = tree.shape[0] // 2
     n = ev_time.shape[0]
@@ -153,8 +264,16 @@ def _tree_build(tree, tree_time, ev_time):
             tree[node], tree_time[node] = tree[b], tree_time[b]
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _schedule(i, events):
+    """Particle i's event is the earlier of its collision candidate and its crossing."""
+    ev_time, coll_time, _, _, cross_time, _, _, tree, tree_time = events
+    ev_time[i] = min(coll_time[i], cross_time[i])
+    _tree_update(tree, tree_time, ev_time, i)
+
+
 # ------------------------------------------------------------------ cell list
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _cell_insert(cell, head, link, i, c):
     cell[i, 0] = c
     h = head[c]
@@ -165,7 +284,7 @@ def _cell_insert(cell, head, link, i, c):
     head[c] = i
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _cell_remove(cell, head, link, i):
     p = link[i, 1]
     q = link[i, 0]
@@ -178,7 +297,7 @@ def _cell_remove(cell, head, link, i):
 
 
 # ------------------------------------------------------------------ prediction
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _move(body, i, t):
     """Bring particle i to clock time t (lazy update)."""
     dt = t - body[i, T_LOCAL]
@@ -189,9 +308,12 @@ def _move(body, i, t):
         body[i, T_LOCAL] = t
 
 
-@njit(cache=True, inline="always")
-def _crossing(i, t, d, a, body, cell, cross_time, cross_face):
-    """Next cell crossing of particle i (depends on i alone)."""
+@njit(cache=True, nogil=True, inline="always")
+def _crossing(i, t, d, body, cells, events, par):
+    """Next cell crossing of particle i, at or after clock time t (depends on i alone)."""
+    cell, _, _, _, _, _, _, _ = cells
+    _, _, _, _, cross_time, cross_face, _, _, _ = events
+    a = par.cell_side
     ti = body[i, T_LOCAL]
     best = INF
     face = 0
@@ -212,14 +334,18 @@ def _crossing(i, t, d, a, body, cell, cross_time, cross_face):
     cross_face[i] = face
 
 
-@njit(cache=True, inline="always")
-def _scan(i, t, slots, sigma2, body, cell, head, link, off, wrap, wsh, coll_time, coll_partner, coll_stamp,
-          count):
-    """Earliest collision of i after t with the particles of the given stencil slots.
+@njit(cache=True, nogil=True, inline="always")
+def _scan(i, t, slots, body, cells, events, par):
+    """Earliest collision of i after clock time t with the particles of the given stencil slots.
 
     Improves on the stored candidate (coll_*), which the caller resets for a full scan.
-    The z components are 0 for d = 2, so one code serves both dimensions.
+    The contact time solves |r + g dt| = sigma for the earliest root, written as
+    c/(sqrt(b^2 - g^2 c) - b) (no cancellation). The z components are 0 for d = 2,
+    so one code serves both dimensions.
     """
+    cell, head, link, off, wrap, wsh, _, _ = cells
+    _, coll_time, coll_partner, coll_stamp, _, _, count, _, _ = events
+    sigma2 = par.sigma * par.sigma
     ti = body[i, T_LOCAL]
     dti = t - ti
     u0 = body[i, 3]
@@ -275,57 +401,90 @@ def _scan(i, t, slots, sigma2, body, cell, head, link, off, wrap, wsh, coll_time
     coll_stamp[i] = count[partner] if partner >= 0 else 0
 
 
-@njit(cache=True, inline="always")
-def _schedule(i, ev_time, coll_time, cross_time, tree, tree_time):
-    ev_time[i] = min(coll_time[i], cross_time[i])
-    _tree_update(tree, tree_time, ev_time, i)
-
-
-@njit(cache=True, inline="always")
-def _predict(i, t, d, sigma2, a, slots, body, cell, head, link, off, wrap, wsh, coll_time, coll_partner, coll_stamp,
-             count, cross_time, cross_face, ev_time, tree, tree_time):
-    """Full prediction for particle i from clock time t: crossing and all neighbours."""
-    _crossing(i, t, d, a, body, cell, cross_time, cross_face)
+@njit(cache=True, nogil=True, inline="always")
+def _predict(i, t, d, body, cells, events, par):
+    """Full prediction for particle i from clock time t: its crossing and every neighbour cell."""
+    _, coll_time, coll_partner, _, _, _, _, _, _ = events
+    _, _, _, _, _, _, all_slots, _ = cells
+    _crossing(i, t, d, body, cells, events, par)
     coll_time[i] = INF
     coll_partner[i] = -1
-    _scan(i, t, slots, sigma2, body, cell, head, link, off, wrap, wsh, coll_time, coll_partner, coll_stamp, count)
-    _schedule(i, ev_time, coll_time, cross_time, tree, tree_time)
+    _scan(i, t, all_slots, body, cells, events, par)
+    _schedule(i, events)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, inline="always")
+def _predict_new_cells(i, t, d, face, body, cells, events, par):
+    """Prediction after i crossed `face` with a still-valid candidate: the candidate is
+    the best of the old neighbours, so only the cells that just became adjacent are scanned."""
+    _, _, _, _, _, _, _, face_slots = cells
+    _crossing(i, t, d, body, cells, events, par)
+    _scan(i, t, face_slots[face], body, cells, events, par)
+    _schedule(i, events)
+
+
+@njit(cache=True, nogil=True)
 def _predict_all(st, t):
-    sigma2 = st.param[P_SIGMA] ** 2
-    a = st.param[P_CELL]
-    d = st.dimension[0]
-    for i in range(st.body.shape[0]):
-        _predict(i, t, d, sigma2, a, st.all_slots, st.body, st.cell, st.cell_head, st.cell_link, st.neigh_offset,
-                 st.wrap, st.wrap_shift, st.coll_time, st.coll_partner, st.coll_stamp, st.count, st.cross_time,
-                 st.cross_face, st.ev_time, st.tree, st.tree_time)
+    body, cells, events, par, d = st.body, _cells(st), _events(st), st.param[()], st.dimension[0]
+    for i in range(body.shape[0]):
+        _predict(i, t, d, body, cells, events, par)
     _tree_build(st.tree, st.tree_time, st.ev_time)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _candidate_valid(i, events):
+    """i's collision candidate still holds: it has one, and the partner has not collided since."""
+    _, _, coll_partner, coll_stamp, _, _, count, _, _ = events
+    p = coll_partner[i]
+    return p >= 0 and coll_stamp[i] == count[p]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _has_no_candidate(i, events):
+    _, _, coll_partner, _, _, _, _, _, _ = events
+    return coll_partner[i] < 0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _update_after_event(kind, i, partner, face, t, d, body, cells, events, par):
+    """Who is predicted anew after an event, and how far (DynamO's fullUpdate).
+
+    * collision of i and partner: both, fully (their old candidates are void);
+    * crossing of i with a still-valid candidate (or none): i's crossing, and only the
+      cells that just became adjacent through `face`;
+    * crossing with a stale candidate, or a stale candidate popped: i, fully.
+
+    Every other particle keeps its event: one whose candidate was i or partner is found
+    stale (by the collision counters) when it comes up, and is predicted then.
+    """
+    if kind == EV_COLLISION:
+        _predict(i, t, d, body, cells, events, par)
+        _predict(partner, t, d, body, cells, events, par)
+    elif kind == EV_CROSSING and (_has_no_candidate(i, events) or _candidate_valid(i, events)):
+        _predict_new_cells(i, t, d, face, body, cells, events, par)
+    else:
+        _predict(i, t, d, body, cells, events, par)
+
+
 # ------------------------------------------------------------------- events
-@njit(cache=True, inline="always")
+@njit(cache=True, nogil=True, inline="always")
 def _accumulate_temperature(clock, w, n, d, t):
     """Exact integral of T** ds from the last accumulation to clock time t.
 
     T(s) = K e^{w(s-s_ref)}/(dN) with K = sum u^2 and ds = dtau/(1 + w tau/2),
     hence int T ds = K/(dN) (tau - tau0)(1 + w (tau + tau0)/4).
     """
-    t0 = clock[TAU_ACC]
-    clock[T_INTEGRAL] += clock[KINETIC] / (d * n) * (t - t0) * (1.0 + 0.25 * w * (t + t0))
-    clock[TAU_ACC] = t
+    t0 = clock.tau_acc
+    clock.t_integral += clock.kinetic / (d * n) * (t - t0) * (1.0 + 0.25 * w * (t + t0))
+    clock.tau_acc = t
 
 
-@njit(cache=True, inline="always")
-def _collide(st, i, j, t, d):
+@njit(cache=True, nogil=True, inline="always")
+def _collide(i, j, t, d, body, count, par, clock, counter):
     """Binary inelastic collision, Eq. (9), at clock time t. Returns a status."""
-    body = st.body
-    param = st.param
-    clock = st.clock
-    sigma = param[P_SIGMA]
-    box = param[P_BOX]
-    w = param[P_W]
+    sigma = par.sigma
+    box = par.box
+    w = par.w
     n = body.shape[0]
     _move(body, i, t)
     _move(body, j, t)
@@ -339,22 +498,26 @@ def _collide(st, i, j, t, d):
         r2 -= box * round(r2 / box)
     rr = r0 * r0 + r1 * r1 + r2 * r2
     if rr < (sigma * (1.0 - OVERLAP_TOLERANCE)) ** 2:
+        counter.fault_first = i
+        counter.fault_second = j
         return ERR_OVERLAP
     inv = 1.0 / math.sqrt(rr)
     r0 *= inv
     r1 *= inv
     r2 *= inv
     gn = (body[i, 3] - body[j, 3]) * r0 + (body[i, 4] - body[j, 4]) * r1 + (body[i, 5] - body[j, 5]) * r2
-    if gn < COLLAPSE_SPEED * math.sqrt(clock[KINETIC] / n):
+    if gn < COLLAPSE_SPEED * math.sqrt(clock.kinetic / n):
+        counter.fault_first = i
+        counter.fault_second = j
         return ERR_COLLAPSE
 
-    alpha = param[P_ALPHA]
-    tc = param[P_TC]
+    alpha = par.alpha
+    tc = par.tc
     if tc > 0.0:
-        s_now = clock[S_REF] + s_of_tau(t, w)
+        s_now = clock.s_ref + s_of_tau(t, w)
         if s_now - body[i, S_LAST] < tc or s_now - body[j, S_LAST] < tc:
             alpha = 1.0
-            st.counter[ELASTIC_TC] += 1
+            counter.elastic_tc += 1
         body[i, S_LAST] = s_now
         body[j, S_LAST] = s_now
 
@@ -366,48 +529,47 @@ def _collide(st, i, j, t, d):
     body[j, 3] += delta * r0
     body[j, 4] += delta * r1
     body[j, 5] += delta * r2
-    clock[KINETIC] -= 0.5 * (1.0 - alpha * alpha) * gn * gn
+    clock.kinetic -= 0.5 * (1.0 - alpha * alpha) * gn * gn
     # collisional momentum transfer sigma |dp| in ** units (v** = u (1 + w tau/2))
-    clock[VIRIAL] += sigma * delta * (1.0 + 0.5 * w * t)
-    st.count[i] += 1
-    st.count[j] += 1
-    st.counter[COLLISIONS] += 1
-    st.counter[PROD_COLLISIONS] += 1
+    clock.virial += sigma * delta * (1.0 + 0.5 * w * t)
+    count[i] += 1
+    count[j] += 1
+    counter.collisions += 1
+    counter.prod_collisions += 1
     return OK_SAMPLES
 
 
-@njit(cache=True, inline="always")
-def _cross(st, i, code, t):
+@njit(cache=True, nogil=True, inline="always")
+def _cross(i, code, t, body, image, cells, par, counter):
     """Particle i leaves its cell through face `code` (2*axis + up) at clock time t."""
-    body = st.body
-    cell = st.cell
-    a = st.param[P_CELL]
-    m = int(st.param[P_M])
+    cell, head, link, _, _, _, _, _ = cells
+    a = par.cell_side
+    m = par.cells_per_side
     k = code // 2
     _move(body, i, t)
     ck = cell[i, 1 + k]
-    _cell_remove(cell, st.cell_head, st.cell_link, i)
+    _cell_remove(cell, head, link, i)
     if code % 2 == 1:
         nk = ck + 1
         if nk == m:
             nk = 0
-            st.image[i, k] += 1
+            image[i, k] += 1
         body[i, k] = nk * a  # snap onto the face: no drift out of the cell
     else:
         nk = ck - 1
         if nk < 0:
             nk = m - 1
-            st.image[i, k] -= 1
+            image[i, k] -= 1
         body[i, k] = (nk + 1) * a
     cell[i, 1 + k] = nk
     stride = 1
     for _ in range(k):
         stride *= m
-    _cell_insert(cell, st.cell_head, st.cell_link, i, cell[i, 0] + (nk - ck) * stride)
-    st.counter[CROSSINGS] += 1
+    _cell_insert(cell, head, link, i, cell[i, 0] + (nk - ck) * stride)
+    counter.crossings += 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _sort_by_cell(st):
     """Store the particles in cell order (all synchronised; events are predicted afterwards)."""
     n = st.body.shape[0]
@@ -429,7 +591,7 @@ def _sort_by_cell(st):
         _cell_insert(st.cell, st.cell_head, st.cell_link, i, st.cell[i, 0])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _rebase(st, t):
     """Synchronise all particles at clock time t and restart the clock there.
 
@@ -438,10 +600,12 @@ def _rebase(st, t):
     every event is predicted anew.
     """
     body = st.body
+    clock = st.clock[()]
+    counter = st.counter[()]
     n = body.shape[0]
     d = st.dimension[0]
-    w = st.param[P_W]
-    _accumulate_temperature(st.clock, w, n, d, t)
+    w = st.param[()].w
+    _accumulate_temperature(clock, w, n, d, t)
     scale = 1.0 + 0.5 * w * t
     mean = np.zeros(3)
     for i in range(n):
@@ -455,26 +619,27 @@ def _rebase(st, t):
         for k in range(d):
             body[i, U + k] -= mean[k] / n
             kin += body[i, U + k] ** 2
-    st.clock[KINETIC] = kin
-    st.clock[S_REF] += s_of_tau(t, w)
-    st.clock[TAU_NOW] = 0.0
-    st.clock[TAU_ACC] = 0.0
-    st.clock[TAU_REBASE] = rebase_time(w)
+    clock.kinetic = kin
+    clock.s_ref += s_of_tau(t, w)
+    clock.tau_now = 0.0
+    clock.tau_acc = 0.0
+    clock.tau_rebase = rebase_time(w)
     _sort_by_cell(st)
-    st.counter[NEXT_SORT] = st.counter[COLLISIONS] + SORT_INTERVAL * n
+    counter.next_sort = counter.collisions + SORT_INTERVAL * n
     _predict_all(st, 0.0)
-    st.counter[REBASES] += 1
+    counter.rebases += 1
 
 
 # ------------------------------------------------------------------ public
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def initialize(st):
     """Fill the cell lists and schedule every particle (clock at 0)."""
     body = st.body
+    clock = st.clock[()]
     n = body.shape[0]
     d = st.dimension[0]
-    a = st.param[P_CELL]
-    m = int(st.param[P_M])
+    a = st.param[()].cell_side
+    m = st.param[()].cells_per_side
     st.cell_head[:] = -1
     kin = 0.0
     for i in range(n):
@@ -487,52 +652,56 @@ def initialize(st):
             mul *= m
             kin += body[i, U + k] ** 2
         _cell_insert(st.cell, st.cell_head, st.cell_link, i, c)
-    st.clock[KINETIC] = kin
-    st.counter[NEXT_SORT] = st.counter[COLLISIONS] + SORT_INTERVAL * n
-    st.clock[TAU_NOW] = 0.0
-    st.clock[TAU_ACC] = 0.0
-    st.clock[TAU_REBASE] = rebase_time(st.param[P_W])
+    clock.kinetic = kin
+    st.counter[()].next_sort = st.counter[()].collisions + SORT_INTERVAL * n
+    clock.tau_now = 0.0
+    clock.tau_acc = 0.0
+    clock.tau_rebase = rebase_time(st.param[()].w)
     _predict_all(st, 0.0)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def set_dynamics(st, alpha, w, tc):
     """Change alpha, w*, t_c: synchronise at the current time with the old w, then switch."""
-    _rebase(st, st.clock[TAU_NOW])
-    st.param[P_ALPHA] = alpha
-    st.param[P_W] = w
-    st.param[P_TC] = tc
-    st.clock[TAU_REBASE] = rebase_time(w)
+    _rebase(st, st.clock[()].tau_now)
+    par = st.param[()]
+    par.alpha = alpha
+    par.w = w
+    par.tc = tc
+    st.clock[()].tau_rebase = rebase_time(w)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def start_sampling(st, interval):
     """Production starts now: s* origin, sample clock and accumulators reset."""
-    st.clock[TAU_ACC] = st.clock[TAU_NOW]
-    st.clock[S_ORIGIN] = st.clock[S_REF] + s_of_tau(st.clock[TAU_NOW], st.param[P_W])
-    st.clock[T_INTEGRAL] = 0.0
-    st.clock[VIRIAL] = 0.0
-    st.counter[PROD_COLLISIONS] = 0
-    st.counter[SAMPLE_INDEX] = 0
-    st.param[P_DT] = interval
+    clock = st.clock[()]
+    counter = st.counter[()]
+    clock.tau_acc = clock.tau_now
+    clock.s_origin = clock.s_ref + s_of_tau(clock.tau_now, st.param[()].w)
+    clock.t_integral = 0.0
+    clock.virial = 0.0
+    counter.prod_collisions = 0
+    counter.sample_index = 0
+    st.param[()].sample_interval = interval
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def temperature_integral(st):
     """int T** ds* from the production origin to the current time (exact)."""
+    clock = st.clock[()]
     n = st.body.shape[0]
     d = st.dimension[0]
-    t = st.clock[TAU_NOW]
-    t0 = st.clock[TAU_ACC]
-    return st.clock[T_INTEGRAL] + st.clock[KINETIC] / (d * n) * (t - t0) * (
-        1.0 + 0.25 * st.param[P_W] * (t + t0))
+    t = clock.tau_now
+    t0 = clock.tau_acc
+    return clock.t_integral + clock.kinetic / (d * n) * (t - t0) * (1.0 + 0.25 * st.param[()].w * (t + t0))
 
 
-@njit(cache=True, inline="always")
-def _write_sample(st, tau, row, d, out_pos, out_img, out_vel, out_temp, out_coll):
+@njit(cache=True, nogil=True, inline="always")
+def _write_sample(st, tau, row, out_pos, out_img, out_vel, out_temp, out_coll):
     body = st.body
     n = body.shape[0]
-    scale = 1.0 + 0.5 * st.param[P_W] * tau
+    d = st.dimension[0]
+    scale = 1.0 + 0.5 * st.param[()].w * tau
     v2 = 0.0
     for i in range(n):
         dt = tau - body[i, T_LOCAL]
@@ -544,86 +713,72 @@ def _write_sample(st, tau, row, d, out_pos, out_img, out_vel, out_temp, out_coll
             out_vel[row, p, k] = v
             v2 += v * v
     out_temp[row] = v2 / (d * n)
-    out_coll[row] = st.counter[PROD_COLLISIONS]
+    out_coll[row] = st.counter[()].prod_collisions
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def advance(st, max_collisions, n_samples, out_time, out_pos, out_img, out_vel, out_temp, out_coll):
     """Run events until `n_samples` samples are written or `max_collisions` collisions done.
 
     Samples fall at exact times s_k = s_origin + k*Delta** and only read the state,
     so the trajectory is the same whatever the sampling. Returns (status, samples).
+    Each event: pop the earliest (queue), execute it (collision, crossing, or nothing
+    for a stale candidate), then predict anew whoever it concerns (_update_after_event).
     """
+    body, image = st.body, st.image
+    cells, events = _cells(st), _events(st)
+    ev_time, coll_time, coll_partner, _, cross_time, cross_face, count, tree, _ = events
+    clock, counter, par = st.clock[()], st.counter[()], st.param[()]
     d = st.dimension[0]
-    sigma2 = st.param[P_SIGMA] ** 2
-    a = st.param[P_CELL]
-    dt_sample = st.param[P_DT]
-    body, cell, head, link = st.body, st.cell, st.cell_head, st.cell_link
-    off, wrap, wsh = st.neigh_offset, st.wrap, st.wrap_shift
-    tree, tree_time, face_slots = st.tree, st.tree_time, st.face_slots
-    ev_time, count = st.ev_time, st.count
-    coll_time, coll_partner, coll_stamp = st.coll_time, st.coll_partner, st.coll_stamp
-    cross_time, cross_face = st.cross_time, st.cross_face
-    clock, counter = st.clock, st.counter
-    all_slots = st.all_slots
+    dt_sample = par.sample_interval
     done = 0
-    start = counter[COLLISIONS]
+    start = counter.collisions
     while True:
         i = tree[1]
         t = ev_time[i]
-        t_rb = clock[TAU_REBASE]
+        t_rb = clock.tau_rebase
         if n_samples > 0:
-            w = st.param[P_W]
+            w = par.w
             t_lim = min(t, t_rb)
             while done < n_samples:
-                k = counter[SAMPLE_INDEX]
-                tau_k = tau_of_s(clock[S_ORIGIN] + k * dt_sample - clock[S_REF], w)
+                k = counter.sample_index
+                tau_k = tau_of_s(clock.s_origin + k * dt_sample - clock.s_ref, w)
                 if tau_k > t_lim:
                     break
                 out_time[done] = k * dt_sample
-                _write_sample(st, tau_k, done, d, out_pos, out_img, out_vel, out_temp, out_coll)
-                counter[SAMPLE_INDEX] = k + 1
+                _write_sample(st, tau_k, done, out_pos, out_img, out_vel, out_temp, out_coll)
+                counter.sample_index = k + 1
                 done += 1
             if done == n_samples:
                 return OK_SAMPLES, done
-        if counter[COLLISIONS] - start >= max_collisions:
+        if counter.collisions - start >= max_collisions:
             return OK_BUDGET, done
         if t > t_rb:
             _rebase(st, t_rb)
             continue
-        if counter[COLLISIONS] >= counter[NEXT_SORT]:
-            _rebase(st, clock[TAU_NOW])
+        if counter.collisions >= counter.next_sort:
+            _rebase(st, clock.tau_now)
             continue
-        clock[TAU_NOW] = t
-        counter[EVENTS] += 1
-        # who needs a full prediction after this event (crossing: i, unless the face scan sufficed;
-        # invalid candidate: i; collision: i and its partner)
-        first = i
-        second = -1
+        clock.tau_now = t
+        counter.events += 1
+        p = coll_partner[i]
+        face = cross_face[i]
         if cross_time[i] <= coll_time[i]:
-            face = cross_face[i]
-            _cross(st, i, face, t)
-            p = coll_partner[i]
-            if p < 0 or coll_stamp[i] == count[p]:
-                # the stored candidate is still the best of the old neighbours:
-                # only the cells that just became adjacent need a look
-                _crossing(i, t, d, a, body, cell, cross_time, cross_face)
-                _scan(i, t, face_slots[face], sigma2, body, cell, head, link, off, wrap, wsh,
-                      coll_time, coll_partner, coll_stamp, count)
-                _schedule(i, ev_time, coll_time, cross_time, tree, tree_time)
-                first = -1
+            kind = EV_CROSSING
+            _cross(i, face, t, body, image, cells, par, counter)
+        elif _candidate_valid(i, events):
+            kind = EV_COLLISION
+            status = _collide(i, p, t, d, body, count, par, clock, counter)
+            if status != OK_SAMPLES:
+                return status, done
         else:
-            p = coll_partner[i]
-            if coll_stamp[i] != count[p]:
-                counter[INVALID] += 1
-            else:
-                status = _collide(st, i, p, t, d)
-                if status != OK_SAMPLES:
-                    return status, done
-                second = p
-        if first >= 0:
-            _predict(first, t, d, sigma2, a, all_slots, body, cell, head, link, off, wrap, wsh, coll_time,
-                     coll_partner, coll_stamp, count, cross_time, cross_face, ev_time, tree, tree_time)
-        if second >= 0:
-            _predict(second, t, d, sigma2, a, all_slots, body, cell, head, link, off, wrap, wsh, coll_time,
-                     coll_partner, coll_stamp, count, cross_time, cross_face, ev_time, tree, tree_time)
+            kind = EV_STALE
+            counter.invalid += 1
+        _update_after_event(kind, i, p, face, t, d, body, cells, events, par)
+
+
+@njit(cache=True, nogil=True)
+def collide_pair(st, i, j, t):
+    """Execute the collision of slots i and j at clock time t (Eq. 9) without any
+    prediction; returns the status of :func:`_collide` (for tests of the collision rule)."""
+    return _collide(i, j, t, st.dimension[0], st.body, st.count, st.param[()], st.clock[()], st.counter[()])
