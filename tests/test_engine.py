@@ -141,7 +141,7 @@ def test_determinism_bit_for_bit():
         e.run(5000)
         e.set_dynamics(0.8, 1.2)
         e.run(20_000)
-    for x, y in zip(a.state, b.state):
+    for x, y in zip(a.state, b.state, strict=True):
         assert np.array_equal(x, y)
     c = _engine(n=108, density=0.5, restitution=0.8, seed=8)
     assert not np.array_equal(a.state.body[:, 3:6], c.state.body[:, 3:6])
@@ -345,6 +345,6 @@ def test_state_from_legacy_flat_arrays():
                                       param=one.param.reshape(1)))
     for e in (a, b, c):
         e.run(5000)
-    for x, y, z in zip(a.state, b.state, c.state):
+    for x, y, z in zip(a.state, b.state, c.state, strict=True):
         assert np.array_equal(x, y) and np.array_equal(x, z)
     assert b.counters() == a.counters() and b.collisions == 11_000

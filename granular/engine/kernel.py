@@ -91,7 +91,7 @@ PROD_COLLISIONS = "prod_collisions"
 # Status codes returned by advance()
 OK_SAMPLES, OK_BUDGET, ERR_OVERLAP, ERR_COLLAPSE = 0, 1, -2, -3
 # Kinds of event popped from the queue
-EV_COLLISION, EV_CROSSING, EV_STALE = 0, 1, 2
+EV_COLLISION, EV_CROSSING, EV_STALE, EV_REBASE = 0, 1, 2, 3
 
 
 class State(NamedTuple):
@@ -149,7 +149,7 @@ def as_records(st: State) -> State:
         else:
             if dtype is COUNTER_DTYPE:
                 rec["fault_first"] = rec["fault_second"] = -1
-            for f, v in zip(dtype.names, a.ravel()):
+            for f, v in zip(dtype.names, a.ravel(), strict=False):
                 rec[f] = v
         fix[name] = rec
     return st._replace(**fix)
@@ -727,7 +727,7 @@ def advance(st, max_collisions, n_samples, out_time, out_pos, out_img, out_vel, 
     """
     body, image = st.body, st.image
     cells, events = _cells(st), _events(st)
-    ev_time, coll_time, coll_partner, _, cross_time, cross_face, count, tree, _ = events
+    ev_time, _, _, _, _, _, _, tree, _ = events
     clock, counter, par = st.clock[()], st.counter[()], st.param[()]
     d = st.dimension[0]
     dt_sample = par.sample_interval
@@ -759,22 +759,61 @@ def advance(st, max_collisions, n_samples, out_time, out_pos, out_img, out_vel, 
         if counter.collisions >= counter.next_sort:
             _rebase(st, clock.tau_now)
             continue
-        clock.tau_now = t
-        counter.events += 1
-        p = coll_partner[i]
-        face = cross_face[i]
-        if cross_time[i] <= coll_time[i]:
-            kind = EV_CROSSING
-            _cross(i, face, t, body, image, cells, par, counter)
-        elif _candidate_valid(i, events):
-            kind = EV_COLLISION
-            status = _collide(i, p, t, d, body, count, par, clock, counter)
-            if status != OK_SAMPLES:
-                return status, done
-        else:
-            kind = EV_STALE
-            counter.invalid += 1
-        _update_after_event(kind, i, p, face, t, d, body, cells, events, par)
+        kind, status = _execute(i, t, d, body, image, cells, events, par, clock, counter)
+        if status != OK_SAMPLES:
+            return status, done
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _execute(i, t, d, body, image, cells, events, par, clock, counter):
+    """Execute particle i's event at clock time t, then predict anew whoever it concerns.
+
+    Returns (kind, status): EV_CROSSING, EV_COLLISION or EV_STALE (the candidate's partner
+    has collided since it was predicted: nothing happens but i's new prediction).
+    """
+    ev_time, coll_time, coll_partner, _, cross_time, cross_face, count, tree, _ = events
+    clock.tau_now = t
+    counter.events += 1
+    p = coll_partner[i]
+    face = cross_face[i]
+    if cross_time[i] <= coll_time[i]:
+        kind = EV_CROSSING
+        _cross(i, face, t, body, image, cells, par, counter)
+    elif _candidate_valid(i, events):
+        kind = EV_COLLISION
+        status = _collide(i, p, t, d, body, count, par, clock, counter)
+        if status != OK_SAMPLES:
+            return kind, status
+    else:
+        kind = EV_STALE
+        counter.invalid += 1
+    _update_after_event(kind, i, p, face, t, d, body, cells, events, par)
+    return kind, OK_SAMPLES
+
+
+@njit(cache=True, nogil=True)
+def step_event(st):
+    """Execute exactly one event (or the rebase due before it), for tests and tools.
+
+    Returns (kind, i, partner, face, t, status): kind is EV_COLLISION, EV_CROSSING, EV_STALE
+    or EV_REBASE; i the slot whose event it was, partner its candidate's slot (-1 if none),
+    face its next crossing face, t the event's clock reading (tau, before a rebase resets it).
+    """
+    cells, events = _cells(st), _events(st)
+    ev_time, coll_time, coll_partner, _, cross_time, cross_face, count, tree, _ = events
+    clock, counter, par = st.clock[()], st.counter[()], st.param[()]
+    i = tree[1]
+    t = ev_time[i]
+    p = coll_partner[i]
+    face = cross_face[i]
+    if t > clock.tau_rebase:
+        _rebase(st, clock.tau_rebase)
+        return EV_REBASE, i, p, face, t, OK_SAMPLES
+    if counter.collisions >= counter.next_sort:
+        _rebase(st, clock.tau_now)
+        return EV_REBASE, i, p, face, t, OK_SAMPLES
+    kind, status = _execute(i, t, st.dimension[0], st.body, st.image, cells, events, par, clock, counter)
+    return kind, i, p, face, t, status
 
 
 @njit(cache=True, nogil=True)
