@@ -1,17 +1,35 @@
-"""Engine speed: collisions/s and events/s after JIT warm-up, in the steady state.
+"""Engine speed: collisions/s in the steady state, side by side with an anchor binary.
 
-    python benchmarks/engine.py            # N = 108 ... 32000 (and 1e5 if quick enough)
-    python benchmarks/engine.py --quick    # N = 108, 500 only
+    python benchmarks/engine.py                       # N = 108 ... 32000, four state points
+    python benchmarks/engine.py --quick               # N = 108, 500 at n* = 0.5, alpha = 0.9
+    python benchmarks/engine.py --anchor PATH [--sizes 108 500 32000]
 
-Each state point: elastic melt (10 collisions per particle), switch to the HCS dynamics with
-the paper's w* (Enskog, Gaussian), 10 collisions per particle of equilibration, then the timed
-stretch (best of three repetitions, CPU time of this process). Single core.
+Ours: elastic melt, switch to the HCS dynamics with the paper's w* (Enskog, Gaussian),
+equilibration, then the best of three timed stretches of ``--collisions`` collisions
+(CPU time of this process; one core, pinned with taskset when it is there).
+
+The anchor is Smallenburg's event-driven code (Cell/ of https://github.com/FSmallenburg/EDMD,
+Smallenburg, EPJE 45, 22 (2022)), built outside this repository with its own Makefile,
+after setting in its source: an FCC start (``initialconfig = 1``), MAXCEL large enough for
+the largest box, and ``main`` reading N, packing fraction and run length from argv
+(``md N PACKFRAC MAXTIME``); nothing of it is part of this project. It runs the elastic
+system at the same packing fraction phi = pi n*/6 (its unit of length is sigma), pinned to
+the same core. Its rate is (C_long - C_short)/(cpu_long - cpu_short) from a short run and a
+run of about ``--collisions`` collisions (start-up removed), best of three.
+Printed: both rates and ours/anchor, and the load average of the machine before and after.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import os
+import re
+import resource
+import shutil
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -22,55 +40,129 @@ from granular.params import RunParams  # noqa: E402
 
 
 def enskog_w(density: float, alpha: float) -> float:
-    # w* = zeta_E*(alpha) sqrt(2 T(0)) with T(0) = 1/2; the package's own value lives in
-    # analysis.theory.default_w_star; the benchmark avoids importing JAX on purpose.
+    """w* = zeta_E*(alpha) sqrt(2 T(0)) with T(0) = 1/2 (d = 3, Gaussian Enskog cooling rate).
+
+    The package's own value is analysis.theory.default_w_star; the benchmark avoids
+    importing JAX on purpose.
+    """
     phi = math.pi * density / 6
     chi = (1 - phi / 2) / (1 - phi) ** 3
     return (2 / 3) * math.sqrt(2 * math.pi) * (1 - alpha**2) * chi
 
 
-def measure(n: int, density: float, alpha: float, per_particle: float = 20.0, reps: int = 3):
+def pin_to_one_core() -> str:
+    """Pin this process (and its children) to one core; returns which, or '' if not possible."""
+    if hasattr(os, "sched_setaffinity"):
+        cores = sorted(os.sched_getaffinity(0))
+        core = cores[-1]
+        os.sched_setaffinity(0, {core})
+        return str(core)
+    return ""
+
+
+def measure(n: int, density: float, alpha: float, collisions: float = 2e6, reps: int = 3,
+            melt: float = 10.0, equilibration: float = 10.0) -> dict:
+    """Best of `reps` stretches of `collisions` collisions; per-particle melt/equilibration lengths."""
     eng = Engine(RunParams(n=n, density=density, restitution=alpha))
-    eng.run(10 * n)
+    eng.run(int(melt * n))
     eng.set_dynamics(alpha, enskog_w(density, alpha))
-    eng.run(10 * n)
-    chunk = int(max(200_000, per_particle * n))
+    eng.run(int(equilibration * n))
     best = None
     for _ in range(reps):
         c0 = eng.counters()
         t = time.process_time()
-        eng.run(chunk)
+        eng.run(int(collisions))
         dt = time.process_time() - t
         c1 = eng.counters()
-        rate = (c1["collisions"] - c0["collisions"]) / dt
-        ev = (c1["events"] - c0["events"]) / dt
-        if best is None or rate > best[0]:
-            best = (rate, ev)
+        row = {k: (c1[k] - c0[k]) for k in c0}
+        row["collisions_per_second"] = row["collisions"] / dt
+        row["events_per_second"] = row["events"] / dt
+        if best is None or row["collisions_per_second"] > best["collisions_per_second"]:
+            best = row
     return best
 
 
-def main():
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _anchor_once(path: str, n: int, packfrac: float, maxtime: float, workdir: str):
+    cpu = _children_cpu()
+    out = subprocess.run([path, str(n), repr(packfrac), repr(maxtime)], cwd=workdir, capture_output=True,
+                         text=True, check=True).stdout
+    cpu = _children_cpu() - cpu
+    counts = re.findall(r"Collisions: (\d+)", out)
+    if not counts:
+        raise RuntimeError(f"{path}: no 'Collisions:' line in its output")
+    return int(counts[-1]), cpu
+
+
+def measure_anchor(path: str, n: int, density: float, collisions: float = 2e6, reps: int = 3) -> dict:
+    """Collisions/s of the anchor binary (elastic, packing fraction pi n*/6), start-up removed."""
+    packfrac = math.pi * density / 6
+    workdir = tempfile.mkdtemp(prefix="anchor-")
+    try:
+        c_cal, _ = _anchor_once(path, n, packfrac, 2.0, workdir)
+        per_time = max(c_cal, 1) / 2.0
+        short_t = max(1.0, 0.01 * collisions / per_time)
+        long_t = short_t + collisions / per_time
+        best = None
+        for _ in range(reps):
+            c_short, cpu_short = _anchor_once(path, n, packfrac, short_t, workdir)
+            c_long, cpu_long = _anchor_once(path, n, packfrac, long_t, workdir)
+            rate = (c_long - c_short) / max(cpu_long - cpu_short, 1e-9)
+            if best is None or rate > best["collisions_per_second"]:
+                best = {"collisions": c_long - c_short, "collisions_per_second": rate}
+        return best
+    finally:
+        shutil.rmtree(workdir, ignore_errors=True)
+
+
+def load_average() -> list:
+    return [round(x, 2) for x in os.getloadavg()] if hasattr(os, "getloadavg") else []
+
+
+def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true")
-    args = ap.parse_args()
-    sizes = [108, 500] if args.quick else [108, 500, 4000, 32000]
-    cases = [(0.5, 1.0), (0.5, 0.9), (0.1, 1.0), (0.1, 0.9)]
-    measure(108, 0.5, 0.9, reps=1)  # JIT warm-up / cache load
-    print(f"{'N':>7} {'n*':>5} {'alpha':>5} {'collisions/s':>13} {'events/s':>11}")
+    ap.add_argument("--quick", action="store_true", help="N = 108 and 500 at n* = 0.5, alpha = 0.9 only")
+    ap.add_argument("--anchor", metavar="PATH", help="anchor binary, called as PATH N PACKFRAC MAXTIME")
+    ap.add_argument("--sizes", type=int, nargs="+", help="particle numbers (default 108 500 4000 32000)")
+    ap.add_argument("--collisions", type=float, default=2e6, help="collisions per timed stretch (default 2e6)")
+    ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
+    args = ap.parse_args(argv)
+    if args.anchor and not os.access(args.anchor, os.X_OK):
+        ap.error(f"--anchor: {args.anchor} is not an executable file")
+    core = pin_to_one_core()
+    sizes = args.sizes or ([108, 500] if args.quick else [108, 500, 4000, 32000])
+    cases = [(0.5, 0.9)] if (args.quick or args.anchor) else [(0.5, 1.0), (0.5, 0.9), (0.1, 1.0), (0.1, 0.9)]
+    load0 = load_average()
+    measure(108, 0.5, 0.9, collisions=2e4, reps=1)  # JIT warm-up / cache load
+    print(f"pinned to core {core or '-'}; load average {load0}")
+    head = f"{'N':>8} {'n*':>5} {'alpha':>5} {'collisions/s':>13} {'events/s':>11}"
+    print(head + (f" {'anchor/s':>11} {'ratio':>6}" if args.anchor else ""))
     rows = []
     for n in sizes:
         for density, alpha in cases:
-            rate, ev = measure(n, density, alpha)
-            rows.append((n, density, alpha, rate))
-            print(f"{n:7d} {density:5.2f} {alpha:5.2f} {rate:13.0f} {ev:11.0f}", flush=True)
-    if not args.quick:
-        t = time.time()
-        rate, ev = measure(100_000, 0.5, 0.9, per_particle=5, reps=1)
-        if time.time() - t < 60:
-            print(f"{100000:7d} {0.5:5.2f} {0.9:5.2f} {rate:13.0f} {ev:11.0f}")
-    ref = {r[0]: r[3] for r in rows if r[1] == 0.5 and r[2] == 0.9}
-    if 500 in ref and 32000 in ref:
-        print(f"N=32000 / N=500 at n*=0.5, alpha=0.9: {ref[32000] / ref[500]:.2f}")
+            r = measure(n, density, alpha, collisions=args.collisions)
+            row = {"n": n, "density": density, "restitution": alpha, **r}
+            line = f"{n:8d} {density:5.2f} {alpha:5.2f} {r['collisions_per_second']:13.0f} {r['events_per_second']:11.0f}"
+            if args.anchor:
+                a = measure_anchor(args.anchor, n, density, collisions=args.collisions)
+                row["anchor_collisions_per_second"] = a["collisions_per_second"]
+                row["ratio"] = r["collisions_per_second"] / a["collisions_per_second"]
+                line += f" {a['collisions_per_second']:11.0f} {row['ratio']:6.2f}"
+            rows.append(row)
+            print(line, flush=True)
+    ref = {r["n"]: r["collisions_per_second"] for r in rows if r["density"] == 0.5 and r["restitution"] == 0.9}
+    if 500 in ref:
+        for n in sorted(ref):
+            if n != 500:
+                print(f"N={n} / N=500 at n*=0.5, alpha=0.9: {ref[n] / ref[500]:.2f}")
+    load1 = load_average()
+    print(f"load average after: {load1}")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"rows": rows, "load_average": [load0, load1], "core": core}, indent=1))
 
 
 if __name__ == "__main__":
