@@ -19,11 +19,13 @@ Pieces (the classic EDMD layout, Rapaport / Smallenburg):
 * one scheduled event per particle, invalidated by the partner's event counter;
 * a complete binary (tournament) tree over particles as the event queue.
 
-Everything lives in plain arrays (``State``); every function is
-``numba.njit(cache=True)``; the helpers are inlined into the one hot loop,
-``advance``. Lengths are in ell, so sigma = n* (see docs/architecture.md).
-Per particle, ``body`` holds one cache line: x y z ux uy uz tau_i s_last
-(for d = 2 the z components are identically 0, so one code serves both).
+Everything lives in plain arrays (``State``); the scalars have names (0-d records
+``clock``, ``counter``, ``param``). Every function is ``numba.njit(**JIT)``; the helpers
+are inlined into the one hot loop, ``advance``, which pops an event (queue), executes it
+(``_execute``: collision, crossing, or a stale candidate) and hands who must be predicted
+anew to one rule, ``_update_after_event``. Lengths are in ell, so sigma = n* (see
+docs/architecture.md). Per particle, ``body`` holds one cache line: x y z ux uy uz tau_i
+s_last (for d = 2 the z components are identically 0, so one code serves both).
 """
 from __future__ import annotations
 
@@ -32,6 +34,11 @@ from typing import NamedTuple
 
 import numpy as np
 from numba import njit
+
+#: Numba options of every kernel function: compiled once into Numba's on-disk cache; the GIL is
+#: released (the analysis may run in another thread meanwhile); divisions follow IEEE (no test
+#: for zero per division: the prediction keeps inf/nan out of the results by selects).
+JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 INF = np.inf
 REBASE_FACTOR = 1.0e4
@@ -156,7 +163,7 @@ def as_records(st: State) -> State:
 
 
 # ----------------------------------------------------------------------- clock
-@njit(cache=True, nogil=True)
+@njit(**JIT)
 def tau_of_s(ds, w):
     """Clock reading for s - s_ref = ds (both in s* units); tau = (2/w)(e^{w ds/2} - 1)."""
     if w == 0.0:
@@ -164,7 +171,7 @@ def tau_of_s(ds, w):
     return (2.0 / w) * math.expm1(0.5 * w * ds)
 
 
-@njit(cache=True, nogil=True)
+@njit(**JIT)
 def s_of_tau(tau, w):
     """s - s_ref (s* units) for a clock reading tau; the inverse of :func:`tau_of_s`."""
     if w == 0.0:
@@ -172,7 +179,7 @@ def s_of_tau(tau, w):
     return (2.0 / w) * math.log1p(0.5 * w * tau)
 
 
-@njit(cache=True, nogil=True)
+@njit(**JIT)
 def rebase_time(w):
     """Clock reading at which the next rebase is due."""
     if w == 0.0:
@@ -211,20 +218,20 @@ class Events(NamedTuple):
 # The hot helpers take these groups and unpack them positionally: reading a field of a
 # tuple by name inside the event loop costs a reference-count update per read in Numba
 # (measured: the loop ran at 0.6x), a positional unpack does not.
-@njit(cache=True, nogil=True, inline="always")
+@njit(inline="always", **JIT)
 def _cells(st):
     return Cells(st.cell, st.cell_head, st.cell_link, st.neigh_offset, st.wrap, st.wrap_shift, st.all_slots,
                  st.face_slots)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(inline="always", **JIT)
 def _events(st):
     return Events(st.ev_time, st.coll_time, st.coll_partner, st.coll_stamp, st.cross_time, st.cross_face, st.count,
                   st.tree, st.tree_time)
 
 
 # ----------------------------------------------------------------------- queue
-@njit(cache=True, nogil=True, inline="always")
+@njit(inline="always", **JIT)
 def _tree_update(tree, tree_time, ev_time, i):
     """Particle i's event time changed: replay its matches up the tree.
 
@@ -248,7 +255,7 @@ def _tree_update(tree, tree_time, ev_time, i):
         node >>= 1
 
 
-@njit(cache=True, nogil=True)
+@njit(**JIT)
 def _tree_build(tree, tree_time, ev_time):
     half = tree.shape[0] // 2
     n = ev_time.shape[0]
@@ -264,7 +271,7 @@ def _tree_build(tree, tree_time, ev_time):
             tree[node], tree_time[node] = tree[b], tree_time[b]
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(inline="always", **JIT)
 def _schedule(i, events):
     """Particle i's event is the earlier of its collision candidate and its crossing."""
     ev_time, coll_time, _, _, cross_time, _, _, tree, tree_time = events
@@ -273,7 +280,7 @@ def _schedule(i, events):
 
 
 # ------------------------------------------------------------------ cell list
-@njit(cache=True, nogil=True, inline="always")
+@njit(inline="always", **JIT)
 def _cell_insert(cell, head, link, i, c):
     cell[i, 0] = c
     h = head[c]
@@ -284,7 +291,7 @@ def _cell_insert(cell, head, link, i, c):
     head[c] = i
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(inline="always", **JIT)
 def _cell_remove(cell, head, link, i):
     p = link[i, 1]
     q = link[i, 0]
@@ -297,7 +304,7 @@ def _cell_remove(cell, head, link, i):
 
 
 # ------------------------------------------------------------------ prediction
-@njit(cache=True, nogil=True, inline="always")
+@njit(inline="always", **JIT)
 def _move(body, i, t):
     """Bring particle i to clock time t (lazy update)."""
     dt = t - body[i, T_LOCAL]
@@ -308,7 +315,7 @@ def _move(body, i, t):
         body[i, T_LOCAL] = t
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(inline="always", **JIT)
 def _crossing(i, t, d, body, cells, events, par):
     """Next cell crossing of particle i, at or after clock time t (depends on i alone)."""
     cell, _, _, _, _, _, _, _ = cells
@@ -334,7 +341,7 @@ def _crossing(i, t, d, body, cells, events, par):
     cross_face[i] = face
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(inline="always", **JIT)
 def _scan(i, t, slots, body, cells, events, par):
     """Earliest collision of i after clock time t with the particles of the given stencil slots.
 
@@ -385,23 +392,22 @@ def _scan(i, t, slots, body, cells, events, par):
                 w1 -= u1
                 w2 -= u2
                 b = r0 * w0 + r1 * w1 + r2 * w2
-                if b < 0.0:
-                    cc = r0 * r0 + r1 * r1 + r2 * r2 - sigma2
-                    if cc <= 0.0:
-                        tij = t  # touching (round-off) and approaching: collide now
-                    else:
-                        disc = b * b - (w0 * w0 + w1 * w1 + w2 * w2) * cc
-                        tij = t + cc / (math.sqrt(disc) - b) if disc > 0.0 else INF
-                    if tij < best:
-                        best = tij
-                        partner = j
+                cc = r0 * r0 + r1 * r1 + r2 * r2 - sigma2
+                disc = b * b - (w0 * w0 + w1 * w1 + w2 * w2) * cc
+                # branch-light: the root is computed for every pair and kept by selects
+                root = cc / (math.sqrt(max(disc, 0.0)) - b)
+                tij = t + max(root, 0.0)
+                tij = tij if (b < 0.0) and (disc > 0.0 or cc <= 0.0) else INF
+                if tij < best:
+                    best = tij
+                    partner = j
             j = link[j, 0]
     coll_time[i] = best
     coll_partner[i] = partner
     coll_stamp[i] = count[partner] if partner >= 0 else 0
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(inline="always", **JIT)
 def _predict(i, t, d, body, cells, events, par):
     """Full prediction for particle i from clock time t: its crossing and every neighbour cell."""
     _, coll_time, coll_partner, _, _, _, _, _, _ = events
@@ -413,7 +419,7 @@ def _predict(i, t, d, body, cells, events, par):
     _schedule(i, events)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(inline="always", **JIT)
 def _predict_new_cells(i, t, d, face, body, cells, events, par):
     """Prediction after i crossed `face` with a still-valid candidate: the candidate is
     the best of the old neighbours, so only the cells that just became adjacent are scanned."""
@@ -423,7 +429,7 @@ def _predict_new_cells(i, t, d, face, body, cells, events, par):
     _schedule(i, events)
 
 
-@njit(cache=True, nogil=True)
+@njit(**JIT)
 def _predict_all(st, t):
     body, cells, events, par, d = st.body, _cells(st), _events(st), st.param[()], st.dimension[0]
     for i in range(body.shape[0]):
@@ -431,7 +437,7 @@ def _predict_all(st, t):
     _tree_build(st.tree, st.tree_time, st.ev_time)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(inline="always", **JIT)
 def _candidate_valid(i, events):
     """i's collision candidate still holds: it has one, and the partner has not collided since."""
     _, _, coll_partner, coll_stamp, _, _, count, _, _ = events
@@ -439,13 +445,13 @@ def _candidate_valid(i, events):
     return p >= 0 and coll_stamp[i] == count[p]
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(inline="always", **JIT)
 def _has_no_candidate(i, events):
     _, _, coll_partner, _, _, _, _, _, _ = events
     return coll_partner[i] < 0
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(inline="always", **JIT)
 def _update_after_event(kind, i, partner, face, t, d, body, cells, events, par):
     """Who is predicted anew after an event, and how far (DynamO's fullUpdate).
 
@@ -467,7 +473,7 @@ def _update_after_event(kind, i, partner, face, t, d, body, cells, events, par):
 
 
 # ------------------------------------------------------------------- events
-@njit(cache=True, nogil=True, inline="always")
+@njit(inline="always", **JIT)
 def _accumulate_temperature(clock, w, n, d, t):
     """Exact integral of T** ds from the last accumulation to clock time t.
 
@@ -479,7 +485,7 @@ def _accumulate_temperature(clock, w, n, d, t):
     clock.tau_acc = t
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(inline="always", **JIT)
 def _collide(i, j, t, d, body, count, par, clock, counter):
     """Binary inelastic collision, Eq. (9), at clock time t. Returns a status."""
     sigma = par.sigma
@@ -539,7 +545,7 @@ def _collide(i, j, t, d, body, count, par, clock, counter):
     return OK_SAMPLES
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(inline="always", **JIT)
 def _cross(i, code, t, body, image, cells, par, counter):
     """Particle i leaves its cell through face `code` (2*axis + up) at clock time t."""
     cell, head, link, _, _, _, _, _ = cells
@@ -569,7 +575,7 @@ def _cross(i, code, t, body, image, cells, par, counter):
     counter.crossings += 1
 
 
-@njit(cache=True, nogil=True)
+@njit(**JIT)
 def _sort_by_cell(st):
     """Store the particles in cell order (all synchronised; events are predicted afterwards)."""
     n = st.body.shape[0]
@@ -591,7 +597,7 @@ def _sort_by_cell(st):
         _cell_insert(st.cell, st.cell_head, st.cell_link, i, st.cell[i, 0])
 
 
-@njit(cache=True, nogil=True)
+@njit(**JIT)
 def _rebase(st, t):
     """Synchronise all particles at clock time t and restart the clock there.
 
@@ -631,7 +637,7 @@ def _rebase(st, t):
 
 
 # ------------------------------------------------------------------ public
-@njit(cache=True, nogil=True)
+@njit(**JIT)
 def initialize(st):
     """Fill the cell lists and schedule every particle (clock at 0)."""
     body = st.body
@@ -660,7 +666,7 @@ def initialize(st):
     _predict_all(st, 0.0)
 
 
-@njit(cache=True, nogil=True)
+@njit(**JIT)
 def set_dynamics(st, alpha, w, tc):
     """Change alpha, w*, t_c: synchronise at the current time with the old w, then switch."""
     _rebase(st, st.clock[()].tau_now)
@@ -671,7 +677,7 @@ def set_dynamics(st, alpha, w, tc):
     st.clock[()].tau_rebase = rebase_time(w)
 
 
-@njit(cache=True, nogil=True)
+@njit(**JIT)
 def start_sampling(st, interval):
     """Production starts now: s* origin, sample clock and accumulators reset."""
     clock = st.clock[()]
@@ -685,7 +691,7 @@ def start_sampling(st, interval):
     st.param[()].sample_interval = interval
 
 
-@njit(cache=True, nogil=True)
+@njit(**JIT)
 def temperature_integral(st):
     """int T** ds* from the production origin to the current time (exact)."""
     clock = st.clock[()]
@@ -696,7 +702,7 @@ def temperature_integral(st):
     return clock.t_integral + clock.kinetic / (d * n) * (t - t0) * (1.0 + 0.25 * st.param[()].w * (t + t0))
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(inline="always", **JIT)
 def _write_sample(st, tau, row, out_pos, out_img, out_vel, out_temp, out_coll):
     body = st.body
     n = body.shape[0]
@@ -716,7 +722,7 @@ def _write_sample(st, tau, row, out_pos, out_img, out_vel, out_temp, out_coll):
     out_coll[row] = st.counter[()].prod_collisions
 
 
-@njit(cache=True, nogil=True)
+@njit(**JIT)
 def advance(st, max_collisions, n_samples, out_time, out_pos, out_img, out_vel, out_temp, out_coll):
     """Run events until `n_samples` samples are written or `max_collisions` collisions done.
 
@@ -764,7 +770,7 @@ def advance(st, max_collisions, n_samples, out_time, out_pos, out_img, out_vel, 
             return status, done
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(inline="always", **JIT)
 def _execute(i, t, d, body, image, cells, events, par, clock, counter):
     """Execute particle i's event at clock time t, then predict anew whoever it concerns.
 
@@ -791,7 +797,7 @@ def _execute(i, t, d, body, image, cells, events, par, clock, counter):
     return kind, OK_SAMPLES
 
 
-@njit(cache=True, nogil=True)
+@njit(**JIT)
 def step_event(st):
     """Execute exactly one event (or the rebase due before it), for tests and tools.
 
@@ -816,7 +822,7 @@ def step_event(st):
     return kind, i, p, face, t, status
 
 
-@njit(cache=True, nogil=True)
+@njit(**JIT)
 def collide_pair(st, i, j, t):
     """Execute the collision of slots i and j at clock time t (Eq. 9) without any
     prediction; returns the status of :func:`_collide` (for tests of the collision rule)."""
