@@ -722,6 +722,12 @@ def _write_sample(st, tau, row, out_pos, out_img, out_vel, out_temp, out_coll):
     out_coll[row] = st.counter[()].prod_collisions
 
 
+@njit(inline="always", **JIT)
+def _sample_tau(clock, counter, par):
+    """Clock reading of the next sample, s* = s_origin + k Delta** (changes only with k and at rebases)."""
+    return tau_of_s(clock.s_origin + counter.sample_index * par.sample_interval - clock.s_ref, par.w)
+
+
 @njit(**JIT)
 def advance(st, max_collisions, n_samples, out_time, out_pos, out_img, out_vel, out_temp, out_coll):
     """Run events until `n_samples` samples are written or `max_collisions` collisions done.
@@ -739,31 +745,30 @@ def advance(st, max_collisions, n_samples, out_time, out_pos, out_img, out_vel, 
     dt_sample = par.sample_interval
     done = 0
     start = counter.collisions
+    tau_k = _sample_tau(clock, counter, par)
     while True:
         i = tree[1]
         t = ev_time[i]
         t_rb = clock.tau_rebase
         if n_samples > 0:
-            w = par.w
             t_lim = min(t, t_rb)
-            while done < n_samples:
-                k = counter.sample_index
-                tau_k = tau_of_s(clock.s_origin + k * dt_sample - clock.s_ref, w)
-                if tau_k > t_lim:
-                    break
-                out_time[done] = k * dt_sample
+            while done < n_samples and tau_k <= t_lim:
+                out_time[done] = counter.sample_index * dt_sample
                 _write_sample(st, tau_k, done, out_pos, out_img, out_vel, out_temp, out_coll)
-                counter.sample_index = k + 1
+                counter.sample_index += 1
                 done += 1
+                tau_k = _sample_tau(clock, counter, par)
             if done == n_samples:
                 return OK_SAMPLES, done
         if counter.collisions - start >= max_collisions:
             return OK_BUDGET, done
         if t > t_rb:
             _rebase(st, t_rb)
+            tau_k = _sample_tau(clock, counter, par)
             continue
         if counter.collisions >= counter.next_sort:
             _rebase(st, clock.tau_now)
+            tau_k = _sample_tau(clock, counter, par)
             continue
         kind, status = _execute(i, t, d, body, image, cells, events, par, clock, counter)
         if status != OK_SAMPLES:
