@@ -348,3 +348,34 @@ def test_state_from_legacy_flat_arrays():
     for x, y, z in zip(a.state, b.state, c.state, strict=True):
         assert np.array_equal(x, y) and np.array_equal(x, z)
     assert b.counters() == a.counters() and b.collisions == 11_000
+
+
+def test_event_loop_releases_the_gil():
+    """The Numba loop runs without the GIL (nogil=True), so a Python thread (the analysis)
+    keeps running while the engine works: the main thread counts its loop turns while a
+    second thread is inside one long kernel call. With the GIL held it counts (almost) none:
+    measured 3e6 turns released against 0-1e4 held (those before the call takes the GIL)."""
+    import threading
+
+    eng = _engine(n=500, density=0.5)
+    eng.run(5000)
+    st = eng.state
+    dummy = np.empty((0, 500, 3))
+    inside = threading.Event()
+    out = threading.Event()
+
+    def work():
+        inside.set()
+        K.advance(st, 400_000, 0, np.empty(0), dummy, np.empty((0, 500, 3), np.int64), dummy,
+                  np.empty(0), np.empty(0, np.int64))
+        out.set()
+
+    worker = threading.Thread(target=work)
+    worker.start()
+    inside.wait()
+    turns = 0
+    while not out.is_set():
+        turns += 1
+    worker.join()
+    assert int(st.counter["collisions"]) == 405_000
+    assert turns > 200_000
