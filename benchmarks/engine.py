@@ -103,15 +103,18 @@ def measure_anchor(path: str, n: int, density: float, collisions: float = 2e6, r
     packfrac = math.pi * density / 6
     workdir = tempfile.mkdtemp(prefix="anchor-")
     try:
+        # it prints its collision count at integer times only: whole run lengths
         c_cal, _ = _anchor_once(path, n, packfrac, 2.0, workdir)
         per_time = max(c_cal, 1) / 2.0
-        short_t = max(1.0, 0.01 * collisions / per_time)
-        long_t = short_t + collisions / per_time
+        short_t = float(max(1, round(0.01 * collisions / per_time)))
+        long_t = short_t + max(1, round(collisions / per_time))
         best = None
         for _ in range(reps):
             c_short, cpu_short = _anchor_once(path, n, packfrac, short_t, workdir)
             c_long, cpu_long = _anchor_once(path, n, packfrac, long_t, workdir)
-            rate = (c_long - c_short) / max(cpu_long - cpu_short, 1e-9)
+            if c_long <= c_short or cpu_long <= cpu_short:
+                raise RuntimeError(f"{path}: no collisions timed between run lengths {short_t} and {long_t}")
+            rate = (c_long - c_short) / (cpu_long - cpu_short)
             if best is None or rate > best["collisions_per_second"]:
                 best = {"collisions": c_long - c_short, "collisions_per_second": rate}
         return best

@@ -33,6 +33,7 @@ def main(argv=None):
     ap.add_argument("--collisions", type=float, default=2e6)
     ap.add_argument("--out", default=str(ROOT / "docs" / "figures" / "perf_engine_scaling"),
                     help="output stem: STEM.json and STEM.png")
+    ap.add_argument("--merge", metavar="JSON", help="keep the rows of this earlier output for sizes not measured now")
     args = ap.parse_args(argv)
     if args.anchor and not os.access(args.anchor, os.X_OK):
         ap.error(f"--anchor: {args.anchor} is not an executable file")
@@ -51,6 +52,10 @@ def main(argv=None):
         rows.append(row)
         print(json.dumps(row), flush=True)
     load1 = bench.load_average()
+    if args.merge:
+        done = {r["n"] for r in rows}
+        rows = sorted([r for r in json.loads(Path(args.merge).read_text())["rows"] if r["n"] not in done] + rows,
+                      key=lambda r: r["n"])
     out = {"density": 0.5, "restitution": 0.9, "anchor_restitution": 1.0, "collisions_per_stretch": args.collisions,
            "core": core, "load_average": [load0, load1], "rows": rows}
     Path(args.out + ".json").write_text(json.dumps(out, indent=1) + "\n")
