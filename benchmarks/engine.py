@@ -149,7 +149,8 @@ def main(argv=None):
         for density, alpha in cases:
             r = measure(n, density, alpha, collisions=args.collisions)
             row = {"n": n, "density": density, "restitution": alpha, **r}
-            line = f"{n:8d} {density:5.2f} {alpha:5.2f} {r['collisions_per_second']:13.0f} {r['events_per_second']:11.0f}"
+            line = (f"{n:8d} {density:5.2f} {alpha:5.2f} {r['collisions_per_second']:13.0f} "
+                    f"{r['events_per_second']:11.0f}")
             if args.anchor:
                 a = measure_anchor(args.anchor, n, density, collisions=args.collisions)
                 row["anchor_collisions_per_second"] = a["collisions_per_second"]

@@ -1,5 +1,6 @@
-"""Thin Python driver around the Numba event loop: builds the state, runs the
-paper's protocol phase by phase, and yields samples in blocks.
+"""Thin Python driver around the Numba event loop.
+
+It builds the state, runs the paper's protocol phase by phase, and yields samples in blocks.
 
 No JAX here. Units: the paper's reduced units (lengths in ell, time s*, v**).
 """
@@ -40,8 +41,11 @@ class CollapsePoint(NamedTuple):
 
 
 class CollapseError(EngineError):
-    """Inelastic collapse; ``point`` says where (:class:`CollapsePoint`), ``state`` holds
-    the last good state (the start of the chunk in which the collapse happened)."""
+    """Inelastic collapse of the event loop.
+
+    ``point`` says where it happened (:class:`CollapsePoint`); ``state`` holds the last
+    good state (the start of the chunk in which the collapse happened).
+    """
 
     def __init__(self, message: str, state: State, point: Optional[CollapsePoint] = None):
         super().__init__(message)
@@ -93,8 +97,10 @@ def cells_per_side(params: RunParams, occupancy: float = None) -> int:
 
 
 def _face_slots(d: int) -> np.ndarray:
-    """For each face 2*axis + up, the stencil slots whose offset along axis is +-1:
-    the cells that become adjacent when a particle enters the next cell through it."""
+    """Return, for each face 2*axis + up, the stencil slots whose offset along axis is +-1.
+
+    These are the cells that become adjacent when a particle enters the next cell through it.
+    """
     offsets = list(itertools.product((-1, 0, 1), repeat=d))
     faces = np.empty((2 * d, 3 ** (d - 1)), dtype=np.int64)
     for axis in range(d):
@@ -105,7 +111,7 @@ def _face_slots(d: int) -> np.ndarray:
 
 
 def new_state(params: RunParams) -> State:
-    """The paper's start: lattice, Maxwellian velocities at T** = 1/2, alpha = 1, w = 0."""
+    """Build the paper's start: lattice, Maxwellian velocities at T** = 1/2, alpha = 1, w = 0 (Sec. II)."""
     n, d = params.n, params.dimension
     sigma, box = params.diameter, params.box
     rng = np.random.default_rng(params.seed)
@@ -142,7 +148,7 @@ def new_state(params: RunParams) -> State:
 
 
 def copy_state(st: State) -> State:
-    """A deep copy of ``st`` (every array copied)."""
+    """Return a deep copy of ``st`` (every array copied)."""
     return State(*(np.array(a, copy=True) for a in st))
 
 
@@ -163,13 +169,15 @@ class Engine:
 
     # ----------------------------------------------------------- checkpoints
     def driver_state(self) -> dict:
-        """The driver's own state besides ``self.state`` (for checkpoints): the
-        reference collision rate of the collapse guard (None until measured)."""
+        """Return the driver's own state besides ``self.state`` (for checkpoints).
+
+        That is the reference collision rate of the collapse guard (None until measured).
+        """
         return {"reference_rate": self._reference_rate}
 
     @classmethod
     def from_state(cls, params: RunParams, state: State, driver_state: Optional[dict] = None) -> "Engine":
-        """An engine continuing exactly from a saved ``state`` and :meth:`driver_state`."""
+        """Build an engine that continues exactly from a saved ``state`` and :meth:`driver_state`."""
         eng = cls(params, state)
         if driver_state:
             rate = driver_state.get("reference_rate")
@@ -179,22 +187,27 @@ class Engine:
     # --------------------------------------------------------------- basics
     @property
     def n(self) -> int:
+        """Number of particles N."""
         return self.state.body.shape[0]
 
     @property
     def dimension(self) -> int:
+        """Dimension d (2: disks, 3: spheres)."""
         return int(self.state.dimension[0])
 
     @property
     def box(self) -> float:
+        """Box side L, in ℓ."""
         return float(self.state.param["box"])
 
     @property
     def restitution(self) -> float:
+        """Coefficient of normal restitution α of the current dynamics."""
         return float(self.state.param["alpha"])
 
     @property
     def w_star(self) -> float:
+        """Acceleration rate w* of the steady-state streaming (Eq. 8), per s*."""
         return float(self.state.param["w"])
 
     @property
@@ -357,8 +370,11 @@ class Engine:
         }
 
     def counters(self) -> dict:
-        """Event counts since the start: collisions, events (all popped), crossings (cell
-        crossings), invalid (stale candidates popped), rebases (clock restarts and cell sorts)."""
+        """Return the event counts since the start.
+
+        Keys: collisions, events (all popped), crossings (cell crossings), invalid (stale
+        candidates popped), rebases (clock restarts and cell sorts).
+        """
         c = self.state.counter
         return {"collisions": int(c["collisions"]), "events": int(c["events"]),
                 "crossings": int(c["crossings"]), "invalid": int(c["invalid"]),

@@ -138,7 +138,7 @@ _LEGACY = ((CLOCK_DTYPE, "clock"), (COUNTER_DTYPE, "counter"), (PARAM_DTYPE, "pa
 
 
 def as_records(st: State) -> State:
-    """The same state with ``clock``/``counter``/``param`` as 0-d records.
+    """Return the same state with ``clock``/``counter``/``param`` as 0-d records.
 
     Accepts records of any shape with one element (as read back from a file) and the
     former flat float/int arrays, whose entries are the fields in order.
@@ -173,7 +173,7 @@ def tau_of_s(ds, w):
 
 @njit(**JIT)
 def s_of_tau(tau, w):
-    """s - s_ref (s* units) for a clock reading tau; the inverse of :func:`tau_of_s`."""
+    """Return s - s_ref (s* units) for a clock reading tau; the inverse of :func:`tau_of_s`."""
     if w == 0.0:
         return tau
     return (2.0 / w) * math.log1p(0.5 * w * tau)
@@ -421,8 +421,11 @@ def _predict(i, t, d, body, cells, events, par):
 
 @njit(inline="always", **JIT)
 def _predict_new_cells(i, t, d, face, body, cells, events, par):
-    """Prediction after i crossed `face` with a still-valid candidate: the candidate is
-    the best of the old neighbours, so only the cells that just became adjacent are scanned."""
+    """Predict after i crossed `face` with a still-valid candidate.
+
+    The candidate is the best of the old neighbours, so only the cells that just became
+    adjacent are scanned.
+    """
     _, _, _, _, _, _, _, face_slots = cells
     _crossing(i, t, d, body, cells, events, par)
     _scan(i, t, face_slots[face], body, cells, events, par)
@@ -439,7 +442,7 @@ def _predict_all(st, t):
 
 @njit(inline="always", **JIT)
 def _candidate_valid(i, events):
-    """i's collision candidate still holds: it has one, and the partner has not collided since."""
+    """Return whether i's collision candidate still holds (it has one; the partner has not collided since)."""
     _, _, coll_partner, coll_stamp, _, _, count, _, _ = events
     p = coll_partner[i]
     return p >= 0 and coll_stamp[i] == count[p]
@@ -693,7 +696,7 @@ def start_sampling(st, interval):
 
 @njit(**JIT)
 def temperature_integral(st):
-    """int T** ds* from the production origin to the current time (exact)."""
+    """Return the integral of T** ds* from the production origin to the current time (exact)."""
     clock = st.clock[()]
     n = st.body.shape[0]
     d = st.dimension[0]
@@ -829,6 +832,8 @@ def step_event(st):
 
 @njit(**JIT)
 def collide_pair(st, i, j, t):
-    """Execute the collision of slots i and j at clock time t (Eq. 9) without any
-    prediction; returns the status of :func:`_collide` (for tests of the collision rule)."""
+    """Execute the collision of slots i and j at clock time t (Eq. 9) without any prediction.
+
+    Returns the status of :func:`_collide` (for tests of the collision rule).
+    """
     return _collide(i, j, t, st.dimension[0], st.body, st.count, st.param[()], st.clock[()], st.counter[()])
