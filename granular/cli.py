@@ -15,6 +15,7 @@ from typing import List, Optional
 import typer
 
 from ._jax import configure as _configure_jax
+from .cli_messages import fail, warn
 from .params import DEFAULT_SAMPLE_INTERVAL, QUICK_PROTOCOL, ParameterError, RunParams, finite_number
 
 app = typer.Typer(
@@ -35,13 +36,8 @@ def _given(ctx, name: str) -> bool:
     return src is not None and getattr(src, "name", str(src)) not in ("DEFAULT", "DEFAULT_MAP")
 
 
-def _fail(message: str, code: int = 2):
-    typer.echo(f"granular: error: {message}", err=True)
-    raise typer.Exit(code)
-
-
-def _warn(message: str) -> None:
-    typer.echo(f"granular: warning: {message}", err=True)
+_fail = fail
+_warn = warn
 
 
 _number = finite_number

@@ -16,12 +16,12 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 import typer  # noqa: E402
 
+from .cli_messages import fail  # noqa: E402
+
 __all__ = ["register", "sweep_command", "table_command", "figures_command", "report_md_command"]
 
 
-def _fail(msg: str, code: int = 2):
-    typer.echo(f"error: {msg}", err=True)
-    raise typer.Exit(code)
+_fail = fail
 
 
 def sweep_command(

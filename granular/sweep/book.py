@@ -45,9 +45,7 @@ class SweepLockedError(SweepDirectoryError):
 
 
 # ------------------------------------------------------------------------ JSON
-def utc_now() -> str:
-    """Return the time now, UTC, ISO 8601 to the second (``2026-01-02T03:04:05+00:00``)."""
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+utc_now = storage.utc_now  # one timestamp format for run files and sweeps (UTC, ISO 8601)
 
 
 def utc_stamp() -> str:
