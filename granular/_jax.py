@@ -30,6 +30,9 @@ __all__ = ["configure", "cache_dir", "CACHE_ENV"]
 CACHE_ENV = "GRANULAR_JAX_CACHE"
 _OFF = ("", "0", "off", "none", "false", "no")
 _done = False
+#: The TF_CPP_MIN_LOG_LEVEL that ``import jax`` sets when it finds none; to see XLA's
+#: C++ log, set it to 0 (or 2 for errors only) before starting granular.
+_JAX_OWN_LOG_LEVEL = "1"
 
 
 def cache_dir():
@@ -76,6 +79,10 @@ def configure() -> None:
             "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
         })
     for key, value in settings.items():
+        if key == "TF_CPP_MIN_LOG_LEVEL" and os.environ.get(key) == _JAX_OWN_LOG_LEVEL:
+            # "1" is what `import jax` itself writes into the environment, and child
+            # processes (Dask workers, subprocesses) inherit it: not a choice of the user.
+            os.environ[key] = value
         os.environ.setdefault(key, value)
     if "jax" in sys.modules:  # imported before granular: the environment is read already
         import jax

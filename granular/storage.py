@@ -164,6 +164,11 @@ def write_errors_raised(path):
         yield
     finally:
         sys.unraisablehook, sys.excepthook = hook, excepthook
+    for e in seen:
+        # a signal (SIGTERM as run.Interrupted, Ctrl-C) that landed in a destructor is the
+        # interruption itself, not a failed write: re-raise it (the run stays resumable)
+        if isinstance(e, KeyboardInterrupt):
+            raise e
     if any(is_no_space(e) for e in seen if e is not None):
         raise DiskFullError(path, "a write failed; the last checkpoint is intact", write_failed=True)
     for e in seen:
