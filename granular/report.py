@@ -52,7 +52,6 @@ from typing import Dict, List, Optional, Tuple
 import h5py
 import numpy as np
 
-import analysis  # noqa: F401  (float64 check)
 from analysis import theory
 from analysis.constants import FREEZING_PACKING_FRACTION, LOG_CUT
 from analysis.correlation import normalized_vacf

@@ -48,7 +48,6 @@ from typing import NamedTuple, Optional
 
 import numpy as np
 
-import analysis  # noqa: F401  (raises in float32 mode: see analysis/__init__.py)
 from analysis import theory
 from analysis.constants import LOG_CUT
 

@@ -24,7 +24,6 @@ from typing import Optional
 
 import numpy as np
 
-import analysis  # noqa: F401  (raises in float32 mode: see analysis/__init__.py)
 from analysis.block_program import analyse_block
 from analysis.currents import CURRENT_POOL_PATHS
 from analysis.diffusion import SingleOriginMSD
