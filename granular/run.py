@@ -824,7 +824,11 @@ class _Run:
             self.stream.close()
 
     def _checkpoint_due(self, blocks: int) -> bool:
-        """Is a checkpoint written after production block number ``blocks``?"""
+        """Return whether a checkpoint is written after production block number ``blocks``.
+
+        It is due every ``checkpoint_every`` engine blocks (counted in N_Delta blocks of the
+        stream), unless production is already complete.
+        """
         ce = self.options.checkpoint_every * (self.params.block // self.stream.chunk)  # in N_Delta blocks
         return bool(ce) and blocks % ce == 0 \
             and int(self.eng.state.counter[K.PROD_COLLISIONS]) < self.params.production
@@ -855,8 +859,11 @@ class _Run:
             self.checkpoint()
 
     def _block_bytes(self, nb: int, series: dict, rows: dict) -> float:
-        """Bytes one block of ``nb`` samples adds to the run file: its series and pool rows,
-        the step and time columns, and the trajectory frames it selects."""
+        """Return the bytes one block of ``nb`` samples adds to the run file.
+
+        That is its series and pool rows, the step and time columns (16 bytes a sample),
+        and the trajectory frames it selects (8 bytes an entry).
+        """
         p, d = self.params, self.params.dimension
         out = 16 * nb + sum(np.asarray(v).nbytes for v in series.values()) \
             + sum(np.asarray(r).nbytes for r in rows.values())
