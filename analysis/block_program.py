@@ -181,7 +181,7 @@ MOMENTS = {
 
 @lru_cache(maxsize=None)
 def block_program(cells: int = 3, projection: str = "sum", rows: bool = True, fields: bool = False):
-    """The jit-compiled per-block analysis for one configuration (compiled once per shape).
+    """Return the jit-compiled per-block analysis for one configuration (compiled once per shape).
 
     Parameters
     ----------

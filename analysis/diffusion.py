@@ -89,7 +89,7 @@ def simpson(y: jnp.ndarray, dx: float) -> jnp.ndarray:
 
 
 def cumulative_simpson(y: jnp.ndarray, dx: float) -> jnp.ndarray:
-    """Running integral I_k = ∫_{x_0}^{x_k} y dx (I_0 = 0) along the last axis; exact for cubics.
+    """Return the running integral I_k = ∫_{x_0}^{x_k} y dx (I_0 = 0) along the last axis; exact for cubics.
 
     Even k: composite Simpson 1/3. Odd k ≥ 3: Simpson 1/3 up to k−3 plus the 3/8
     rule on the last three intervals. k = 1: the cubic through the first four

@@ -64,7 +64,7 @@ def _f64(x):
 
 @jax.jit
 def memory_function(s, memory_amplitude, memory_decay_rate):
-    """The ansatz M(s*) = M(0)e^{−λs*} below Eq. (15); units of ω₁², s*⁻²."""
+    """Evaluate the ansatz M(s*) = M(0)e^{−λs*} below Eq. (15); units of ω₁², s*⁻²."""
     return _f64(memory_amplitude) * jnp.exp(-_f64(memory_decay_rate) * _f64(s))
 
 
@@ -127,7 +127,7 @@ def _vacf_reduced(x, half_sum, disc):
 
 @jax.jit
 def vacf_model(s, omega, gamma_plus, gamma_minus):
-    """Normalized VACF of the exponential-memory model, Eq. (16).
+    """Evaluate the normalized VACF of the exponential-memory model, Eq. (16).
 
     C(s*) = [(γ₋−1)/(γ₋−γ₊)]e^{−γ₊ω₁s*} + [(γ₊−1)/(γ₊−γ₋)]e^{−γ₋ω₁s*},
     evaluated in the real form of the module docstring (also for γ₊ = γ₋ and
@@ -165,7 +165,7 @@ def model_integral_from_kernel(omega, m, l):
 
 @functools.partial(jax.jit, static_argnames=())
 def truncation_mask(C, log_cut=-4.0):
-    """The paper's fit window: points before the first one with ln C ≤ ``log_cut``.
+    """Return the paper's fit window: points before the first one with ln C ≤ ``log_cut``.
 
     Sec. III truncates the VACF at ln C ≈ −4 "to eliminate the tails which are
     dominated by noise". Works along the last axis; True = fitted. Once the

@@ -41,7 +41,7 @@ KINDS = ("product", "square_difference")
 
 
 def multitau_lags(p: int = 16, m: int = 2, levels: int = 8) -> np.ndarray:
-    """The lags (in samples) of the multiple-tau grid, increasing: (n_lag,) int.
+    """Return the lags (in samples) of the multiple-tau grid, increasing: (n_lag,) int.
 
     Level 0: 0 … p−1; level l ≥ 1: j·m^l for j = p/m … p−1.
     """
@@ -160,7 +160,7 @@ class MultiTauCorrelator:
             return self._flat(self._sums) / self.counts[:, None]
 
     def take_row(self) -> np.ndarray:
-        """The (n_lag, d) :attr:`correlation` since the last row; then start a new row.
+        """Return the (n_lag, d) :attr:`correlation` since the last row, and start a new row.
 
         The registers carry on, so origins of the next row pair with values of
         this one (rows of long stretches are nearly independent, as blocks are).
@@ -177,7 +177,7 @@ class MultiTauCorrelator:
 
     # ------------------------------------------------------------------ persistence
     def state(self) -> dict:
-        """Settings, registers, carries and sums as NumPy arrays (checkpoints)."""
+        """Return the settings, registers, carries and sums as NumPy arrays (for checkpoints)."""
         d = 0 if self._sums is None else self._sums.shape[-1]
         out = {"p": self.p, "m": self.m, "levels": self.levels, "kind": self.kind,
                "samples": self.samples, "counts": self._counts.copy(),

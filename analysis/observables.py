@@ -179,7 +179,7 @@ class Blocking(NamedTuple):
 
 
 def blocking_error(x, min_blocks: int = 16) -> Blocking:
-    """Standard error of the mean of a correlated series (Flyvbjerg & Petersen 1989).
+    """Estimate the standard error of the mean of a correlated series (Flyvbjerg & Petersen 1989).
 
     The series is halved repeatedly (block length 2^l); at each level the naive
     error σ_l/√n_l is computed. It grows with l until blocks are longer than the
@@ -293,7 +293,7 @@ def measured_cooling_rate(w_star: float, temperature: float, temperature_error: 
 
 
 def cooling_rate(w_star: float, temperature: float, temperature_error: float = 0.0) -> CoolingRate:
-    """Deprecated alias of :func:`measured_cooling_rate` (Eq. 10); warns (DeprecationWarning)."""
+    """Return :func:`measured_cooling_rate` (Eq. 10) under its deprecated name; warns (DeprecationWarning)."""
     warnings.warn("analysis.observables.cooling_rate is renamed measured_cooling_rate "
                   "(analysis.theory.cooling_rate is the Enskog one)", DeprecationWarning, stacklevel=2)
     return measured_cooling_rate(w_star, temperature, temperature_error)

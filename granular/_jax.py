@@ -33,7 +33,7 @@ _done = False
 
 
 def cache_dir():
-    """The persistent-cache folder (str), or None when the user opted out.
+    """Return the persistent-cache folder (str), or None when the user opted out.
 
     ``$GRANULAR_JAX_CACHE``, else ``$XDG_CACHE_HOME/granular/jax``, else
     ``~/.cache/granular/jax``.
