@@ -175,6 +175,7 @@ class VACF:
         self.reset()
 
     def reset(self) -> "VACF":
+        """Drop the pool and the pending samples; return self."""
         self._rows: list = []
         self._buffer: np.ndarray | None = None
         return self
@@ -208,40 +209,49 @@ class VACF:
     # --- results (NumPy) -------------------------------------------------------
     @property
     def n_blocks(self) -> int:
+        """Number of complete blocks in the pool."""
         return len(self._rows)
 
     @property
     def pool_components(self) -> np.ndarray:
+        """Per-block diagonal estimates ⟨v_a(s)v_a(0)⟩, (n_blocks, n_lag, d) in v**²; RuntimeError if empty."""
         if not self._rows:
             raise RuntimeError("no complete block yet: the pool is empty")
         return np.stack([np.asarray(r) for r in self._rows])
 
     @property
     def pool(self) -> np.ndarray:
+        """Per-block trace estimates ⟨v(s)·v(0)⟩, (n_blocks, n_lag) in v**² (what storage saves)."""
         return self.pool_components.sum(axis=-1)
 
     @property
     def time(self) -> np.ndarray:
+        """Lag times s* = lag·dt, (n_lag,)."""
         return self.dt * np.arange(self.n_lag)
 
     @property
     def mean(self) -> np.ndarray:
+        """Pooled trace VACF ⟨v(s)·v(0)⟩ over blocks, (n_lag,) in v**²."""
         return np.asarray(pool_mean_error(self.pool).mean)
 
     @property
     def error(self) -> np.ndarray:
+        """Standard error of :attr:`mean` over blocks, (n_lag,) in v**²."""
         return np.asarray(pool_mean_error(self.pool).error)
 
     @property
     def mean_components(self) -> np.ndarray:
+        """Pooled diagonal VACF per component, (n_lag, d) in v**²."""
         return np.asarray(pool_mean_error(self.pool_components).mean)
 
     @property
     def normalized(self) -> np.ndarray:
+        """Normalized VACF C_vv*(s) = ⟨v(s)·v(0)⟩/⟨v(0)·v(0)⟩ (dimensionless), (n_lag,); see :func:`normalized_vacf`."""
         return np.asarray(normalized_vacf(self.pool).mean)
 
     @property
     def normalized_error(self) -> np.ndarray:
+        """Standard error of :attr:`normalized` over blocks, (n_lag,)."""
         return np.asarray(normalized_vacf(self.pool).error)
 
     def green_kubo(self, dimension: int = 3, **kw):

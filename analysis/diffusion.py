@@ -411,6 +411,7 @@ class SingleOriginMSD:
 
     @property
     def time(self) -> np.ndarray:
+        """Sample times s* of the kept series, (n_samples,)."""
         return np.concatenate(self._times) if self._times else np.zeros(0)
 
     @property
@@ -434,6 +435,7 @@ class SingleOriginMSD:
 
     @classmethod
     def from_state(cls, state: dict) -> "SingleOriginMSD":
+        """Rebuild the accumulator from :meth:`state`."""
         obj = cls(int(state["dimension"]), origin=state["origin"], fit_from=float(state["fit_from"]))
         obj._times = [np.asarray(state["time"], np.float64)]
         obj._msd = [np.asarray(state["msd"], np.float64)]
@@ -444,6 +446,14 @@ class SingleOriginMSD:
         return obj
 
     def fit(self) -> EinsteinFit:
+        """Fit the Einstein D** of Eq. (11), in ℓ²/s*, with its standard error over particles.
+
+        ``D`` is the mean over particles of each one's least-squares slope/(2d) of
+        |Δq_i|² against s* (:attr:`particle_D`); ``D_error`` their standard error
+        (NaN for one particle); ``slope`` and ``intercept`` are those of the
+        particle-averaged line, in ℓ²/s* and ℓ²; ``fit_window`` runs from
+        max(fit_from, first sample) to the last sample, in s*.
+        """
         d_i = self.particle_D
         slope = float(self._sty.mean() / self._stt)
         icpt = float(self._ym.mean() - slope * self._tm)
@@ -486,6 +496,7 @@ class MSD:
 
     @property
     def pending(self) -> int:
+        """Samples buffered but not yet in a full block (dropped if the run ends here)."""
         return 0 if self._buffer is None else self._buffer.shape[0]
 
     def compute(self, unwrapped, reset: bool = False) -> "MSD":
@@ -510,24 +521,29 @@ class MSD:
 
     @property
     def n_blocks(self) -> int:
+        """Number of complete blocks in the pool."""
         return len(self._rows)
 
     @property
     def pool(self) -> np.ndarray:
+        """Per-block multi-origin MSD, (n_blocks, n_lag) in ℓ² (what storage saves); RuntimeError if empty."""
         if not self._rows:
             raise RuntimeError("no complete block yet: the pool is empty")
         return np.stack([np.asarray(r) for r in self._rows])
 
     @property
     def time(self) -> np.ndarray:
+        """Lag times s* = lag·dt, (n_lag,)."""
         return self.dt * np.arange(self.n_lag)
 
     @property
     def mean(self) -> np.ndarray:
+        """Pooled MSD over blocks, (n_lag,) in ℓ²."""
         return self.pool.mean(axis=0)
 
     @property
     def error(self) -> np.ndarray:
+        """Standard error of :attr:`mean` over blocks, (n_lag,) in ℓ² (NaN with one block)."""
         p = self.pool
         if p.shape[0] < 2:
             return np.full(p.shape[1], np.nan)
@@ -542,6 +558,7 @@ class MSD:
 
     @classmethod
     def from_state(cls, state: dict) -> "MSD":
+        """Rebuild the accumulator (pool, settings and pending samples) from :meth:`state`."""
         obj = cls(int(state["block_size"]), float(state["dt"]), str(state["mode"]),
                   int(state["dimension"]), max_lag=int(state["n_lag"]) - 1)
         obj._rows = [jnp.asarray(r) for r in np.asarray(state["pool"], np.float64)]

@@ -260,6 +260,8 @@ def shear_mode_energy(position, velocity, box: float, temperature=None) -> float
 
 
 class ShearCheck(NamedTuple):
+    """Verdict of :func:`check_shear_modes` on a shear-mode energy ratio R (dimensionless)."""
+
     ratio: float
     flagged: bool
     label: str  # 'equipartition' (< 1.5), 'enhanced' (1.5–threshold), 'shear flow' (> threshold)

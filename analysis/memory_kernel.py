@@ -439,6 +439,7 @@ class MemoryKernel:
 
     @property
     def result(self) -> MemoryKernelFit:
+        """The :class:`MemoryKernelFit` of the last :meth:`compute`; AttributeError before it."""
         if self._result is None:
             raise AttributeError("call compute() first")
         return self._result

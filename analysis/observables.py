@@ -88,6 +88,11 @@ class VelocityMoments:
         self._w: list = []
 
     def compute(self, velocity) -> "VelocityMoments":
+        """Add one block of velocities, (nb, N, d) or (N, d), in v**; return self.
+
+        The block's ⟨v²⟩ and ⟨v⁴⟩ over samples and particles become one pool row,
+        weighted by its nb samples.
+        """
         v = jnp.asarray(velocity, jnp.float64)
         if v.ndim == 2:
             v = v[None]
@@ -114,10 +119,12 @@ class VelocityMoments:
 
     @property
     def pool(self) -> np.ndarray:
+        """Per-block moments (⟨v²⟩, ⟨v⁴⟩), (n_blocks, 2) in v**² and v**⁴."""
         return np.array(self._rows).reshape(-1, 2)
 
     @property
     def weights(self) -> np.ndarray:
+        """Samples per block, (n_blocks,) float64: the weights of the pool rows."""
         return np.array(self._w, dtype=np.float64)
 
     def _need_rows(self) -> None:
@@ -146,10 +153,12 @@ class VelocityMoments:
         return float(np.sqrt((n - 1) / n * np.sum((loo - loo.mean()) ** 2)))
 
     def state(self) -> dict:
+        """Return the dimension, pool and weights as NumPy arrays (storage/resume)."""
         return {"dimension": self.dimension, "pool": self.pool, "weights": self.weights}
 
     @classmethod
     def from_state(cls, state: dict) -> "VelocityMoments":
+        """Rebuild the accumulator from :meth:`state`."""
         obj = cls(None if state["dimension"] is None else int(state["dimension"]))
         obj._rows = [np.asarray(r, np.float64) for r in np.asarray(state["pool"]).reshape(-1, 2)]
         obj._w = [float(w) for w in np.asarray(state["weights"]).reshape(-1)]
@@ -171,6 +180,8 @@ def block_means(x, block_length: int) -> np.ndarray:
 
 
 class Blocking(NamedTuple):
+    """Blocking analysis of a correlated series (Flyvbjerg & Petersen 1989): the chosen error and every level."""
+
     error: float          # chosen standard error of the mean
     level: int            # chosen blocking level (block length 2**level)
     errors: np.ndarray    # standard error at each level
@@ -212,6 +223,8 @@ def blocking_error(x, min_blocks: int = 16) -> Blocking:
 
 
 class SteadyTemperature(NamedTuple):
+    """Steady T** of Eq. (10) from a T**(s*) series: mean, blocking error, samples, inefficiency."""
+
     mean: float            # ⟨T**⟩
     error: float           # standard error (blocking)
     n_samples: int
@@ -239,6 +252,10 @@ class TemperatureSeries:
         self._T: list = []
 
     def compute(self, temperature, time=None) -> "TemperatureSeries":
+        """Append instantaneous T** values (one per sample) and their times s*; return self.
+
+        Without ``time`` the times are stored as NaN.
+        """
         T = np.asarray(temperature, np.float64).reshape(-1)
         self._T.append(T)
         self._t.append(np.full(T.shape, np.nan) if time is None else np.asarray(time, np.float64).reshape(-1))
@@ -246,20 +263,25 @@ class TemperatureSeries:
 
     @property
     def temperature(self) -> np.ndarray:
+        """All T** values seen, (n_samples,) in T** units."""
         return np.concatenate(self._T) if self._T else np.zeros(0)
 
     @property
     def time(self) -> np.ndarray:
+        """Sample times s* of :attr:`temperature`, (n_samples,) (NaN where none were given)."""
         return np.concatenate(self._t) if self._t else np.zeros(0)
 
     def state(self) -> dict:
+        """Return the times and T** series as NumPy arrays (storage/resume)."""
         return {"time": self.time, "temperature": self.temperature}
 
     @classmethod
     def from_state(cls, state: dict) -> "TemperatureSeries":
+        """Rebuild the series from :meth:`state`."""
         return cls().compute(state["temperature"], state["time"])
 
     def steady(self, discard: int = 0) -> SteadyTemperature:
+        """Return the steady T** of Eq. (10), dropping ``discard`` leading samples; see :func:`steady_temperature`."""
         return steady_temperature(self.temperature, discard=discard)
 
 
