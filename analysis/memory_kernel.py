@@ -344,7 +344,9 @@ def _fit_batch_covariance(s, curves, omega, mask, covariance, max_steps, gtol):
         # Multiply-and-sum rather than a dot inside the L-BFGS loop: batched
         # dots/triangular solves in XLA:CPU's multithreaded Eigen pool were seen
         # to hang intermittently (JAX 0.10.1, CPU).
-        whiten = lambda r: jnp.sum(inverse * r[None, :], axis=-1)
+        def whiten(r):
+            return jnp.sum(inverse * r[None, :], axis=-1)
+
         return _fit_one(s, curve, om, mk, whiten, True, max_steps, gtol)
 
     return jax.vmap(one)(curves, omega, mask, covariance)

@@ -215,9 +215,9 @@ def blocking_error(x, min_blocks: int = 16) -> Blocking:
         raise ValueError(f"series of {x.size} samples: fewer than {min_blocks}")
     errs, derrs, nbs = np.array(errs), np.array(derrs), np.array(nbs)
     level = len(errs) - 1
-    for l in range(len(errs) - 1):
-        if errs[l + 1] <= errs[l] + derrs[l + 1]:
-            level = l
+    for candidate in range(len(errs) - 1):
+        if errs[candidate + 1] <= errs[candidate] + derrs[candidate + 1]:
+            level = candidate
             break
     return Blocking(float(errs[level]), level, errs, derrs, nbs)
 
