@@ -77,9 +77,9 @@ def _sync(x):
     jax.block_until_ready(rows if rows is not None else x)
 
 
-def timed(fn):
+def timed(fn, *args):
     t0 = time.perf_counter()
-    out = fn()
+    out = fn(*args)
     if isinstance(out, tuple):
         for o in out:
             _sync(o)
@@ -133,23 +133,23 @@ def main(argv=None):
     done = 0
     while done < args.samples:
         nb = min(engine_nb, args.samples - done)
-        (t, pos, img, v), dtg = timed(lambda: src.block(nb))
+        (t, pos, img, v), dtg = timed(src.block, nb)
         acc["gen"] += dtg
         done += nb
         q = pos + img * box
-        acc["vacf"] += timed(lambda: vacf.compute(v))[1]
-        acc["msd"] += timed(lambda: msd.compute(q))[1]
-        acc["so"] += timed(lambda: so.compute(t, q))[1]
+        acc["vacf"] += timed(vacf.compute, v)[1]
+        acc["msd"] += timed(msd.compute, q)[1]
+        acc["so"] += timed(so.compute, t, q)[1]
         if nb == engine_nb:  # same shapes as the warm-up: no recompilation
-            rf, s = timed(lambda: fourier_relative_velocity(pos, v, box))
+            rf, s = timed(fourier_relative_velocity, pos, v, box)
             acc["fourier"] += s
-            rc, s = timed(lambda: cell_relative_velocity(pos, v, box))
+            rc, s = timed(cell_relative_velocity, pos, v, box)
             acc["cell"] += s
-            acc["vacf_rel"] += timed(lambda: (vacf_f.compute(rf), vacf_c.compute(rc)))[1]
-            r, s = timed(lambda: shear_mode_energy(pos[::16], v[::16], box))  # every 16th sample
+            acc["vacf_rel"] += timed(lambda a, b: (vacf_f.compute(a), vacf_c.compute(b)), rf, rc)[1]
+            r, s = timed(lambda p, u: shear_mode_energy(p[::16], u[::16], box), pos, v)  # every 16th sample
             acc["shear"] += s
             shear.append(r)
-        acc["mom"] += timed(lambda: mom.compute(v))[1]
+        acc["mom"] += timed(mom.compute, v)[1]
     gk, s_gk = timed(lambda: green_kubo(vacf.pool, dt, d))
     fit_mo, s_fit = timed(lambda: msd.fit(fit_window=(10.0, 25.0)))
     fit_so = so.fit()
@@ -176,7 +176,8 @@ def main(argv=None):
           f"the loss lies between 1× and 2× the static one (7/N, ≈27/N), set by how far particles "
           f"move in a correlation time: [{T / gamma * (1 - 14 / n):.4f}, {T / gamma * (1 - 7 / n):.4f}] "
           f"and [{T / gamma * (1 - 54 / n):.4f}, {T / gamma * (1 - 27 / n):.4f}]")
-    print(f"shear-mode energy on every 16th sample: {acc['shear']:.2f} s; ratio = {np.mean(shear):.3f} (equipartition 1)")
+    print(f"shear-mode energy on every 16th sample: {acc['shear']:.2f} s; "
+          f"ratio = {np.mean(shear):.3f} (equipartition 1)")
     print(f"velocity moments: {acc['mom']:.2f} s; a2 = {mom.a2:+.4f} ± {mom.a2_error:.4f}, "
           f"T** = {mom.temperature:.4f}")
     print(f"(synthetic data generation, not analysis: {acc['gen']:.2f} s)")
