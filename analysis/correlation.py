@@ -246,12 +246,12 @@ class VACF:
 
     @property
     def normalized(self) -> np.ndarray:
-        """Normalized VACF C_vv*(s) = ⟨v(s)·v(0)⟩/⟨v(0)·v(0)⟩ (dimensionless), (n_lag,); see :func:`normalized_vacf`."""
+        """Normalized VACF of Eq. (13), C_vv*(s) = ⟨v(s)·v(0)⟩/⟨v(0)·v(0)⟩ (dimensionless), (n_lag,)."""
         return np.asarray(normalized_vacf(self.pool).mean)
 
     @property
     def normalized_error(self) -> np.ndarray:
-        """Standard error of :attr:`normalized` over blocks, (n_lag,)."""
+        """Standard error of :attr:`normalized` over blocks (delta method, :func:`normalized_vacf`), (n_lag,)."""
         return np.asarray(normalized_vacf(self.pool).error)
 
     def green_kubo(self, dimension: int = 3, **kw):
