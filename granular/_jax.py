@@ -36,7 +36,7 @@ _JAX_OWN_LOG_LEVEL = "1"
 
 
 def cache_dir():
-    """The persistent-cache folder (str), or None when the user opted out.
+    """Return the persistent-cache folder (str), or None when the user opted out.
 
     ``$GRANULAR_JAX_CACHE``, else ``$XDG_CACHE_HOME/granular/jax``, else
     ``~/.cache/granular/jax``.
