@@ -46,6 +46,7 @@ import numpy as np
 
 from . import require_x64
 from .blocks import mean_power_autocorrelation, normalized_vacf, split_blocks
+from .constants import LOG_CUT
 
 require_x64()
 
@@ -158,7 +159,7 @@ def _first_true(mask: jnp.ndarray) -> jnp.ndarray:
 
 @partial(jax.jit, static_argnames=("dimension",))
 def green_kubo(pool, dt: float, dimension: int = 3, noise_k: float = 2.0,
-               log_cut: float = -4.0) -> GreenKubo:
+               log_cut: float = LOG_CUT) -> GreenKubo:
     """Green–Kubo D** from a VACF pool (n_blocks, n_lag) of ⟨v(s)·v(0)⟩ (trace, v**²).
 
     Parameters

@@ -37,6 +37,7 @@ import optax
 from jax import lax
 
 from . import _exported, require_x64
+from .constants import LOG_CUT
 
 require_x64()
 
@@ -164,7 +165,7 @@ def model_integral_from_kernel(omega, m, l):
 
 
 @functools.partial(jax.jit, static_argnames=())
-def truncation_mask(C, log_cut=-4.0):
+def truncation_mask(C, log_cut=LOG_CUT):
     """Return the paper's fit window: points before the first one with ln C ≤ ``log_cut``.
 
     Sec. III truncates the VACF at ln C ≈ −4 "to eliminate the tails which are
@@ -422,7 +423,7 @@ class MemoryKernel:
     >>> fit.integral, fit.integral_err, fit.memory_amplitude
     """
 
-    def __init__(self, log_cut: float = -4.0, max_steps: int = 60, gtol: float = 1e-8):
+    def __init__(self, log_cut: float = LOG_CUT, max_steps: int = 60, gtol: float = 1e-8):
         self.log_cut = float(log_cut)
         self.max_steps = int(max_steps)
         self.gtol = float(gtol)

@@ -1,7 +1,7 @@
 """Static observables of the steady state: a2, T**, ζ* (paper Sec. II, Eq. 10).
 
 Units: velocities v**, T** = ⟨v**²⟩/d (m = 1), time s*; ζ* and w* are the
-paper's dimensionless rates (theory-notes §1).
+paper's dimensionless rates (docs/theory.md §1).
 
 * Fourth cumulant (Sonine coefficient) a2 = (d/(d+2))⟨v⁴⟩/⟨v²⟩² − 1, 0 for a
   Maxwellian: :func:`fourth_cumulant`, :func:`a2_from_moments`, and the
