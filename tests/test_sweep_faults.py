@@ -3,6 +3,7 @@ a typo in [run], points closer than the key's rounding, strict JSON, and the tab
 the results keys as stored."""
 from __future__ import annotations
 
+import datetime as _dt
 import json
 import math
 import os
@@ -388,8 +389,11 @@ def test_sweep_json_files_hold_null_never_nan(tmp_path):
     assert math.isnan(rec["result"]["vector"][1])
     assert math.isnan(S.results_table(out)[0]["a2"])
     manifest = _strict((out / "sweep.json").read_text())
-    assert manifest["written_at"].endswith("+00:00") and "git_commit" in manifest
-    assert _strict((out / "timing.json").read_text())["runs"][0]["finished_at"].endswith("+00:00")
+    # UTC, ISO 8601 (the run files' format: storage.utc_now)
+    written = _dt.datetime.fromisoformat(manifest["written_at"].replace("Z", "+00:00"))
+    assert written.utcoffset() == _dt.timedelta(0) and manifest["written_at"].endswith("Z")
+    assert "git_commit" in manifest
+    assert _strict((out / "timing.json").read_text())["runs"][0]["finished_at"].endswith("Z")
 
 
 def test_old_records_with_nan_tokens_still_load(tmp_path):
