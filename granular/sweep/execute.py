@@ -121,7 +121,6 @@ def execute_point(params: dict, path: str, run_options: Optional[dict] = None,
         ``{"status": "error", "error_type", "message", "traceback", ...}``, with host,
         pid, UTC start/finish times and the wall time in seconds.
     """
-    os.environ.setdefault("JAX_ENABLE_X64", "1")
     t0 = time.perf_counter()
     info = {"host": socket.gethostname(), "pid": os.getpid(), "started_at": B.utc_now()}
     try:
@@ -172,7 +171,8 @@ def _local_cluster(workers: int):
     from distributed import LocalCluster
 
     # One thread per worker; keep JAX/XLA, BLAS and Numba from oversubscribing the cores.
-    for k, v in {"JAX_ENABLE_X64": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+    # (float64 JAX is set by granular/_jax.py when a worker imports granular.)
+    for k, v in {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
                  "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1",
                  "XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"}.items():
         os.environ.setdefault(k, v)
