@@ -588,8 +588,7 @@ class _Run:
             storage.publish(tmp, path, replace=force)
         except BaseException:
             rf.close()
-            with contextlib.suppress(OSError):
-                os.remove(tmp)
+            storage.discard(tmp)
             raise
         rf.path = path
         storage.remove_checkpoint(path)  # the replaced run's, if any

@@ -632,10 +632,10 @@ def tidy(path) -> list:
         if compress and not compressed:
             repack(p)
             done.append(f"finished the repack of {p}")
-        for ck in (checkpoint_path(p),):
-            if os.path.exists(ck):
-                os.remove(ck)
-                done.append(f"removed {ck}")
+        ck = checkpoint_path(p)
+        if os.path.exists(ck):
+            os.remove(ck)
+            done.append(f"removed {ck}")
     return done
 
 
@@ -1091,10 +1091,7 @@ def write_checkpoint(path, tree: dict, meta: dict) -> None:
                     f.attrs[k] = v
         fsync_path(tmp)
     except (OSError, RuntimeError) as exc:
-        try:
-            os.remove(tmp)
-        except OSError:
-            pass
+        discard(tmp)
         if is_no_space(exc):
             raise DiskFullError(path, "the checkpoint could not be written; the previous one is intact") from None
         raise
@@ -1113,6 +1110,14 @@ def read_checkpoint(path) -> tuple:
             return _read_tree(f), meta
     except OSError as exc:
         raise RunFileError(f"{ck}: unreadable checkpoint ({exc})") from None
+
+
+def discard(path) -> None:
+    """Remove the temporary file ``path`` if it is there (cleanup after a failed write; errors ignored)."""
+    try:
+        os.remove(path)
+    except OSError:
+        pass
 
 
 def remove_checkpoint(path) -> None:
@@ -1141,10 +1146,7 @@ def repack(path, compression: str = "gzip", level: int = 4) -> None:
         _repack_copy(src_path, tmp, compression, level)
         fsync_path(tmp)
     except (OSError, RuntimeError) as exc:
-        try:
-            os.remove(tmp)
-        except OSError:
-            pass
+        discard(tmp)
         if is_no_space(exc):
             return
         raise
