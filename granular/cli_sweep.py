@@ -163,22 +163,58 @@ def figures_command(
     typer.echo(f"{sum(v is not None for v in done.values())} of {len(done)} figures written")
 
 
+def _grid_points(config: Optional[Path]):
+    """(N, n*, α) of every valid point of a sweep TOML, or None without one."""
+    from .sweep import SweepConfigError, load_config
+
+    if config is None:
+        return None
+    if not config.is_file():
+        _fail(f"--paper-grid: {config} is not a file")
+    try:
+        cfg = load_config(config)
+    except SweepConfigError as exc:
+        _fail(f"--paper-grid: {exc}")
+    return [(p.params.n, p.params.density, p.params.restitution) for p in cfg.valid_points]
+
+
 def report_md_command(
-    sweep_dir: Path = typer.Argument(..., help="Sweep directory."),
+    sweep_dir: Optional[Path] = typer.Argument(None, help="Sweep directory of the paper's grid "
+                                               "(optional with --beyond)."),
     out: Path = typer.Option(Path("docs/results.md"), "--out", "-o", help="Markdown file to write."),
     figures: Path = typer.Option(Path("docs/figures"), "--figures", help="Folder for the (small) PNGs."),
     dpi: int = typer.Option(80, "--dpi", min=20, help="PNG resolution of the embedded figures."),
+    beyond: Optional[Path] = typer.Option(
+        None, "--beyond", help="Instability sweep (experiments/instability-medium.toml): write the "
+        "'Beyond the paper' section from it (alone, it replaces only that section of --out)."),
+    paper_grid: Optional[Path] = typer.Option(
+        None, "--paper-grid", help="Sweep TOML whose points the mode-coupling table uses "
+        "(default: experiments/paper.toml when it exists; otherwise every N = 108, 500 point)."),
 ):
     """Write the reproduction report (docs/results.md) from a sweep.
 
-    Figures, the D/D_E table and the paper's statements next to ours, all computed from the sweep.
+    Figures, the D/D_E table and the paper's statements next to ours, all computed from the sweep;
+    with --beyond, also the shear modes, the measured instability and mode coupling.
     """
+    from .results_beyond import write_beyond_section
     from .results_doc import write_results_md
 
-    if not sweep_dir.is_dir():
-        _fail(f"{sweep_dir} is not a directory")
-    path = write_results_md(sweep_dir, out, figures, dpi=dpi, log=typer.echo)
-    typer.echo(f"wrote {path}")
+    if sweep_dir is None and beyond is None:
+        _fail("give a sweep directory, --beyond SWEEP_DIR, or both")
+    for label, d in (("sweep directory", sweep_dir), ("--beyond", beyond)):
+        if d is not None and not d.is_dir():
+            _fail(f"{label}: {d} is not a directory")
+    if sweep_dir is not None:
+        path = write_results_md(sweep_dir, out, figures, dpi=dpi, log=typer.echo)
+        typer.echo(f"wrote {path}")
+    if beyond is not None:
+        default = Path("experiments/paper.toml")
+        grid = _grid_points(paper_grid if paper_grid is not None else (default if default.is_file() else None))
+        try:
+            path = write_beyond_section(beyond, out, figures, grid=grid, dpi=dpi, log=typer.echo)
+        except ValueError as exc:
+            _fail(str(exc))
+        typer.echo(f"wrote the 'Beyond the paper' section of {path}")
 
 
 def register(app: typer.Typer) -> typer.Typer:

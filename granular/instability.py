@@ -53,6 +53,8 @@ __all__ = [
     "ENHANCED_MAX_ENERGY",
     "SHEAR_FLOW_DOMINANCE",
     "STATES",
+    "UNSTEADY",
+    "record_state",
     "classify_state",
     "AlphaC",
     "measured_critical_restitution",
@@ -75,6 +77,9 @@ ENHANCED_MAX_ENERGY = 3.0
 #: One direction of the smallest shell carrying at least this share: a shear flow.
 SHEAR_FLOW_DOMINANCE = 0.6
 STATES = ("homogeneous", "enhanced shear fluctuations", "vortices", "shear flow")
+#: A record without a shear-mode measurement whose T** drifts (granular.report's warning):
+#: the flow heats the fluid faster than the Enskog cooling removes it (far beyond L_c).
+UNSTEADY = "no steady state"
 
 
 def classify_state(mode_energy: float, decay_rate: float = float("nan"), decay_rate_error: float = float("nan"),
@@ -189,10 +194,20 @@ def format_critical_table(rows: Sequence[dict]) -> str:
 
 
 def record_state(rec: dict) -> str:
-    """Return the state of a record: its ``shear_state`` if present, else :func:`classify_state`."""
+    """Return the state of a record: its ``shear_state`` if present, else :func:`classify_state`.
+
+    A record with no measured mode energy whose ``warnings`` say that T** drifts is
+    :data:`UNSTEADY` (the sampling then falls short of one block: the flow's kinetic
+    energy is counted in T**, which grows).
+    """
+    from .report import UNSTEADY_WARNING
+
     if rec.get("shear_state") in STATES:
         return rec["shear_state"]
     modes = rec.get("shear_modes") or [{}]
+    if not math.isfinite(_field(modes[0], "mode_energy")) and any(
+            str(w).startswith(UNSTEADY_WARNING) for w in rec.get("warnings") or ()):
+        return UNSTEADY
     return classify_state(_field(modes[0], "mode_energy"), _field(rec, "shear_mode_decay_rate"),
                           _field(rec, "shear_mode_decay_rate_error"), _field(rec, "shear_mode_dominance"))
 
@@ -202,6 +217,7 @@ _STATE_STYLE = {
     "enhanced shear fluctuations": {"marker": "s", "color": "tab:orange", "label": "enhanced shear fluctuations"},
     "vortices": {"marker": "^", "color": "tab:purple", "label": "vortices"},
     "shear flow": {"marker": "X", "color": "tab:red", "label": "shear flow"},
+    UNSTEADY: {"marker": "*", "color": "k", "label": "no steady state (T** grows)"},
     "unknown": {"marker": ".", "color": "0.5", "label": "unknown"},
 }
 

@@ -650,6 +650,8 @@ def _drift(series) -> Optional[Tuple[float, float]]:
 #: dissipation).
 DRIFT_SIGMAS, DRIFT_RELATIVE = 5.0, 0.02
 DRIFT_MIN_SAMPLES, DRIFT_BLOCKING_SAMPLES = 32, 256  # steady_temperature needs 16 per half
+#: How the warning of a drifting T** begins (granular.instability reads it).
+UNSTEADY_WARNING = "not a steady state"
 
 
 def run_warnings(run: RunInfo, gk: Dict[str, GreenKuboEstimate], pools_finite: Dict[str, bool],
@@ -697,7 +699,7 @@ def run_warnings(run: RunInfo, gk: Dict[str, GreenKuboEstimate], pools_finite: D
     if np.size(temperature_series) < DRIFT_BLOCKING_SAMPLES:
         relative = max(relative, DRIFT_SIGMAS * math.sqrt(2.0 / (run.dimension * run.n)))
     if drift is not None and drift[1] > DRIFT_SIGMAS and abs(drift[0]) > relative:
-        out.append(f"not a steady state: T** changes by {100 * drift[0]:+.1f} % between the two halves of "
+        out.append(f"{UNSTEADY_WARNING}: T** changes by {100 * drift[0]:+.1f} % between the two halves of "
                    f"production ({drift[1]:.0f} standard errors); the steady-state estimators do not apply")
     return out
 

@@ -34,6 +34,7 @@ from .figures import (FIGURES, MissingData, SweepData, enskog_alpha_dependence, 
                       normalised_to_elastic, render_figures)
 from .sweep import load_errors, results_table  # noqa: E402
 from . import storage  # noqa: E402
+from .results_beyond import BEGIN, END, replace_section  # noqa: E402
 
 __all__ = ["write_results_md", "summarize", "estimate_full_sweep", "Claim", "ClaimContext", "CLAIMS", "HOLDS",
            "FAILS", "PARTLY", "NOT_TESTABLE"]
@@ -778,6 +779,16 @@ def _table(data: SweepData) -> str:
     return "\n".join(lines)
 
 
+def _kept_beyond_section(out: Path) -> str:
+    """Return the "Beyond the paper" section of an existing ``out`` (granular.results_beyond), or ''."""
+    if not out.exists():
+        return ""
+    old = out.read_text()
+    i = old.find(BEGIN)
+    j = old.find(END, i) if i >= 0 else -1
+    return old[i:j + len(END)] if j >= 0 else ""
+
+
 def write_results_md(sweep_dir, out="docs/results.md", figures_dir="docs/figures", dpi: int = 80,
                      log: Callable[[str], None] = print) -> Path:
     """Render the figures into ``figures_dir`` and write the report to ``out``.
@@ -966,7 +977,11 @@ def write_results_md(sweep_dir, out="docs/results.md", figures_dir="docs/figures
                  "the long sweep (`experiments/paper.toml`) decides.")
     L.append("")
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text("\n".join(L) + "\n")
+    text = "\n".join(L) + "\n"
+    kept = _kept_beyond_section(out)
+    if kept:  # the generated "Beyond the paper" section comes from another sweep: keep it
+        text = replace_section(text, kept)
+    out.write_text(text)
     (out.parent / (out.stem + "_summary.json")).write_text(json.dumps(
         {"sweep": str(sweep_dir), "claims": claims.rows, "estimate_full": est,
          "facts": {k: v for k, v in facts.items() if k != "elastic"}}, indent=1, default=float))
