@@ -705,6 +705,8 @@ class _Run:
         bar = _Progress(self.options.progress, total, done, self.phase)
         try:
             with _sigterm_as_interrupt():
+                if self.phase != "done":
+                    self.stream.start_worker()  # a worker process warms up during melt/equilibration
                 if self.phase == "melt":
                     bar.phase("melt")
                     self._advance(p.melt, bar)
@@ -749,6 +751,7 @@ class _Run:
             self._mark("interrupted", f"{type(exc).__name__}: {exc}".rstrip(": "))
             raise
         finally:
+            self.stream.close()
             bar.close()
             with contextlib.suppress(OSError, RuntimeError):
                 self.rf.close()

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import os
 import time
+from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Optional
 
@@ -70,20 +71,25 @@ MULTITAU_CORRELATORS = {
 }
 
 
-def _thread_default() -> bool:
-    """GRANULAR_ANALYSIS_THREAD: 1 (thread), 0 or unset (no thread), 'auto' (a thread if a core is idle).
+def _overlap_default():
+    """GRANULAR_ANALYSIS_THREAD: 'process', 1 (thread), 0 or unset (inline), 'auto'.
 
-    Off by default: in every measurement so far (docs/performance.md) the second
-    thread made the run slower, as XLA's CPU thread pool and the GIL compete with
-    the engine. 'auto' uses it when the CPUs this process may use exceed the
-    1-minute load average by a whole core. The choice changes timings only, never
-    the run file.
+    Inline by default: in the measurements so far (docs/performance.md) a second
+    thread made runs slower, as XLA's CPU thread pool and the GIL compete with
+    the engine; 'process' analyses full blocks in a second process
+    (granular.analysis_worker), which shares neither. 'auto' uses the process
+    when the CPUs this process may use exceed the 1-minute load average by a
+    whole core. The choice changes timings only, never the run file's numbers.
     """
     value = os.environ.get("GRANULAR_ANALYSIS_THREAD", "0").strip().lower()
-    if value in ("", "0", "off", "false", "no"):
+    if value in ("", "0", "off", "false", "no", "inline"):
         return False
-    if value in ("1", "on", "true", "yes"):
-        return True
+    if value in ("1", "on", "true", "yes", "thread"):
+        return "thread"
+    if value == "process":
+        return "process"
+    if value != "auto":
+        raise ValueError(f"GRANULAR_ANALYSIS_THREAD={value!r}: must be 0, 1 (thread), 'process' or 'auto'")
     try:
         cpus = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
@@ -92,7 +98,37 @@ def _thread_default() -> bool:
         load = os.getloadavg()[0]
     except (AttributeError, OSError):
         load = 0.0
-    return cpus - load >= 1.0
+    return "process" if cpus - load >= 1.0 else False
+
+
+def _mode_of(overlap) -> str:
+    """'inline', 'thread' or 'process' from an overlap value (False/True/'thread'/'process')."""
+    if overlap in ("thread", "process"):
+        return overlap
+    return "thread" if overlap else "inline"
+
+
+class _OrderedResult:
+    """Future-like handle of a block analysed by the worker process (StreamingAnalysis.submit).
+
+    ``result()`` waits for it, and first hands every earlier block's output to the
+    accumulators, so their state follows the blocks' order.
+    """
+
+    def __init__(self, owner, block, q, remote):
+        self.owner, self.block, self.q, self.remote = owner, block, q, remote
+        self._value = None
+        self._error = None
+
+    def done(self) -> bool:
+        """Return whether the worker has finished this block."""
+        return self._value is not None or self.remote.done()
+
+    def result(self, timeout=None):
+        """((series, rows), seconds) of the block, as StreamingAnalysis.compute gives them."""
+        if self._value is None:
+            self.owner._drain_through(self)
+        return self._value
 
 
 def available_memory() -> int:
@@ -182,13 +218,13 @@ class StreamingAnalysis:
 
     Attributes
     ----------
-    overlap : bool or None
-        Class default for :meth:`submit`: analyse in a second thread. None (default):
-        decided per run by ``GRANULAR_ANALYSIS_THREAD`` (1; 0 or unset: off; auto:
-        only when a core is idle; see :func:`_thread_default`).
+    overlap : bool, str or None
+        Class default for :meth:`submit`: False (inline), True or 'thread' (a second
+        thread), 'process' (a second process). None (default): decided per run by
+        ``GRANULAR_ANALYSIS_THREAD`` (see :func:`_overlap_default`).
     """
 
-    overlap: Optional[bool] = None
+    overlap = None
     #: state keys of the accumulators that live in the run file, not in the checkpoint
     FILE_ARRAYS = {
         "msd_single": {"time": "/observables/msd_single_origin/time",
@@ -220,6 +256,8 @@ class StreamingAnalysis:
         origin = self.acc["msd_single"].state()["origin"]
         self.origin = None if origin is None else np.asarray(origin, np.float64)
         self._executor: Optional[ThreadPoolExecutor] = None
+        self._process = None  # granular.analysis_worker.AnalysisWorker, started on demand
+        self._in_order: deque = deque()  # _OrderedResult of blocks at the worker process
         self._written: set = set()
 
     def compute(self, block: SampleBlock) -> tuple:
@@ -235,19 +273,26 @@ class StreamingAnalysis:
         series : dict name -> (nb, ...) array, the /observables values of the block.
         rows : dict dataset path -> (1, ...) array, the /analysis rows of the block.
         """
-        box = self.box
-        q = block.unwrapped(box)
+        q, full, streamed = self._prepare(block)
+        out = analyse_block(block.time, block.position, q, block.velocity, self.box, self.origin,
+                            cells=LOCAL_FLOW_CELLS, projection=FOURIER_PROJECTION, rows=full, fields=streamed)
+        return self._accumulate(block, q, *out)
+
+    def _prepare(self, block: SampleBlock) -> tuple:
+        """(unwrapped positions, full block?, streamed?) of a block; fixes the origin at the first."""
+        q = block.unwrapped(self.box)
         if self.origin is None:
             self.origin = q[0].copy()
             self.acc["msd_single"] = SingleOriginMSD(
                 dimension=self.acc["msd_single"].dimension, origin=self.origin,
                 fit_from=self.acc["msd_single"].fit_from)
+        streamed = self.correlator == "multitau"
+        return q, len(block.time) == self.block_size and not streamed, streamed
+
+    def _accumulate(self, block: SampleBlock, q, ser, pool, mom) -> tuple:
+        """Feed one block's program output to the accumulators (in block order): (series, rows)."""
         nb = len(block.time)
         streamed = self.correlator == "multitau"
-        full = nb == self.block_size and not streamed
-        ser, pool, mom = analyse_block(block.time, block.position, q, block.velocity, box,
-                                       self.origin, cells=LOCAL_FLOW_CELLS,
-                                       projection=FOURIER_PROJECTION, rows=full, fields=streamed)
         so = mom["single_origin"]
         self.acc["msd_single"].add_block_moments(block.time, ser["msd_single_origin"],
                                                  so["y_mean"], so["s_ty"])
@@ -303,27 +348,55 @@ class StreamingAnalysis:
             pool[name] = grid.sum(axis=-1) if name == "msd" else grid
         return pool
 
-    def submit(self, block: SampleBlock, overlap: Optional[bool] = None) -> Future:
+    def start_worker(self) -> None:
+        """Start the analysis process now if this run uses one, so it warms up while the engine runs."""
+        if self._mode() == "process":
+            self._worker_process().start()
+
+    def _mode(self) -> str:
+        """'inline', 'thread' or 'process' (:attr:`overlap`, else $GRANULAR_ANALYSIS_THREAD, once per run)."""
+        if self.overlap is None:
+            self.overlap = _overlap_default()  # once per run (instance attribute)
+        return _mode_of(self.overlap)
+
+    def _worker_process(self):
+        if self._process is None:
+            from .analysis_worker import AnalysisWorker
+
+            self._process = AnalysisWorker()
+        return self._process
+
+    def submit(self, block: SampleBlock, overlap=None):
         """Start :meth:`compute` of a block; returns a Future of ((series, rows), seconds).
 
-        With ``overlap`` (default :attr:`overlap`) the block is analysed in one
-        worker thread, so the caller can run the engine meanwhile; blocks are
-        analysed one after another in the order submitted. Without it the
-        analysis is done before this returns. The caller must not change the
-        block's arrays until the Future is done.
+        ``overlap`` (default :attr:`overlap`): False analyses the block before this
+        returns; True or 'thread' in one worker thread; 'process' in one worker
+        process (granular.analysis_worker; full blocks of the block correlator
+        only, the rest inline). With a worker the caller can run the engine
+        meanwhile; blocks are analysed, and their results taken by the
+        accumulators, in the order submitted, whatever the order of the
+        ``.result()`` calls. The caller must not change the block's arrays until
+        the Future is done.
         """
-        if overlap is None:
-            if self.overlap is None:
-                self.overlap = _thread_default()  # once per run (instance attribute)
-            overlap = self.overlap
-        use_thread = overlap
+        mode = self._mode() if overlap is None else _mode_of(overlap)
 
         def timed():
             t0 = time.perf_counter()
             out = self.compute(block)
             return out, time.perf_counter() - t0
 
-        if use_thread:
+        if mode == "process":
+            q, full, streamed = self._prepare(block)
+            if full:
+                remote = self._worker_process().submit(
+                    block.time, block.position, q, block.velocity, self.box, self.origin,
+                    LOCAL_FLOW_CELLS, FOURIER_PROJECTION, full, streamed)
+                handle = _OrderedResult(self, block, q, remote)
+                self._in_order.append(handle)
+                return handle
+            self._drain_through(None)  # earlier blocks first
+            mode = "inline"
+        if mode == "thread":
             if self._executor is None:
                 self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="granular-analysis")
             return self._executor.submit(timed)
@@ -334,11 +407,30 @@ class StreamingAnalysis:
             fut.set_exception(exc)
         return fut
 
+    def _drain_through(self, handle) -> None:
+        """Hand the worker's results to the accumulators, in order, up to ``handle`` (None: all)."""
+        while self._in_order and (handle is None or handle._value is None):
+            first = self._in_order.popleft()
+            try:
+                out, seconds = first.remote.result()
+            except BaseException as exc:
+                first._error = exc
+                if first is handle:
+                    raise
+                continue
+            first._value = (self._accumulate(first.block, first.q, *out), seconds)
+        if handle is not None and handle._error is not None:
+            raise handle._error
+
     def close(self) -> None:
-        """Stop the worker thread (waits for a block in progress)."""
+        """Stop the worker thread or process (waits for a block in progress)."""
         if self._executor is not None:
             self._executor.shutdown(wait=True)
             self._executor = None
+        if self._process is not None:
+            self._in_order.clear()
+            self._process.close()
+            self._process = None
 
     # ------------------------------------------------------------ persistence
     def checkpoint_state(self) -> dict:

@@ -74,35 +74,55 @@ def test_short_block_has_no_pool_rows_and_tables_are_read():
         block_program.cache_clear()
 
 
-def test_streaming_thread_gives_the_same_results_in_order():
+@pytest.mark.parametrize("overlap", [True, "process"])
+def test_streaming_worker_gives_the_same_results_in_order(overlap):
     p = tiny_params(block=16)
     blocks = [_block(nb=16, n=p.n, box=p.box, seed=s, t0=0.8 * s) for s in range(3)]
     blocks.append(_block(nb=5, n=p.n, box=p.box, seed=9, t0=2.4))  # a short last block
     out = {}
-    for overlap in (False, True):
+    for mode in (False, overlap):
         st = StreamingAnalysis(p)
-        futures = [st.submit(b, overlap=overlap) for b in blocks]
-        out[overlap] = [f.result()[0] for f in futures]
+        futures = [st.submit(b, overlap=mode) for b in blocks]
+        # results asked for out of order: the accumulators still take the blocks in order
+        results = {i: futures[i].result()[0] for i in (2, 0, 3, 1)}
+        out[mode] = [results[i] for i in range(len(blocks))]
         st.close()
-        out[overlap, "state"] = st.checkpoint_state()
-    for (sa, ra), (sb, rb) in zip(out[False], out[True], strict=True):
+        out[mode, "state"] = st.checkpoint_state()
+        out[mode, "moments"] = st.acc["moments"].state()
+    for (sa, ra), (sb, rb) in zip(out[False], out[overlap], strict=True):
         assert sa.keys() == sb.keys() and ra.keys() == rb.keys()
         for k in sa:
             np.testing.assert_array_equal(sa[k], sb[k])
         for k in ra:
             np.testing.assert_array_equal(ra[k], rb[k])
     assert "/analysis/vacf_raw/pool_components" not in out[False][-1][1]  # short block: no pool row
-    np.testing.assert_array_equal(out[False, "state"]["msd_single"]["s_ty"], out[True, "state"]["msd_single"]["s_ty"])
+    for key in ("s_ty", "y_mean"):
+        np.testing.assert_array_equal(out[False, "state"]["msd_single"][key], out[overlap, "state"]["msd_single"][key])
+    np.testing.assert_array_equal(out[False, "moments"]["pool"], out[overlap, "moments"]["pool"])
 
 
-def test_run_file_same_with_and_without_the_analysis_thread(tmp_path, monkeypatch):
+@pytest.mark.parametrize("overlap", [True, "process"])
+def test_run_file_same_with_and_without_the_analysis_worker(tmp_path, monkeypatch, overlap):
     p = tiny_params(production=20000)
     opts = R.RunOptions(trajectory_every=7, checkpoint_every=3, progress=False)
-    monkeypatch.setattr(StreamingAnalysis, "overlap", True)
-    R.run(p, tmp_path / "thread.h5", opts)
+    monkeypatch.setattr(StreamingAnalysis, "overlap", overlap)
+    R.run(p, tmp_path / "worker.h5", opts)
     monkeypatch.setattr(StreamingAnalysis, "overlap", False)
     R.run(p, tmp_path / "serial.h5", opts)
-    assert storage.compare_files(tmp_path / "thread.h5", tmp_path / "serial.h5") == []
+    assert storage.compare_files(tmp_path / "worker.h5", tmp_path / "serial.h5") == []
+
+
+def test_analysis_mode_from_the_environment(monkeypatch):
+    from granular.streaming import _overlap_default
+
+    for value, mode in (("0", False), ("", False), ("1", "thread"), ("thread", "thread"), ("process", "process")):
+        monkeypatch.setenv("GRANULAR_ANALYSIS_THREAD", value)
+        assert _overlap_default() == mode
+    monkeypatch.setenv("GRANULAR_ANALYSIS_THREAD", "auto")
+    assert _overlap_default() in (False, "process")
+    monkeypatch.setenv("GRANULAR_ANALYSIS_THREAD", "sometimes")
+    with pytest.raises(ValueError, match="GRANULAR_ANALYSIS_THREAD"):
+        _overlap_default()
 
 
 @pytest.mark.slow
