@@ -1,14 +1,16 @@
 """Where a run's wall time goes: engine, analysis, storage and start-up, with and without overlap.
 
 ``granular run`` is started as a new process (start-up, imports, JIT/XLA
-compilation included) for one state point, twice side by side: with the analysis
-thread (default) and without (``GRANULAR_ANALYSIS_THREAD=0``). From the finished
-file (/analysis/engine: engine_seconds, analysis_seconds) and the process wall
-time it prints
+compilation included) for one state point, side by side in each analysis mode
+(``GRANULAR_ANALYSIS_THREAD``): ``process`` (a second, single-threaded process),
+``1`` (a second thread) and ``0`` (inline), in turn, ``--repeat`` times. From the
+finished file (/analysis/engine: engine_seconds, analysis_seconds) and the process
+wall time it prints
 
 * wall / engine — the goal is ≤ 1.2 for the paper's protocol;
-* the profile: engine, analysis (in the worker thread it overlaps the engine),
-  and the rest (start-up, compilation, storage, the final report).
+* the profile: engine, analysis (with a worker it overlaps the engine),
+  and the rest (start-up, compilation, storage, the final report; with a worker
+  also the waits for it).
 
 The paper's protocol is 1e7 + 1e7 collisions (``--equilibration 10000000
 --production 10000000``); the default here is shorter (1e6 + 2e6) to fit a busy
@@ -32,9 +34,12 @@ _root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GRANULAR = [sys.executable, "-c", "from granular.cli import main; main()"]
 
 
-def one(args, path, thread: bool) -> dict:
+MODES = ("process", "1", "0")
+
+
+def one(args, path, mode: str) -> dict:
     env = {**os.environ, "PYTHONPATH": _root + os.pathsep + os.environ.get("PYTHONPATH", ""),
-           "GRANULAR_ANALYSIS_THREAD": "1" if thread else "0"}
+           "GRANULAR_ANALYSIS_THREAD": mode}
     cmd = GRANULAR + ["run", "--n", str(args.n), "--density", str(args.density),
                       "--restitution", str(args.restitution), "--equilibration", str(args.equilibration),
                       "--production", str(args.production), "--no-progress", "--force", "--output", path]
@@ -47,9 +52,9 @@ def one(args, path, thread: bool) -> dict:
         e = f["analysis/engine"].attrs
         eng, ana = float(e["engine_seconds"]), float(e["analysis_seconds"])
         blocks = int(e["blocks"])
-    return {"thread": thread, "wall_seconds": wall, "engine_seconds": eng, "analysis_seconds": ana,
+    return {"mode": mode, "wall_seconds": wall, "engine_seconds": eng, "analysis_seconds": ana,
             "blocks": blocks, "wall_over_engine": wall / eng,
-            "other_seconds": wall - eng - (0.0 if thread else ana)}
+            "other_seconds": wall - eng - (ana if mode == "0" else 0.0)}
 
 
 def main(argv=None):
@@ -59,6 +64,8 @@ def main(argv=None):
     ap.add_argument("--restitution", type=float, default=0.9)
     ap.add_argument("--equilibration", type=int, default=1_000_000)
     ap.add_argument("--production", type=int, default=2_000_000)
+    ap.add_argument("--repeat", type=int, default=1, help="rounds of the modes, interleaved")
+    ap.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES)
     ap.add_argument("--json")
     args = ap.parse_args(argv)
     work = tempfile.mkdtemp(prefix="granular-overhead-")
@@ -66,12 +73,15 @@ def main(argv=None):
           f"{args.equilibration:.0e} + {args.production:.0e} collisions; {os.cpu_count()} CPU threads, "
           f"load {os.getloadavg()[0]:.1f}")
     rows = []
-    for thread in (True, False):
-        r = one(args, os.path.join(work, f"run_{int(thread)}.h5"), thread)
-        rows.append(r)
-        print(f"  analysis thread {'on ' if thread else 'off'}: wall {r['wall_seconds']:6.1f} s, engine "
-              f"{r['engine_seconds']:6.1f} s, analysis {r['analysis_seconds']:5.1f} s ({r['blocks']} blocks), "
-              f"other {r['other_seconds']:5.1f} s; wall/engine = {r['wall_over_engine']:.2f}", flush=True)
+    names = {"process": "process", "1": "thread ", "0": "inline "}
+    for _ in range(args.repeat):
+        for mode in args.modes:
+            r = one(args, os.path.join(work, f"run_{mode}.h5"), mode)
+            rows.append(r)
+            print(f"  analysis {names[mode]}: wall {r['wall_seconds']:6.1f} s, engine "
+                  f"{r['engine_seconds']:6.1f} s, analysis {r['analysis_seconds']:5.1f} s ({r['blocks']} blocks), "
+                  f"other {r['other_seconds']:5.1f} s; wall/engine = {r['wall_over_engine']:.2f}, "
+                  f"load {os.getloadavg()[0]:.1f}", flush=True)
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"args": vars(args), "runs": rows}, fh, indent=1)

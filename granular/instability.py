@@ -77,9 +77,12 @@ ENHANCED_MAX_ENERGY = 3.0
 #: One direction of the smallest shell carrying at least this share: a shear flow.
 SHEAR_FLOW_DOMINANCE = 0.6
 STATES = ("homogeneous", "enhanced shear fluctuations", "vortices", "shear flow")
-#: A record without a shear-mode measurement whose T** drifts (granular.report's warning):
-#: the flow heats the fluid faster than the Enskog cooling removes it (far beyond L_c).
-UNSTEADY = "no steady state"
+#: A record without a shear-mode measurement whose T** drifts (granular.report's warning) or
+#: lies far above the Enskog steady value: a macroscopic flow carries the kinetic energy
+#: and dissipates little, so T** (which counts the flow) grows (far beyond L_c).
+UNSTEADY = "flow-heated"
+#: ζ*/ζ_E* below this (T** ≥ 4 T_E**, as ζ* = w*/√(2T**)): flow-heated.
+FLOW_HEATED_COOLING_RATIO = 0.5
 
 
 def classify_state(mode_energy: float, decay_rate: float = float("nan"), decay_rate_error: float = float("nan"),
@@ -171,7 +174,8 @@ def critical_table(records: Sequence[dict]) -> list:
 def _fmt_alpha(m: AlphaC) -> str:
     if m.method in ("interpolated", "extrapolated"):
         tag = "" if m.method == "interpolated" else " (extrap.)"
-        return f"{m.value:.3f} ± {m.error:.3f}{tag}"
+        nd = 4 if m.error < 0.001 else 3  # never '± 0.000'
+        return f"{m.value:.{nd}f} ± {m.error:.{nd}f}{tag}"
     if m.method == "below range":
         return f"< {m.bracket[1]:g}"
     if m.method == "above range":
@@ -196,18 +200,22 @@ def format_critical_table(rows: Sequence[dict]) -> str:
 def record_state(rec: dict) -> str:
     """Return the state of a record: its ``shear_state`` if present, else :func:`classify_state`.
 
-    A record with no measured mode energy whose ``warnings`` say that T** drifts is
-    :data:`UNSTEADY` (the sampling then falls short of one block: the flow's kinetic
-    energy is counted in T**, which grows).
+    A record with no measured mode energy whose ``warnings`` say that T** drifts, or
+    whose measured ζ* is below :data:`FLOW_HEATED_COOLING_RATIO` ζ_E*, is
+    :data:`UNSTEADY` (too few samples for a block fit: T**, which counts the flow's
+    kinetic energy, has grown, and the samples Δ** apart span fewer collisions'
+    worth of time per production collision).
     """
     from .report import UNSTEADY_WARNING
 
     if rec.get("shear_state") in STATES:
         return rec["shear_state"]
     modes = rec.get("shear_modes") or [{}]
-    if not math.isfinite(_field(modes[0], "mode_energy")) and any(
-            str(w).startswith(UNSTEADY_WARNING) for w in rec.get("warnings") or ()):
-        return UNSTEADY
+    if not math.isfinite(_field(modes[0], "mode_energy")):
+        cooling = _field(rec, "cooling_rate") / _field(rec, "cooling_rate_enskog")
+        if cooling < FLOW_HEATED_COOLING_RATIO or any(
+                str(w).startswith(UNSTEADY_WARNING) for w in rec.get("warnings") or ()):
+            return UNSTEADY
     return classify_state(_field(modes[0], "mode_energy"), _field(rec, "shear_mode_decay_rate"),
                           _field(rec, "shear_mode_decay_rate_error"), _field(rec, "shear_mode_dominance"))
 
@@ -217,7 +225,7 @@ _STATE_STYLE = {
     "enhanced shear fluctuations": {"marker": "s", "color": "tab:orange", "label": "enhanced shear fluctuations"},
     "vortices": {"marker": "^", "color": "tab:purple", "label": "vortices"},
     "shear flow": {"marker": "X", "color": "tab:red", "label": "shear flow"},
-    UNSTEADY: {"marker": "*", "color": "k", "label": "no steady state (T** grows)"},
+    UNSTEADY: {"marker": "*", "color": "k", "label": "flow-heated (T** ≫ T_E, no fit)"},
     "unknown": {"marker": ".", "color": "0.5", "label": "unknown"},
 }
 
@@ -254,7 +262,7 @@ def plot_instability_map(records: Sequence[dict], n: int, ax=None):
     ax.set_ylabel(r"$\alpha$")
     ax.set_title(f"shear instability, N = {n}")
     ax.set_ylim(0.45, 1.02)
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
     return ax
 
 

@@ -164,6 +164,21 @@ def _mc_table(rows) -> str:
     return "\n".join(out)
 
 
+def _state_counts(records) -> str:
+    """Markdown table: the number of states of each kind per N (granular.instability.record_state)."""
+    from .instability import STATES, UNSTEADY, record_state
+
+    kinds = list(STATES) + [UNSTEADY, "unknown"]
+    ns = sorted({int(r["n"]) for r in records})
+    counts = {(n, k): 0 for n in ns for k in kinds}
+    for r in records:
+        counts[int(r["n"]), record_state(r)] += 1
+    used = [k for k in kinds if any(counts[n, k] for n in ns)]
+    out = ["| N | " + " | ".join(used) + " |", "|---|" + "---|" * len(used)]
+    out += [f"| {n} | " + " | ".join(str(counts[n, k]) for k in used) + " |" for n in ns]
+    return "\n".join(out)
+
+
 def _mode_coupling_rows(records):
     from .instability import mode_coupling_rows
 
@@ -246,8 +261,10 @@ def beyond_section(records: Sequence[dict], figures_dir, rel_figures: str, grid=
     L.append("### The instability map and the measured α_c\n")
     L.append("States (`granular.instability.classify_state`): homogeneous (R < 1.5), enhanced shear "
              "fluctuations (1.5 ≤ R ≤ 3), vortices (R > 3, energy shared by several directions and decaying), "
-             "shear flow (R > 3, one direction ≥ 60 % or Γ < 2σ). The line is Enskog's L = L_c; diamonds are the "
-             "measured α_c where Γ(k_min) changes sign.\n")
+             "shear flow (R > 3, one direction ≥ 60 % or Γ < 2σ), flow-heated (no mode fit: T** grew far above "
+             "T_E, ζ* < ζ_E/2, or drifts, as a macroscopic flow carries the energy). The line is Enskog's "
+             "L = L_c; diamonds are the measured α_c where Γ(k_min) changes sign.\n")
+    L.append(_state_counts(recs) + "\n")
     for n in sorted({int(r["n"]) for r in recs}):
         fig, ax = plt.subplots(figsize=(5.5, 4.2))
         plot_instability_map(recs, n, ax=ax)
@@ -276,9 +293,10 @@ def beyond_section(records: Sequence[dict], figures_dir, rel_figures: str, grid=
     stays = [r for r in rows if r["measured"].method == "below range" and math.isfinite(r["enskog"])]
     if stays:
         L.append(f"* At {len(stays)} (N, n*) that Enskog calls unstable within the grid, the measured Γ(k_min) stays "
-                 "positive down to the lowest α: the box holds saturated vortices or a shear flow, not a growing "
+                 "positive at every α with a fit: the box holds saturated vortices or a shear flow, not a growing "
                  "mode (docs/theory.md, Beyond the paper §8): " + ", ".join(
-                     f"N = {r['n']}, n* = {r['density']:g} (Enskog α_c = {r['enskog']:.3f})" for r in stays) + ".")
+                     f"N = {r['n']}, n* = {r['density']:g} (Enskog α_c = {r['enskog']:.3f}; Γ > 0 down to "
+                     f"α = {r['measured'].bracket[1]:g})" for r in stays) + ".")
     L.append("")
 
     mc_recs = on_grid([r for r in recs if int(r["n"]) in (108, 500)], grid)

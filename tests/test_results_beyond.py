@@ -142,6 +142,10 @@ def test_unsteady_state_is_named():
     assert record_state(rec) == UNSTEADY
     rec["warnings"] = []
     assert record_state(rec) == "unknown"
+    rec.update(cooling_rate=0.08, cooling_rate_enskog=1.3)  # T** ≈ 260 T_E
+    assert record_state(rec) == UNSTEADY
+    rec.update(cooling_rate=1.2)
+    assert record_state(rec) == "unknown"
 
 
 def test_report_md_command_answers_bad_input_in_one_line(tmp_path):
