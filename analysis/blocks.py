@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -118,11 +119,17 @@ def pool_mean_error(pool) -> PoolStatistics:
     PoolStatistics
     """
     p = jnp.asarray(pool, dtype=jnp.float64)
+    return PoolStatistics(*_mean_error(p), p.shape[0])
+
+
+@jax.jit
+def _mean_error(p):
+    # one compiled program instead of one per primitive (each costs a compilation per process)
     n = p.shape[0]
     mean = jnp.mean(p, axis=0)
     if n < 2:
-        return PoolStatistics(mean, jnp.full_like(mean, jnp.nan), n)
-    return PoolStatistics(mean, jnp.std(p, axis=0, ddof=1) / jnp.sqrt(n), n)
+        return mean, jnp.full_like(mean, jnp.nan)
+    return mean, jnp.std(p, axis=0, ddof=1) / jnp.sqrt(n)
 
 
 def normalized_vacf(pool) -> PoolStatistics:
@@ -143,10 +150,15 @@ def normalized_vacf(pool) -> PoolStatistics:
         C_vv*(s) (dimensionless) and its standard error.
     """
     p = jnp.asarray(pool, dtype=jnp.float64)
+    return PoolStatistics(*_normalized_mean_error(p), p.shape[0])
+
+
+@jax.jit
+def _normalized_mean_error(p):
     n = p.shape[0]
     mean = jnp.mean(p, axis=0)
     c = mean / mean[..., :1]
     if n < 2:
-        return PoolStatistics(c, jnp.full_like(c, jnp.nan), n)
+        return c, jnp.full_like(c, jnp.nan)
     r = (p - c * p[..., :1]) / mean[..., :1]
-    return PoolStatistics(c, jnp.std(r, axis=0, ddof=1) / jnp.sqrt(n), n)
+    return c, jnp.std(r, axis=0, ddof=1) / jnp.sqrt(n)

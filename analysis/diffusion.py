@@ -271,8 +271,11 @@ def block_msd_direct(unwrapped: jnp.ndarray, max_lag: int | None = None) -> jnp.
 
 def line_fit(x, y):
     """Least-squares straight line along the last axis: returns (slope, intercept)."""
-    x = jnp.asarray(x, jnp.float64)
-    y = jnp.asarray(y, jnp.float64)
+    return _line_fit(jnp.asarray(x, jnp.float64), jnp.asarray(y, jnp.float64))
+
+
+@jax.jit
+def _line_fit(x, y):
     xm = jnp.mean(x)
     ym = jnp.mean(y, axis=-1)
     dx = x - xm

@@ -55,7 +55,12 @@ def velocity_moments(velocity):
 
 def a2_from_moments(m2, m4, dimension: int = 3):
     """a2 = (d/(d+2)) m4/m2² − 1, with m2 = ⟨v²⟩, m4 = ⟨v⁴⟩ (|v|⁴)."""
-    return dimension / (dimension + 2.0) * jnp.asarray(m4) / jnp.asarray(m2) ** 2 - 1.0
+    return _a2(jnp.asarray(m2, jnp.float64), jnp.asarray(m4, jnp.float64), float(dimension))
+
+
+@jax.jit
+def _a2(m2, m4, dimension):
+    return dimension / (dimension + 2.0) * m4 / m2**2 - 1.0
 
 
 def fourth_cumulant(velocity, dimension: int | None = None):

@@ -238,7 +238,7 @@ def shear_mode_results(f: h5py.File) -> ShearModeResults:
         val = float(total(rate, energy))
         dmc = d_e + val
         if np.isfinite(val):
-            jr, je = jax.jacfwd(total, argnums=(0, 1))(rate, energy)
+            jr, je = jax.jit(jax.jacfwd(total, argnums=(0, 1)))(rate, energy)  # one compilation
             var = np.nansum((np.asarray(jr) * rate_err) ** 2 + (np.asarray(je) * energy_err) ** 2)
             dmc_err = float(math.sqrt(var))
         dmc_e = d_e * float(theory.mode_coupling_enhancement(rho, alpha, n, d))

@@ -241,12 +241,19 @@ def test_against_scipy_least_squares(white_fit):
 
 
 def test_enskog_curve():
-    """Exact Enskog data: ∫C = 1/ω₁ and γ₋ = 1. (With M(0) = 0, λ is not identifiable:
-    the fit may slide along a = b, so only the identifiable quantities are checked.)"""
+    """Exact Enskog data: ∫C = 1/ω₁, M(0) = 0, and the one mode with weight decays at ω₁.
+
+    With M(0) = 0, λ is not identifiable: the fit may slide along a = b, and then λ/ω₁
+    is the other root of Eq. (16), γ₊ or γ₋ depending on whether λ > ω₁. So the test
+    asks that one of γ± be 1, not which (where the fit stops along a = b depends on
+    round-off of the machine's XLA code).
+    """
     s = S_GRID
     fit = mk.fit_memory_kernel(s, np.exp(-3.0 * s)[None, :], 3.0, sigma=NOISE)
     np.testing.assert_allclose(fit.integral, 1 / 3.0, rtol=1e-8)
-    np.testing.assert_allclose(fit.gamma_minus, 1.0, rtol=1e-8)
+    assert abs(float(fit.memory_amplitude[0])) < 1e-8 * 3.0**2
+    roots = np.array([float(fit.gamma_plus[0]), float(fit.gamma_minus[0])])
+    assert np.min(np.abs(roots - 1.0)) < 1e-8, roots
     assert float(fit.chi2[0]) < 1e-12
 
 
