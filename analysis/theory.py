@@ -787,3 +787,23 @@ def mode_coupling_enhancement(density, restitution, n, dimension=3):
     pure JAX, broadcasts over arrays of (density, restitution, n); d = 3.
     """
     return mode_coupling_terms(density, restitution, n, dimension)[0]
+
+
+__all__ += ["enskog_mean_free_path"]
+
+
+@_jit_d
+def enskog_mean_free_path(density, dimension=3):
+    """Enskog mean free path λ_E = ⟨|v|⟩/Γ**, in ℓ (independent of T**).
+
+    ⟨|v|⟩ = √(8T**/π) (d = 3), √(πT**/2) (d = 2) for a Maxwellian with m = 1, over
+    :func:`collision_frequency`: λ_E = 1/(√2 π χ) ℓ (d = 3), 1/(2√2 χ) ℓ (d = 2);
+    at χ = 1 these are the dilute-gas values 1/(√2 π n σ²) and 1/(2√2 n σ) of
+    Chapman & Cowling. With σ = n* ℓ (d = 3; ℓ = 1/(nσ^{d−1})) it sets, with σ, the
+    scale k·max(λ_E, σ) below which the box's modes are hydrodynamic
+    (granular.results_beyond).
+    """
+    d = _check_dimension(dimension)
+    t = 1.0
+    speed = math.sqrt(8.0 * t / math.pi) if d == 3 else math.sqrt(math.pi * t / 2.0)
+    return speed / collision_frequency(density, t, d)

@@ -42,6 +42,8 @@ def main(argv=None):
     ap.add_argument("--equilibration", type=float, default=None, help="collisions (default: 4 N)")
     ap.add_argument("--production", type=float, default=None,
                     help="collisions (default: two blocks of samples at the Enskog rate, from run.estimate)")
+    ap.add_argument("--blocks", type=float, default=2.2, help="production length in blocks of samples "
+                    "(Enskog estimate; used when --production is not given)")
     ap.add_argument("--correlator", default="auto", choices=("auto", "block", "multitau"))
     ap.add_argument("--json")
     args = ap.parse_args(argv)
@@ -57,7 +59,7 @@ def main(argv=None):
         probe = R.estimate(RunParams(n=n, density=args.density, restitution=args.restitution, block=args.block,
                                      melt=melt, equilibration=eq, production=10 * n))
         per_sample = 10 * n / max(probe.samples, 1)
-        prod = int(2.2 * args.block * per_sample)
+        prod = int(args.blocks * args.block * per_sample)
     else:
         prod = int(args.production)
     params = RunParams(n=n, density=args.density, restitution=args.restitution, block=args.block,

@@ -34,11 +34,14 @@ __all__ = [
     "BEGIN",
     "END",
     "LINEAR_MAX_BOX_RATIO",
+    "HYDRODYNAMIC_MAX_K_XI",
     "MODE_COUPLING_AGREEMENT",
     "flat_records",
     "on_grid",
     "hydrodynamic_rows",
     "pulls_summary",
+    "hydrodynamic_limit",
+    "plot_hydrodynamic_limit",
     "beyond_section",
     "replace_section",
     "write_beyond_section",
@@ -50,6 +53,9 @@ END = "<!-- /beyond-the-paper -->"
 #: States with L ≤ this × L_c (Enskog) test linear hydrodynamics: R = 1/(1 − x²) ≤ 2.8
 #: there, the modes decay and one block holds several decay times.
 LINEAR_MAX_BOX_RATIO = 0.8
+
+#: k_min·max(σ, λ_E) at or below this: a wavelength of at least 4π ξ, the hydrodynamic states.
+HYDRODYNAMIC_MAX_K_XI = 0.5
 
 #: The median |MC/MD − 1| up to which the section says that mode coupling accounts for D.
 MODE_COUPLING_AGREEMENT = 0.2
@@ -84,7 +90,11 @@ def _num(d, key):
 
 
 def hydrodynamic_rows(records: Sequence[dict]) -> List[dict]:
-    """Per record: L/L_c, Γ, σ_Γ, Γ_E at k_min, R and σ_R, Enskog R (Eq. M3), η_eff*, σ_η and GD99 η*."""
+    """Per record: L/L_c, k_min (1/ℓ), k_min σ, k_min λ_E, Γ, σ_Γ, Γ_E, R, σ_R, Enskog R (Eq. M3), η_eff*, σ_η, GD99 η*.
+
+    σ = n* ℓ and λ_E = :func:`analysis.theory.enskog_mean_free_path` (d = 3): the
+    box's smallest mode is hydrodynamic when k_min·max(σ, λ_E) ≪ 1.
+    """
     from analysis import theory
 
     rows = []
@@ -92,8 +102,10 @@ def hydrodynamic_rows(records: Sequence[dict]) -> List[dict]:
         n, rho, a = int(r["n"]), float(r["density"]), float(r["restitution"])
         x = float(theory.box_over_critical(n, rho, a))
         first = (r.get("shear_modes") or [{}])[0]
+        k = 2.0 * math.pi / float(theory.box_length(n, rho, 3))  # k_min in 1/ℓ
         rows.append({
-            "n": n, "density": rho, "restitution": a, "L_over_Lc": x,
+            "n": n, "density": rho, "restitution": a, "L_over_Lc": x, "k": k,
+            "k_sigma": k * rho, "k_lambda": k * float(theory.enskog_mean_free_path(rho, 3)),
             "rate": _num(r, "shear_mode_decay_rate"), "rate_error": _num(r, "shear_mode_decay_rate_error"),
             "rate_enskog": _num(r, "shear_mode_decay_rate_enskog"),
             "energy": _num(first, "mode_energy"), "energy_error": _num(first, "mode_energy_error"),
@@ -127,6 +139,75 @@ def pulls_summary(values, errors, references) -> dict:
     return {"count": int(z.size), "mean_pull": float(np.mean(z)), "rms_pull": rms,
             "chi2_dof": float(np.sum(z * z) / z.size), "ratio": ratio, "ratio_error": ratio_error,
             "consistent": bool(abs(ratio - 1.0) <= 2.0 * ratio_error or rms < 2.0)}
+
+
+def hydrodynamic_limit(rows: Sequence[dict], value: str, error: str, reference: str) -> dict:
+    """Weighted fit of value/reference = a + b (kξ)², ξ = max(σ, λ_E): the k → 0 limit a and its error.
+
+    Navier–Stokes is the k → 0 limit of the transverse-current dynamics, with
+    corrections of order (kξ)² (generalised hydrodynamics: the kinetic scale λ_E in
+    dilute, the collisional scale σ in dense fluids), so the test of Enskog's η* is
+    whether a = 1. Errors from the weighted least squares, scaled by √(χ²/dof) when
+    that exceeds 1 (the scatter then exceeds the error bars). ``consistent``: |a − 1|
+    ≤ 2σ_a.
+    """
+    pts = [(max(x["k_sigma"], x["k_lambda"]) ** 2, x[value] / x[reference], x[error] / abs(x[reference]))
+           for x in rows if math.isfinite(x[value]) and math.isfinite(x[error]) and x[error] > 0
+           and math.isfinite(x[reference]) and x[reference] != 0]
+    out = {"count": len(pts), "a": float("nan"), "a_error": float("nan"), "b": float("nan"),
+           "b_error": float("nan"), "chi2_dof": float("nan"), "consistent": False,
+           "k_xi_min": float("nan"), "k_xi_max": float("nan")}
+    if len(pts) < 3:
+        return out
+    x2, y, e = (np.array(c, np.float64) for c in zip(*pts, strict=True))
+    A = np.stack([np.ones_like(x2), x2], axis=1) / e[:, None]
+    coef, *_ = np.linalg.lstsq(A, y / e, rcond=None)
+    cov = np.linalg.inv(A.T @ A)
+    chi2 = float(np.sum(((A @ coef) - y / e) ** 2) / (len(y) - 2))
+    cov = cov * max(chi2, 1.0)
+    out.update(a=float(coef[0]), a_error=float(math.sqrt(cov[0, 0])), b=float(coef[1]),
+               b_error=float(math.sqrt(cov[1, 1])), chi2_dof=chi2,
+               k_xi_min=float(np.sqrt(x2.min())), k_xi_max=float(np.sqrt(x2.max())))
+    out["consistent"] = bool(abs(out["a"] - 1.0) <= 2.0 * out["a_error"])
+    return out
+
+
+def _per_density_table(rows) -> str:
+    out = ["| N | n* | k_min σ | k_min λ_E | states | Γ/Γ_E | R/R_E |", "|---|---|---|---|---|---|---|"]
+    for n, rho in sorted({(x["n"], x["density"]) for x in rows}):
+        sel = [x for x in rows if x["n"] == n and x["density"] == rho]
+        g = pulls_summary([x["rate"] for x in sel], [x["rate_error"] for x in sel], [x["rate_enskog"] for x in sel])
+        r = pulls_summary([x["energy"] for x in sel], [x["energy_error"] for x in sel],
+                          [x["energy_enskog"] for x in sel])
+        out.append(f"| {n} | {rho:g} | {sel[0]['k_sigma']:.2f} | {sel[0]['k_lambda']:.2f} | {len(sel)} | "
+                   f"{_pm(g['ratio'], g['ratio_error'])} | {_pm(r['ratio'], r['ratio_error'])} |")
+    return "\n".join(out)
+
+
+def plot_hydrodynamic_limit(rows: Sequence[dict], ax=None):
+    """Γ(k_min)/Γ_E and R/R_E against (k_min ξ)², ξ = max(σ, λ_E), one colour per N, with the fitted line."""
+    if ax is None:
+        import matplotlib.pyplot as plt
+
+        _, ax = plt.subplots(figsize=(5.5, 4.2))
+    for i, n in enumerate(sorted({x["n"] for x in rows})):
+        sel = [x for x in rows if x["n"] == n and math.isfinite(x["rate"]) and math.isfinite(x["rate_error"])]
+        kx = np.array([max(x["k_sigma"], x["k_lambda"]) ** 2 for x in sel])
+        ax.errorbar(kx, [x["rate"] / x["rate_enskog"] for x in sel],
+                    yerr=[x["rate_error"] / abs(x["rate_enskog"]) for x in sel], fmt="o", ms=3, color=f"C{i}",
+                    label=f"Γ/Γ_E, N = {n}")
+        ax.plot(kx, [x["energy"] / x["energy_enskog"] for x in sel], "x", ms=4, color=f"C{i}")
+    fit = hydrodynamic_limit(rows, "rate", "rate_error", "rate_enskog")
+    if math.isfinite(fit["a"]):
+        xs = np.linspace(0.0, fit["k_xi_max"] ** 2, 50)
+        ax.plot(xs, fit["a"] + fit["b"] * xs, "k-", lw=1, label=f"fit: {fit['a']:.3f} {fit['b']:+.3f}(kξ)²")
+    ax.plot([], [], "kx", label="R/R_E (Eq. M3)")
+    ax.axhline(1.0, color="k", ls=":", lw=0.8)
+    ax.set_xlabel(r"$(k_{\min}\,\max(\sigma, \lambda_E))^2$")
+    ax.set_ylabel("measured / Enskog")
+    ax.set_title(f"shear modes, L ≤ {LINEAR_MAX_BOX_RATIO:g} L_c")
+    ax.legend(fontsize=7)
+    return ax
 
 
 def _f(x, nd=3):
@@ -216,7 +297,7 @@ def beyond_section(records: Sequence[dict], figures_dir, rel_figures: str, grid=
     """
     import matplotlib.pyplot as plt
 
-    from .instability import critical_table, format_critical_table, plot_instability_map, plot_mode_coupling
+    from .instability import _fmt_alpha, critical_table, format_critical_table, plot_instability_map, plot_mode_coupling
 
     figures_dir = Path(figures_dir)
     figures_dir.mkdir(parents=True, exist_ok=True)
@@ -242,18 +323,49 @@ def beyond_section(records: Sequence[dict], figures_dir, rel_figures: str, grid=
         L.append(protocol + "\n")
 
     L.append("### Linear hydrodynamics of the shear modes\n")
-    L.append(f"Over the {g['count']} states with L ≤ {LINEAR_MAX_BOX_RATIO:g} L_c (Enskog), with Γ_E at the run's "
-             "measured T** and ζ*:\n")
-    L.append(f"* decay rate Γ(k_min)/Γ_E: {_pm(g['ratio'], g['ratio_error'])} (inverse-variance mean), "
-             f"rms pull {_f(g['rms_pull'], 2)}, mean pull {_f(g['mean_pull'], 2)} — "
-             + ("**consistent with Enskog hydrodynamics**" if g["consistent"] else "**not consistent**"))
-    L.append(f"* mode energy R(k_min) over 1/(1 − (L/L_c)²): {_pm(en['ratio'], en['ratio_error'])}, "
-             f"rms pull {_f(en['rms_pull'], 2)} — "
-             + ("**consistent**" if en["consistent"] else "**not consistent**"))
-    L.append(f"* η_eff*(k_min) over GD99 η*: {_pm(eta['ratio'], eta['ratio_error'])}, rms pull "
-             f"{_f(eta['rms_pull'], 2)} — " + ("**consistent**" if eta["consistent"] else "**not consistent**"))
-    L.append("\nThe rms pull is the spread in units of each point's error bar (1 for errors that describe the "
-             "scatter); the pulls use the jackknife error of Γ and the block spread of R.\n")
+    fg = hydrodynamic_limit(linear, "rate", "rate_error", "rate_enskog")
+    fe = hydrodynamic_limit(linear, "energy", "energy_error", "energy_enskog")
+    fv = hydrodynamic_limit(linear, "viscosity", "viscosity_error", "viscosity_enskog")
+    L.append(f"The {g['count']} states with L ≤ {LINEAR_MAX_BOX_RATIO:g} L_c (Enskog), with Γ_E at each run's "
+             "measured T** and ζ*. Navier–Stokes is the k → 0 limit, and the box's smallest k is not always "
+             "small: k_min σ and k_min λ_E (`analysis.theory.enskog_mean_free_path`) reach "
+             f"{_f(max(x['k_sigma'] for x in linear) if linear else float('nan'), 2)} and "
+             f"{_f(max(x['k_lambda'] for x in linear) if linear else float('nan'), 2)}. So each ratio is fitted as "
+             "a + b (kξ)², ξ = max(σ, λ_E) (`results_beyond.hydrodynamic_limit`), and the test is a = 1:\n")
+    for label, fit in (("decay rate Γ(k_min)/Γ_E", fg), ("mode energy R(k_min)/(1/(1 − (L/L_c)²))", fe),
+                       ("η_eff*(k_min)/GD99 η*", fv)):
+        L.append(f"* {label}: k → 0 limit a = {_pm(fit['a'], fit['a_error'])}, slope b = "
+                 f"{_pm(fit['b'], fit['b_error'])}, χ²/dof {_f(fit['chi2_dof'], 2)} ({fit['count']} states, kξ "
+                 f"{_f(fit['k_xi_min'], 2)}–{_f(fit['k_xi_max'], 2)}) — "
+                 + ("**consistent with Enskog hydrodynamics**" if fit["consistent"] else "**not consistent**"))
+    if any(f["chi2_dof"] > 3.0 for f in (fg, fe, fv) if math.isfinite(f["chi2_dof"])):
+        L.append("\nχ²/dof well above 1 says that one (kξ)² law does not describe every density: the kinetic "
+                 "(λ_E, dilute) and collisional (σ, dense) corrections differ, so the limit a carries a model "
+                 "error beyond its statistical one.")
+    small = [x for x in linear if max(x["k_sigma"], x["k_lambda"]) <= HYDRODYNAMIC_MAX_K_XI]
+    gs = pulls_summary([x["rate"] for x in small], [x["rate_error"] for x in small],
+                       [x["rate_enskog"] for x in small])
+    es = pulls_summary([x["energy"] for x in small], [x["energy_error"] for x in small],
+                       [x["energy_enskog"] for x in small])
+    if gs["count"]:
+        L.append(f"\nThe {gs['count']} states with kξ ≤ {HYDRODYNAMIC_MAX_K_XI:g} (wavelength ≥ 4πξ): "
+                 f"Γ/Γ_E = {_pm(gs['ratio'], gs['ratio_error'])} (rms pull {_f(gs['rms_pull'], 2)}), "
+                 f"R/R_E = {_pm(es['ratio'], es['ratio_error'])} (rms pull {_f(es['rms_pull'], 2)}) — "
+                 + ("**consistent with Enskog hydrodynamics**" if gs["consistent"] and es["consistent"]
+                    else "**not consistent**") + ".")
+    L.append(f"\nAll states together, without the k-extrapolation: Γ/Γ_E = {_pm(g['ratio'], g['ratio_error'])} "
+             f"(rms pull {_f(g['rms_pull'], 1)}), R/R_E = {_pm(en['ratio'], en['ratio_error'])} (rms pull "
+             f"{_f(en['rms_pull'], 1)}), η_eff/η = {_pm(eta['ratio'], eta['ratio_error'])}. Per (N, n*) "
+             "(inverse-variance means over α):\n")
+    L.append(_per_density_table(linear) + "\n")
+    if linear:
+        fig, ax = plt.subplots(figsize=(5.5, 4.2))
+        plot_hydrodynamic_limit(linear, ax=ax)
+        path = figures_dir / "beyond_hydrodynamic_limit.png"
+        fig.savefig(path, dpi=dpi, bbox_inches="tight")
+        plt.close(fig)
+        log(f"wrote {path}")
+        L.append(f"![shear modes against Enskog hydrodynamics]({rel_figures}/{path.name})\n")
     L.append("<details><summary>Every state with L ≤ 0.8 L_c</summary>\n")
     L.append(_hydro_table(linear) + "\n")
     L.append("</details>\n")
@@ -285,9 +397,10 @@ def beyond_section(records: Sequence[dict], figures_dir, rel_figures: str, grid=
         for n in sorted({r["n"] for r in crossings}):
             dn = [r["energy_measured"].value - r["energy_enskog"] for r in crossings if r["n"] == n]
             L.append(f"  * N = {n}: mean {np.mean(dn):+.3f} over {len(dn)} densit{'y' if len(dn) == 1 else 'ies'}")
-    L.append(f"* **Γ(k_min) = 0.** A sign change was found at {len(sign)} of {len(rows)} (N, n*)"
-             + (": " + ", ".join(f"N = {r['n']}, n* = {r['density']:g}: {r['measured'].value:.3f} ± "
-                                 f"{r['measured'].error:.3f} (Enskog {_f(r['enskog'])})" for r in sign)
+    L.append(f"* **Γ(k_min) = 0.** A sign change was found, or extrapolated within one grid step below the "
+             f"lowest fitted α, at {len(sign)} of {len(rows)} (N, n*)"
+             + (": " + ", ".join(f"N = {r['n']}, n* = {r['density']:g}: {_fmt_alpha(r['measured'])} "
+                                 f"(Enskog {_f(r['enskog'])})" for r in sign)
                 if sign else "")
              + ".")
     stays = [r for r in rows if r["measured"].method == "below range" and math.isfinite(r["enskog"])]
@@ -345,6 +458,16 @@ def beyond_section(records: Sequence[dict], figures_dir, rel_figures: str, grid=
                       "finite-box correction (negative) but not the kinetic, ring-collision enhancement of dense "
                       "elastic fluids over Enskog." if below and d_el > good / 4 else
                       f"* **At α = 1** the sum is {_f(100 * d_el, 0)} % off MD ({k1} points)."))
+        misses = sorted((x for x in mc if x["restitution"] < 1.0 and math.isfinite(x["mc_measured_over_elastic"])
+                         and math.isfinite(x["md_over_elastic"])
+                         and abs(x["mc_measured_over_elastic"] / x["md_over_elastic"] - 1.0) > 0.3),
+                        key=lambda x: (x["n"], x["density"], -x["restitution"]))
+        if misses:
+            L.append("* **Where it does not hold** (relative to α = 1, off by more than 30 %): " + ", ".join(
+                f"N = {x['n']}, n* = {x['density']:g}, α = {x['restitution']:g} (L = {x['L_over_Lc']:.2f} L_c: "
+                f"{x['mc_measured_over_elastic']:.2f} against MD's {x['md_over_elastic']:.2f})" for x in misses)
+                + (". All lie at or beyond L_c, where saturated vortices or a shear flow, not a set of linearly "
+                   "decaying modes, carry the momentum." if all(x["L_over_Lc"] >= 1.0 for x in misses) else "."))
         L.append("")
     L.append(END)
     return "\n".join(L) + "\n"

@@ -528,3 +528,17 @@ def test_viscosity_collision_frequency_monte_carlo():
         for alpha in (1.0, 0.5):
             expected = 3 / (4 * d) * (1 - alpha + 2 * d / 3) * (1 + alpha) * nu0_star
             np.testing.assert_allclose(nu_eta(d, alpha), expected, rtol=8e-3)
+
+
+def test_enskog_mean_free_path_closed_forms():
+    from analysis import theory
+
+    rho = np.array([0.05, 0.25, 0.5, 0.75])
+    chi3 = np.asarray(theory.contact_value(rho, 3))
+    np.testing.assert_allclose(theory.enskog_mean_free_path(rho, 3), 1.0 / (np.sqrt(2.0) * np.pi * chi3), rtol=1e-14)
+    chi2 = np.asarray(theory.contact_value(rho, 2))
+    np.testing.assert_allclose(theory.enskog_mean_free_path(rho, 2), 1.0 / (2.0 * np.sqrt(2.0) * chi2), rtol=1e-14)
+    # the speed over the collision rate does not depend on the temperature at which both are taken
+    for t in (0.1, 0.5, 3.0):
+        np.testing.assert_allclose(np.sqrt(8 * t / np.pi) / np.asarray(theory.collision_frequency(rho, t, 3)),
+                                   theory.enskog_mean_free_path(rho, 3), rtol=1e-14)
