@@ -55,7 +55,8 @@ from . import storage
 from .engine import CollapseError, Engine, State
 from .engine import kernel as K
 from .params import DEFAULT_SAMPLE_INTERVAL, INITIAL_TEMPERATURE, ParameterError, RunParams
-from .streaming import FOURIER_PROJECTION, LOCAL_FLOW_CELLS, StreamingAnalysis
+from .streaming import (BLOCK_PROGRAM_FIELDS, FOURIER_PROJECTION, LOCAL_FLOW_CELLS, StreamingAnalysis, block_bytes,
+                        choose_correlator, multitau_bytes_per_particle)
 
 #: Collisions between checkpoint opportunities during melt and equilibration.
 PIECE = 1_000_000
@@ -211,11 +212,10 @@ COLLISIONS_PER_SECOND = 3.0e5
 #: Analysis cost per sampled velocity component (s): the streaming analysis of a block
 #: of N_Delta samples is O(N_Delta N d log N_Delta).
 ANALYSIS_SECONDS_PER_COMPONENT = 2.0e-8
-#: Arrays of block x N x d float64 alive at once while a block is analysed: the
-#: engine's positions, images and velocities, the unwrapped positions, the two
-#: relative velocities, and the zero-padded FFT of the VACF (complex, twice as long:
-#: four more).
-BLOCK_FIELDS = 12
+#: Arrays of block x N x d float64 alive at once while a block is analysed
+#: (granular.streaming, measured: the block program's inputs, relative velocities
+#: and FFT buffers).
+BLOCK_FIELDS = BLOCK_PROGRAM_FIELDS
 #: Bytes per particle of the engine state (State arrays, cell list, event tree),
 #: an upper bound.
 ENGINE_BYTES_PER_PARTICLE = 512
@@ -249,7 +249,8 @@ class RunEstimate(NamedTuple):
     file_bytes          the run file without trajectory (observables, pools), uncompressed
     trajectory_bytes    the trajectory frames (0 without --trajectory)
     checkpoint_bytes    one checkpoint file
-    memory_bytes        peak memory: block buffers (BLOCK_FIELDS x block x N x d x 8) + engine
+    memory_bytes        peak memory: the correlator's buffers + engine (block mode: BLOCK_FIELDS x
+                        block x N x d x 8; multitau: multitau_bytes_per_particle x N)
     seconds             wall time on one core (COLLISIONS_PER_SECOND, ANALYSIS_SECONDS_PER_COMPONENT)
     """
 
@@ -263,6 +264,7 @@ class RunEstimate(NamedTuple):
     checkpoint_bytes: float
     memory_bytes: float
     seconds: float
+    correlator: str = "block"  # what the run will use (granular.streaming.choose_correlator)
 
 
 def _enskog_cooling_rate(density, restitution, dimension) -> float:
@@ -317,10 +319,15 @@ def estimate(params: RunParams, options: Optional["RunOptions"] = None) -> RunEs
     k = options.trajectory_every
     traj = (samples / k) * (8 * (3 * n * d + d + 2)) if k > 0 else 0.0
     ckpt = ENGINE_BYTES_PER_PARTICLE * n + 8 * (d + 2) * n + (1 << 16)
-    memory = BLOCK_FIELDS * params.block * n * d * 8.0 + ENGINE_BYTES_PER_PARTICLE * n
+    correlator = choose_correlator(params)
+    if correlator == "multitau":
+        memory = float(multitau_bytes_per_particle(params)) * n + ENGINE_BYTES_PER_PARTICLE * n
+    else:
+        memory = float(block_bytes(params)) + ENGINE_BYTES_PER_PARTICLE * n
     seconds = ((params.melt + params.equilibration + params.production) / COLLISIONS_PER_SECOND
                + samples * n * d * ANALYSIS_SECONDS_PER_COMPONENT)
-    return RunEstimate(t_ss, rate, duration, samples, full_blocks, file_bytes, traj, ckpt, memory, seconds)
+    return RunEstimate(t_ss, rate, duration, samples, full_blocks, file_bytes, traj, ckpt, memory, seconds,
+                       correlator)
 
 
 def machine_memory() -> float:
@@ -456,10 +463,14 @@ def preflight(params: RunParams, options: Optional["RunOptions"] = None, path=No
     mem = machine_memory()
     if est.memory_bytes > mem:
         name = "block" if p.block > RunParams.__dataclass_fields__["block"].default else "n"
+        if est.correlator == "multitau":
+            what = (f"the multiple-tau stream, {multitau_bytes_per_particle(p)} bytes per particle, and the "
+                    f"engine, {ENGINE_BYTES_PER_PARTICLE}, for {p.n} particles")
+        else:
+            what = f"{BLOCK_FIELDS} block buffers of {p.block} samples x {p.n} particles x {d} x 8 bytes"
         raise ParameterError(
             name, getattr(p, name),
-            f"the run needs about {human_bytes(est.memory_bytes)} of memory ({BLOCK_FIELDS} block buffers "
-            f"of {p.block} samples x {p.n} particles x {d} x 8 bytes), more than this machine's "
+            f"the run needs about {human_bytes(est.memory_bytes)} of memory ({what}), more than this machine's "
             f"{human_bytes(mem)}")
     if math.isfinite(est.collision_rate) and est.collision_rate > 0 \
             and p.sample_interval * est.collision_rate < MIN_SAMPLES_PER_FREE_TIME:

@@ -482,7 +482,8 @@ REFUSED = [
     (["--production", "500"], "production", "fewer than one block"),
     (["--n", "1e12"], "n=", "memory"),
     (["--n", "1e7"], "n=", "memory"),
-    (["--block", "1e9"], "block", "memory"),
+    # a block beyond memory is streamed (multiple-tau), so what refuses it is its length:
+    (["--block", "1e9"], "production", "fewer than one block"),
     (["--seed", "18446744073709551616"], "seed", "2^63"),
     (["--density", "1e-300"], "density", "float64"),
     (["--w-star", "1e300"], "w_star", "clock"),
@@ -503,11 +504,32 @@ def test_what_cannot_finish_or_fit_is_refused_in_one_line(runner, tmp_path, monk
 
 
 def test_memory_refusal_names_the_estimate_and_the_machine(runner, tmp_path):
+    from granular.params import RunParams
+    from granular.streaming import multitau_bytes_per_particle
+
     res = runner.invoke(app, ["run", "--n", "1e7", "--output", str(tmp_path / "x.h5md")])
     line = _one_line_error(res, "n=10000000")
-    # 12 buffers of 1024 x 1e7 x 3 x 8 bytes = 2.69 TiB; the machine's memory is named
-    assert "2.69 TiB" in line and "this machine's" in line
-    assert f"{R.BLOCK_FIELDS} block buffers of 1024 samples x 10000000 particles" in line
+    # blocks of 1024 x 1e7 would need TiB: the run would stream (multiple-tau), which needs
+    # multitau_bytes_per_particle + the engine's bytes per particle; the machine's memory is named
+    p = RunParams(n=10_000_000)
+    est = R.estimate(p)
+    assert est.correlator == "multitau"
+    assert est.memory_bytes == (multitau_bytes_per_particle(p) + R.ENGINE_BYTES_PER_PARTICLE) * p.n
+    assert R.human_bytes(est.memory_bytes) in line and "this machine's" in line
+    assert f"multiple-tau stream, {multitau_bytes_per_particle(p)} bytes per particle" in line
+
+
+def test_estimate_follows_the_correlator_the_run_will_use(monkeypatch):
+    from granular.params import RunParams
+    from granular.streaming import block_bytes
+
+    p = RunParams(n=500)
+    monkeypatch.setenv("GRANULAR_CORRELATOR", "block")
+    est = R.estimate(p)
+    assert est.correlator == "block"
+    assert est.memory_bytes == block_bytes(p) + R.ENGINE_BYTES_PER_PARTICLE * p.n
+    monkeypatch.setenv("GRANULAR_CORRELATOR", "multitau")
+    assert R.estimate(p).correlator == "multitau" and R.estimate(p).memory_bytes < est.memory_bytes
 
 
 @pytest.mark.parametrize("args,words", [
