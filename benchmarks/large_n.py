@@ -91,14 +91,15 @@ def main(argv=None):
            "engine_seconds": eng, "analysis_seconds": ana, "correlator": "multitau" if multitau else "block",
            "peak_rss_bytes": peak, "peak_bytes_per_particle": peak / n,
            "multitau_estimate_bytes_per_particle": multitau_bytes_per_particle(params),
-           "file_bytes": os.path.getsize(path), "D": res.get("D"), "D_error": res.get("D_error"),
+           "file_bytes": os.path.getsize(path), "D": res.get("D_green_kubo"), "D_error": res.get("D_green_kubo_error"),
            "D_over_D_enskog": res.get("D_over_D_enskog"), "temperature": res.get("temperature"),
-           "warnings": res.get("warnings")}
+           "L_over_Lc": res.get("L_over_Lc"), "warnings": res.get("warnings")}
     print(f"  wall {wall:.0f} s: engine {eng:.0f} s ({(melt + eq + prod) / max(eng, 1e-9):.3g} collisions/s "
           f"over all phases), analysis {ana:.0f} s ({row['correlator']}); peak memory {peak / 2**30:.2f} GiB = "
           f"{peak / n:.0f} B/particle (multitau estimate {row['multitau_estimate_bytes_per_particle']} B/particle "
           f"+ engine); file {row['file_bytes'] / 2**20:.1f} MiB", flush=True)
-    print(f"  D = {row['D']} ± {row['D_error']}, D/D_E = {row['D_over_D_enskog']}, T** = {row['temperature']}")
+    print(f"  D_GK = {row['D']} ± {row['D_error']}, D/D_E = {row['D_over_D_enskog']}, T** = {row['temperature']}, "
+          f"L/L_c = {row['L_over_Lc']}")
     for w in row["warnings"] or []:
         print("  warning:", w)
     if args.json:
