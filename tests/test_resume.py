@@ -64,9 +64,33 @@ def reference(tmp_path_factory):
     return path
 
 
-def test_sigkill_in_production_then_resume_is_bit_identical(tmp_path, reference):
+def _children(pid):
+    """Return the pids whose parent is ``pid`` (Linux /proc)."""
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as fh:
+                    if int(fh.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        out.append(int(entry))
+            except (OSError, ValueError, IndexError):
+                pass
+    return out
+
+
+def _alive(pid):
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.parametrize("analysis", ["0", "process"])
+def test_sigkill_in_production_then_resume_is_bit_identical(tmp_path, reference, analysis):
     path = tmp_path / "killed.h5"
-    proc = subprocess.Popen(GRANULAR + ["run", *PROD_ARGS, "--output", str(path)], env=ENV,
+    proc = subprocess.Popen(GRANULAR + ["run", *PROD_ARGS, "--output", str(path)],
+                            env={**ENV, "GRANULAR_ANALYSIS_THREAD": analysis},
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     seen = {}
 
@@ -79,11 +103,18 @@ def test_sigkill_in_production_then_resume_is_bit_identical(tmp_path, reference)
         rows = _rows(path)
         if rows is not None and rows > seen["ckpt_samples"]:
             seen["state"] = storage.file_state(path)["state"]
+            seen["children"] = _children(proc.pid)
             return True
         return False
 
     _kill_when(proc, ready)
     assert proc.returncode == -signal.SIGKILL
+    if analysis == "process":  # the worker process (and multiprocessing's tracker) leave with the run
+        assert seen["children"]
+        deadline = time.time() + 5.0
+        while any(_alive(c) for c in seen["children"]) and time.time() < deadline:
+            time.sleep(0.1)
+        assert not any(_alive(c) for c in seen["children"])
     assert seen["state"] == "running"  # the writer's HDF5 lock was seen
     assert storage.file_state(path)["state"] == "interrupted-resumable"
     with h5py.File(path, "r") as f:
