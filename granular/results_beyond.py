@@ -301,6 +301,17 @@ def beyond_section(records: Sequence[dict], figures_dir, rel_figures: str, grid=
 
     figures_dir = Path(figures_dir)
     figures_dir.mkdir(parents=True, exist_ok=True)
+
+    def figure(draw, name: str, caption: str) -> str:
+        """Draw one figure into figures_dir/name; return its Markdown line."""
+        fig, ax = plt.subplots(figsize=(5.5, 4.2))
+        draw(ax)
+        path = figures_dir / name
+        fig.savefig(path, dpi=dpi, bbox_inches="tight")
+        plt.close(fig)
+        log(f"wrote {path}")
+        return f"![{caption}]({rel_figures}/{name})\n"
+
     recs = [r for r in records if int(r.get("dimension", 3)) == 3]
     hydro = hydrodynamic_rows(recs)
     linear = _linear(hydro)
@@ -359,13 +370,8 @@ def beyond_section(records: Sequence[dict], figures_dir, rel_figures: str, grid=
              "(inverse-variance means over α):\n")
     L.append(_per_density_table(linear) + "\n")
     if linear:
-        fig, ax = plt.subplots(figsize=(5.5, 4.2))
-        plot_hydrodynamic_limit(linear, ax=ax)
-        path = figures_dir / "beyond_hydrodynamic_limit.png"
-        fig.savefig(path, dpi=dpi, bbox_inches="tight")
-        plt.close(fig)
-        log(f"wrote {path}")
-        L.append(f"![shear modes against Enskog hydrodynamics]({rel_figures}/{path.name})\n")
+        L.append(figure(lambda ax: plot_hydrodynamic_limit(linear, ax=ax), "beyond_hydrodynamic_limit.png",
+                        "shear modes against Enskog hydrodynamics"))
     L.append("<details><summary>Every state with L ≤ 0.8 L_c</summary>\n")
     L.append(_hydro_table(linear) + "\n")
     L.append("</details>\n")
@@ -378,13 +384,8 @@ def beyond_section(records: Sequence[dict], figures_dir, rel_figures: str, grid=
              "L = L_c; diamonds are the measured α_c where Γ(k_min) changes sign.\n")
     L.append(_state_counts(recs) + "\n")
     for n in sorted({int(r["n"]) for r in recs}):
-        fig, ax = plt.subplots(figsize=(5.5, 4.2))
-        plot_instability_map(recs, n, ax=ax)
-        path = figures_dir / f"instability_map_N{n}.png"
-        fig.savefig(path, dpi=dpi, bbox_inches="tight")
-        plt.close(fig)
-        log(f"wrote {path}")
-        L.append(f"![instability map, N = {n}]({rel_figures}/{path.name})\n")
+        L.append(figure(lambda ax, n=n: plot_instability_map(recs, n, ax=ax), f"instability_map_N{n}.png",
+                        f"instability map, N = {n}"))
     rows = critical_table(recs)
     L.append(format_critical_table(rows) + "\n")
     crossings = [r for r in rows if r["energy_measured"].method == "interpolated" and math.isfinite(r["energy_enskog"])]
@@ -423,13 +424,8 @@ def beyond_section(records: Sequence[dict], figures_dir, rel_figures: str, grid=
                  "Γ(k) and R(k) (`D_mode_coupling`). The last two columns divide by the α = 1 value of the same "
                  "(N, n*), which removes the elastic kinetic part of D that the sum does not hold.\n")
         for n in sorted({x["n"] for x in mc}):
-            fig, ax = plt.subplots(figsize=(5.5, 4.2))
-            plot_mode_coupling(mc, n, ax=ax)
-            path = figures_dir / f"beyond_mode_coupling_N{n}.png"
-            fig.savefig(path, dpi=dpi, bbox_inches="tight")
-            plt.close(fig)
-            log(f"wrote {path}")
-            L.append(f"![mode coupling against MD, N = {n}]({rel_figures}/{path.name})\n")
+            L.append(figure(lambda ax, n=n: plot_mode_coupling(mc, n, ax=ax), f"beyond_mode_coupling_N{n}.png",
+                            f"mode coupling against MD, N = {n}"))
         L.append(_mc_table(mc) + "\n")
         k1, d_el = _relative_deviation(mc, "mc_measured", "md", lambda x: x["restitution"] == 1.0)
         k2, d_in = _relative_deviation(mc, "mc_measured", "md", lambda x: x["restitution"] < 1.0)
