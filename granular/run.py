@@ -56,7 +56,7 @@ from .engine import CollapseError, Engine, State
 from .engine import kernel as K
 from .params import DEFAULT_SAMPLE_INTERVAL, INITIAL_TEMPERATURE, ParameterError, RunParams
 from .streaming import (BLOCK_PROGRAM_FIELDS, FOURIER_PROJECTION, LOCAL_FLOW_CELLS, StreamingAnalysis, block_bytes,
-                        choose_correlator, multitau_bytes_per_particle)
+                        check_environment, choose_correlator, multitau_bytes_per_particle)
 
 #: Collisions between checkpoint opportunities during melt and equilibration.
 PIECE = 1_000_000
@@ -421,7 +421,8 @@ def preflight(params: RunParams, options: Optional["RunOptions"] = None, path=No
     * fewer samples than one full block (no VACF, no D);
     * memory beyond the machine's (:func:`machine_memory`);
     * disk beyond the free space of the output folder (``path`` given);
-    * longer than :data:`MAX_SECONDS`.
+    * longer than :data:`MAX_SECONDS`;
+    * a value of $GRANULAR_ANALYSIS_THREAD or $GRANULAR_CORRELATOR that means nothing.
 
     Parameters
     ----------
@@ -446,6 +447,10 @@ def preflight(params: RunParams, options: Optional["RunOptions"] = None, path=No
     ln C = LOG_CUT, fewer than 10 full blocks.
     """
     options = options or RunOptions(progress=False)
+    try:
+        check_environment()
+    except ValueError as exc:
+        raise ParameterError(*exc.args) from None
     est = estimate(params, options)
     p, d = params, params.dimension
     warnings = []

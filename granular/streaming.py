@@ -71,6 +71,14 @@ MULTITAU_CORRELATORS = {
 }
 
 
+#: $GRANULAR_ANALYSIS_THREAD values meaning inline, and a thread ('process' and 'auto' besides).
+_INLINE_VALUES = ("", "0", "off", "false", "no", "inline")
+_THREAD_VALUES = ("1", "on", "true", "yes", "thread")
+_ANALYSIS_MODES_ALLOWED = "must be 0, 1 (thread), 'process' or 'auto'"
+#: $GRANULAR_CORRELATOR values.
+_CORRELATORS = ("auto", "block", "multitau")
+
+
 def _overlap_default():
     """GRANULAR_ANALYSIS_THREAD: 'process', 1 (thread), 0 or unset (inline), 'auto'.
 
@@ -82,14 +90,14 @@ def _overlap_default():
     whole core. The choice changes timings only, never the run file's numbers.
     """
     value = os.environ.get("GRANULAR_ANALYSIS_THREAD", "0").strip().lower()
-    if value in ("", "0", "off", "false", "no", "inline"):
+    if value in _INLINE_VALUES:
         return False
-    if value in ("1", "on", "true", "yes", "thread"):
+    if value in _THREAD_VALUES:
         return "thread"
     if value == "process":
         return "process"
     if value != "auto":
-        raise ValueError(f"GRANULAR_ANALYSIS_THREAD={value!r}: must be 0, 1 (thread), 'process' or 'auto'")
+        raise ValueError(f"GRANULAR_ANALYSIS_THREAD={value!r}: {_ANALYSIS_MODES_ALLOWED}")
     try:
         cpus = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
@@ -99,6 +107,22 @@ def _overlap_default():
     except (AttributeError, OSError):
         load = 0.0
     return "process" if cpus - load >= 1.0 else False
+
+
+def check_environment() -> None:
+    """Raise ValueError(name, value, allowed) for a bad $GRANULAR_ANALYSIS_THREAD or $GRANULAR_CORRELATOR.
+
+    Called before a run creates its file (granular.run.preflight), so a typo in
+    either variable is a one-line error, not a traceback after the file exists.
+    """
+    for name, allowed, ok in (
+            ("GRANULAR_ANALYSIS_THREAD", _ANALYSIS_MODES_ALLOWED,
+             _INLINE_VALUES + _THREAD_VALUES + ("process", "auto")),
+            (CORRELATOR_ENV, "must be " + ", ".join(f"'{c}'" for c in _CORRELATORS[:-1]) + f" or '{_CORRELATORS[-1]}'",
+             _CORRELATORS)):
+        value = os.environ.get(name)
+        if value is not None and value.strip().lower() not in ok:
+            raise ValueError(name, value, allowed)
 
 
 def _mode_of(overlap) -> str:
@@ -161,7 +185,7 @@ def multitau_bytes_per_particle(params: RunParams, chunk: int = MULTITAU_CHUNK) 
 def choose_correlator(params: RunParams) -> str:
     """'block' or 'multitau' from $GRANULAR_CORRELATOR ('auto': multitau if a block would not fit)."""
     mode = os.environ.get(CORRELATOR_ENV, "auto").strip().lower()
-    if mode not in ("auto", "block", "multitau"):
+    if mode not in _CORRELATORS:
         raise ValueError(f"{CORRELATOR_ENV}={mode!r}: must be 'auto', 'block' or 'multitau'")
     if mode == "auto":
         mode = "multitau" if block_bytes(params) > MEMORY_FRACTION * available_memory() else "block"

@@ -688,3 +688,14 @@ def test_timestamps_are_utc_iso_8601(done):
             assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", str(f.attrs[k])), k
         assert f["parameters"].attrs["compress"]
         assert "seed" in f["parameters"].attrs
+
+
+@pytest.mark.parametrize("name,value", [("GRANULAR_ANALYSIS_THREAD", "sometimes"), ("GRANULAR_CORRELATOR", "bogus")])
+def test_a_meaningless_environment_setting_is_refused_before_the_file(runner, tmp_path, monkeypatch, name, value):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv(name, value)
+    monkeypatch.setattr(R, "run", lambda *a, **k: pytest.fail("the run started"))
+    res = runner.invoke(app, ["run", "--quick", "--output", "x.h5md", "--no-progress"])
+    line = _one_line_error(res, name, "must be")
+    assert line.startswith("granular: error: ")
+    assert os.listdir(tmp_path) == []
