@@ -6,13 +6,14 @@ samples; :class:`StreamingAnalysis` turns each into per-sample series for
 few accumulators whose state goes into checkpoints.
 
 The per-block work is one compiled program (:func:`analysis.block_program.block_program`),
-and it can run in a second thread (:meth:`StreamingAnalysis.submit`) while the
-engine, whose loop releases the GIL, produces the next block: the run pipeline
-hands block k to the analysis and asks the engine for block k+1 before it waits
-for block k's results, which are then written in order, so the run file is the
-same with and without the overlap. ``GRANULAR_ANALYSIS_THREAD=1`` turns the
-thread on, ``auto`` uses it when a core is idle; it is off by default (measured
-slower so far: docs/performance.md, "Where a run's time goes").
+and it can run in a second thread or a second process (:meth:`StreamingAnalysis.submit`,
+granular.analysis_worker) while the engine, whose loop releases the GIL, produces the
+next block: the run pipeline hands block k to the analysis and asks the engine for
+block k+1 before it waits for block k's results, which are then written in order, so
+the run file is the same with and without the overlap. ``GRANULAR_ANALYSIS_THREAD``:
+``process`` (the worker process), ``1`` (the thread), ``auto`` (the process when a
+core is idle); unset, the analysis runs inline (docs/performance.md, "Where a run's
+time goes", has the measurements).
 """
 
 from __future__ import annotations
