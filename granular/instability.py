@@ -294,8 +294,9 @@ def mode_coupling_rows(records: Sequence[dict]) -> list:
     from Enskog inputs, theory.mode_coupling_enhancement), ``mc_hcs`` and
     ``mc_elastic`` (its two parts), ``mc_measured`` (D_mode_coupling/D_enskog or
     NaN), ``L_over_Lc``, and the ratios to the α = 1 point of the same (n*, N)
-    (``md_over_elastic``, ``mc_over_elastic``: the HCS enhancement proper, free of
-    the kinetic part of the elastic D/D_E that the sum does not hold).
+    (``md_over_elastic``, ``mc_over_elastic``, ``mc_measured_over_elastic``: the HCS
+    enhancement proper, free of the kinetic part of the elastic D/D_E that the sum
+    does not hold).
     """
     from analysis import theory
 
@@ -313,6 +314,7 @@ def mode_coupling_rows(records: Sequence[dict]) -> list:
         e = elastic.get((x["n"], x["density"]))
         x["md_over_elastic"] = x["md"] / e["md"] if e else float("nan")
         x["mc_over_elastic"] = x["mc_enskog"] / e["mc_enskog"] if e else float("nan")
+        x["mc_measured_over_elastic"] = x["mc_measured"] / e["mc_measured"] if e else float("nan")
     return rows
 
 

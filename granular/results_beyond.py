@@ -43,6 +43,7 @@ __all__ = [
     "hydrodynamic_limit",
     "plot_hydrodynamic_limit",
     "beyond_section",
+    "find_section",
     "replace_section",
     "write_beyond_section",
 ]
@@ -260,17 +261,6 @@ def _state_counts(records) -> str:
     return "\n".join(out)
 
 
-def _mode_coupling_rows(records):
-    from .instability import mode_coupling_rows
-
-    rows = mode_coupling_rows(records)
-    elastic = {(x["n"], x["density"]): x for x in rows if x["restitution"] == 1.0}
-    for x in rows:
-        e = elastic.get((x["n"], x["density"]))
-        x["mc_measured_over_elastic"] = x["mc_measured"] / e["mc_measured"] if e else float("nan")
-    return rows
-
-
 def _relative_deviation(rows, a, b, select) -> Tuple[int, float]:
     """Count and median |a/b − 1| over the selected rows with finite a, b."""
     d = [abs(x[a] / x[b] - 1.0) for x in rows if select(x) and math.isfinite(x[a]) and math.isfinite(x[b])
@@ -297,7 +287,8 @@ def beyond_section(records: Sequence[dict], figures_dir, rel_figures: str, grid=
     """
     import matplotlib.pyplot as plt
 
-    from .instability import _fmt_alpha, critical_table, format_critical_table, plot_instability_map, plot_mode_coupling
+    from .instability import (_fmt_alpha, critical_table, format_critical_table, mode_coupling_rows,
+                              plot_instability_map, plot_mode_coupling)
 
     figures_dir = Path(figures_dir)
     figures_dir.mkdir(parents=True, exist_ok=True)
@@ -414,7 +405,7 @@ def beyond_section(records: Sequence[dict], figures_dir, rel_figures: str, grid=
     L.append("")
 
     mc_recs = on_grid([r for r in recs if int(r["n"]) in (108, 500)], grid)
-    mc = _mode_coupling_rows(mc_recs) if mc_recs else []
+    mc = mode_coupling_rows(mc_recs) if mc_recs else []
     L.append("### Mode coupling against MD at the paper's state points\n")
     if not mc:
         L.append("*No point of the paper's grid in this sweep.*\n")
@@ -469,16 +460,28 @@ def beyond_section(records: Sequence[dict], figures_dir, rel_figures: str, grid=
     return "\n".join(L) + "\n"
 
 
-def replace_section(text: str, section: str) -> str:
-    """``text`` with the part from :data:`BEGIN` to :data:`END` replaced by ``section`` (appended if absent)."""
-    section = section.rstrip("\n") + "\n"
+def find_section(text: str) -> str:
+    """Return the part of ``text`` from :data:`BEGIN` to :data:`END` (markers included), or ''.
+
+    ValueError when :data:`BEGIN` has no :data:`END` after it (a damaged section).
+    """
     i = text.find(BEGIN)
     if i < 0:
-        return text.rstrip("\n") + "\n\n" + section
+        return ""
     j = text.find(END, i)
     if j < 0:
         raise ValueError(f"{BEGIN!r} without {END!r}: the section is damaged; restore the end marker")
-    rest = text[j + len(END):].lstrip("\n")
+    return text[i:j + len(END)]
+
+
+def replace_section(text: str, section: str) -> str:
+    """``text`` with the part from :data:`BEGIN` to :data:`END` replaced by ``section`` (appended if absent)."""
+    section = section.rstrip("\n") + "\n"
+    old = find_section(text)
+    if not old:
+        return text.rstrip("\n") + "\n\n" + section
+    i = text.find(old)
+    rest = text[i + len(old):].lstrip("\n")
     return text[:i] + section + (("\n" + rest) if rest else "")
 
 

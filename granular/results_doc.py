@@ -34,7 +34,7 @@ from .figures import (FIGURES, MissingData, SweepData, enskog_alpha_dependence, 
                       normalised_to_elastic, render_figures)
 from .sweep import load_errors, results_table  # noqa: E402
 from . import storage  # noqa: E402
-from .results_beyond import BEGIN, END, replace_section  # noqa: E402
+from .results_beyond import find_section, replace_section  # noqa: E402
 
 __all__ = ["write_results_md", "summarize", "estimate_full_sweep", "Claim", "ClaimContext", "CLAIMS", "HOLDS",
            "FAILS", "PARTLY", "NOT_TESTABLE"]
@@ -783,10 +783,10 @@ def _kept_beyond_section(out: Path) -> str:
     """Return the "Beyond the paper" section of an existing ``out`` (granular.results_beyond), or ''."""
     if not out.exists():
         return ""
-    old = out.read_text()
-    i = old.find(BEGIN)
-    j = old.find(END, i) if i >= 0 else -1
-    return old[i:j + len(END)] if j >= 0 else ""
+    try:
+        return find_section(out.read_text())
+    except ValueError:  # a section without its end marker is not kept (the new file has none)
+        return ""
 
 
 def write_results_md(sweep_dir, out="docs/results.md", figures_dir="docs/figures", dpi: int = 80,
