@@ -56,7 +56,7 @@ from .engine import CollapseError, Engine, State
 from .engine import kernel as K
 from .params import DEFAULT_SAMPLE_INTERVAL, INITIAL_TEMPERATURE, ParameterError, RunParams
 from .streaming import (BLOCK_PROGRAM_FIELDS, FOURIER_PROJECTION, LOCAL_FLOW_CELLS, StreamingAnalysis, block_bytes,
-                        check_environment, choose_correlator, multitau_bytes_per_particle)
+                        SettingError, check_environment, choose_correlator, multitau_bytes_per_particle)
 
 #: Collisions between checkpoint opportunities during melt and equilibration.
 PIECE = 1_000_000
@@ -449,7 +449,7 @@ def preflight(params: RunParams, options: Optional["RunOptions"] = None, path=No
     options = options or RunOptions(progress=False)
     try:
         check_environment()
-    except ValueError as exc:
+    except SettingError as exc:
         raise ParameterError(*exc.args) from None
     est = estimate(params, options)
     p, d = params, params.dimension

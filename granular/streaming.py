@@ -18,6 +18,7 @@ time goes", has the measurements).
 
 from __future__ import annotations
 
+import functools
 import os
 import time
 from collections import deque
@@ -75,9 +76,35 @@ MULTITAU_CORRELATORS = {
 #: $GRANULAR_ANALYSIS_THREAD values meaning inline, and a thread ('process' and 'auto' besides).
 _INLINE_VALUES = ("", "0", "off", "false", "no", "inline")
 _THREAD_VALUES = ("1", "on", "true", "yes", "thread")
-_ANALYSIS_MODES_ALLOWED = "must be 0, 1 (thread), 'process' or 'auto'"
+ANALYSIS_ENV = "GRANULAR_ANALYSIS_THREAD"
 #: $GRANULAR_CORRELATOR values.
 _CORRELATORS = ("auto", "block", "multitau")
+
+
+class SettingError(ValueError):
+    """An environment setting of granular that means nothing: ``args`` = (name, value, allowed)."""
+
+    def __str__(self) -> str:
+        name, value, allowed = self.args
+        return f"{name}={value!r}: {allowed}"
+
+
+def _setting(name: str, default: str, values: tuple, allowed: str) -> str:
+    """Return $name, stripped and lower-cased (``default`` when unset); SettingError when not in ``values``."""
+    raw = os.environ.get(name)
+    value = default if raw is None else raw.strip().lower()
+    if value not in values:
+        raise SettingError(name, raw, allowed)
+    return value
+
+
+def _analysis_setting() -> str:
+    return _setting(ANALYSIS_ENV, "0", _INLINE_VALUES + _THREAD_VALUES + ("process", "auto"),
+                    "must be 0, 1 (thread), 'process' or 'auto'")
+
+
+def _correlator_setting() -> str:
+    return _setting(CORRELATOR_ENV, "auto", _CORRELATORS, "must be 'auto', 'block' or 'multitau'")
 
 
 def _overlap_default():
@@ -90,15 +117,13 @@ def _overlap_default():
     when the CPUs this process may use exceed the 1-minute load average by a
     whole core. The choice changes timings only, never the run file's numbers.
     """
-    value = os.environ.get("GRANULAR_ANALYSIS_THREAD", "0").strip().lower()
+    value = _analysis_setting()
     if value in _INLINE_VALUES:
         return False
     if value in _THREAD_VALUES:
         return "thread"
     if value == "process":
         return "process"
-    if value != "auto":
-        raise ValueError(f"GRANULAR_ANALYSIS_THREAD={value!r}: {_ANALYSIS_MODES_ALLOWED}")
     try:
         cpus = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
@@ -111,19 +136,13 @@ def _overlap_default():
 
 
 def check_environment() -> None:
-    """Raise ValueError(name, value, allowed) for a bad $GRANULAR_ANALYSIS_THREAD or $GRANULAR_CORRELATOR.
+    """Raise SettingError for a bad $GRANULAR_ANALYSIS_THREAD or $GRANULAR_CORRELATOR.
 
     Called before a run creates its file (granular.run.preflight), so a typo in
     either variable is a one-line error, not a traceback after the file exists.
     """
-    for name, allowed, ok in (
-            ("GRANULAR_ANALYSIS_THREAD", _ANALYSIS_MODES_ALLOWED,
-             _INLINE_VALUES + _THREAD_VALUES + ("process", "auto")),
-            (CORRELATOR_ENV, "must be " + ", ".join(f"'{c}'" for c in _CORRELATORS[:-1]) + f" or '{_CORRELATORS[-1]}'",
-             _CORRELATORS)):
-        value = os.environ.get(name)
-        if value is not None and value.strip().lower() not in ok:
-            raise ValueError(name, value, allowed)
+    _analysis_setting()
+    _correlator_setting()
 
 
 def _mode_of(overlap) -> str:
@@ -185,9 +204,7 @@ def multitau_bytes_per_particle(params: RunParams, chunk: int = MULTITAU_CHUNK) 
 
 def choose_correlator(params: RunParams) -> str:
     """'block' or 'multitau' from $GRANULAR_CORRELATOR ('auto': multitau if a block would not fit)."""
-    mode = os.environ.get(CORRELATOR_ENV, "auto").strip().lower()
-    if mode not in _CORRELATORS:
-        raise ValueError(f"{CORRELATOR_ENV}={mode!r}: must be 'auto', 'block' or 'multitau'")
+    mode = _correlator_setting()
     if mode == "auto":
         mode = "multitau" if block_bytes(params) > MEMORY_FRACTION * available_memory() else "block"
     return mode
@@ -298,7 +315,9 @@ class StreamingAnalysis:
         series : dict name -> (nb, ...) array, the /observables values of the block.
         rows : dict dataset path -> (1, ...) array, the /analysis rows of the block.
         """
-        q, full, streamed = self._prepare(block)
+        return self._compute_prepared(block, *self._prepare(block))
+
+    def _compute_prepared(self, block: SampleBlock, q, full: bool, streamed: bool) -> tuple:
         out = analyse_block(block.time, block.position, q, block.velocity, self.box, self.origin,
                             cells=LOCAL_FLOW_CELLS, projection=FOURIER_PROJECTION, rows=full, fields=streamed)
         return self._accumulate(block, q, *out)
@@ -404,10 +423,11 @@ class StreamingAnalysis:
         the Future is done.
         """
         mode = self._mode() if overlap is None else _mode_of(overlap)
+        work = functools.partial(self.compute, block)
 
         def timed():
             t0 = time.perf_counter()
-            out = self.compute(block)
+            out = work()
             return out, time.perf_counter() - t0
 
         if mode == "process":
@@ -420,6 +440,7 @@ class StreamingAnalysis:
                 self._in_order.append(handle)
                 return handle
             self._drain_through(None)  # earlier blocks first
+            work = functools.partial(self._compute_prepared, block, q, full, streamed)  # prepared once
             mode = "inline"
         if mode == "thread":
             if self._executor is None:
