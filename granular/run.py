@@ -212,10 +212,6 @@ COLLISIONS_PER_SECOND = 3.0e5
 #: Analysis cost per sampled velocity component (s): the streaming analysis of a block
 #: of N_Delta samples is O(N_Delta N d log N_Delta).
 ANALYSIS_SECONDS_PER_COMPONENT = 2.0e-8
-#: Arrays of block x N x d float64 alive at once while a block is analysed
-#: (granular.streaming, measured: the block program's inputs, relative velocities
-#: and FFT buffers).
-BLOCK_FIELDS = BLOCK_PROGRAM_FIELDS
 #: Bytes per particle of the engine state (State arrays, cell list, event tree),
 #: an upper bound.
 ENGINE_BYTES_PER_PARTICLE = 512
@@ -249,8 +245,8 @@ class RunEstimate(NamedTuple):
     file_bytes          the run file without trajectory (observables, pools), uncompressed
     trajectory_bytes    the trajectory frames (0 without --trajectory)
     checkpoint_bytes    one checkpoint file
-    memory_bytes        peak memory: the correlator's buffers + engine (block mode: BLOCK_FIELDS x
-                        block x N x d x 8; multitau: multitau_bytes_per_particle x N)
+    memory_bytes        peak memory: the correlator's buffers + engine (block mode:
+                        streaming.BLOCK_PROGRAM_FIELDS x block x N x d x 8; multitau: multitau_bytes_per_particle x N)
     seconds             wall time on one core (COLLISIONS_PER_SECOND, ANALYSIS_SECONDS_PER_COMPONENT)
     """
 
@@ -472,7 +468,7 @@ def preflight(params: RunParams, options: Optional["RunOptions"] = None, path=No
             what = (f"the multiple-tau stream, {multitau_bytes_per_particle(p)} bytes per particle, and the "
                     f"engine, {ENGINE_BYTES_PER_PARTICLE}, for {p.n} particles")
         else:
-            what = f"{BLOCK_FIELDS} block buffers of {p.block} samples x {p.n} particles x {d} x 8 bytes"
+            what = f"{BLOCK_PROGRAM_FIELDS} block buffers of {p.block} samples x {p.n} particles x {d} x 8 bytes"
         raise ParameterError(
             name, getattr(p, name),
             f"the run needs about {human_bytes(est.memory_bytes)} of memory ({what}), more than this machine's "
