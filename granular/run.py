@@ -52,7 +52,7 @@ from analysis import theory
 from analysis.constants import LOG_CUT
 
 from . import storage
-from .engine import CollapseError, Engine, State
+from .engine import CollapseError, Engine, State, state_from_arrays
 from .engine import kernel as K
 from .params import DEFAULT_SAMPLE_INTERVAL, INITIAL_TEMPERATURE, ParameterError, RunParams
 from .streaming import (BLOCK_PROGRAM_FIELDS, FOURIER_PROJECTION, LOCAL_FLOW_CELLS, StreamingAnalysis, block_bytes,
@@ -632,7 +632,7 @@ class _Run:
                 rf.f.attrs["resumed_with_git_commit"] = commit
             rf.set_status("running")
             rf.flush()
-            state = State(*(np.ascontiguousarray(tree["engine"][k]) for k in State._fields))
+            state = state_from_arrays(tree["engine"])
             eng = Engine.from_state(params, state, tree.get("driver"))
             stream = StreamingAnalysis.from_checkpoint(params, tree["accumulators"], rf.f)
             run = tree["run"]

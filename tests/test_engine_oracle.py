@@ -13,7 +13,7 @@ import itertools
 import numpy as np
 import pytest
 
-from granular.engine import Engine
+from granular.engine import Engine, state_from_arrays
 from granular.engine import kernel as K
 from granular.params import RunParams
 
@@ -122,11 +122,16 @@ def _random_state(d, n, density, alpha, w, seed):
     return eng
 
 
-def _compare(st, steps):
-    """Step `steps` events; returns (mismatches, counts of collisions / crossings / shortcuts)."""
+def _compare(st, steps, before_step=None):
+    """Step `steps` events; returns (mismatches, counts of collisions / crossings / shortcuts).
+
+    ``before_step(st)``, if given, is called before each step (to break the kernel on purpose).
+    """
     counts = {"collision": 0, "crossing": 0, "shortcut": 0}
     mismatches = []
     for _ in range(steps):
+        if before_step is not None:
+            before_step(st)
         expected = brute_force_next_event(st)
         i = int(st.tree[1])
         p = int(st.coll_partner[i])
@@ -165,3 +170,28 @@ def test_oracle_catches_a_broken_face_scan(d, n, density, seed):
     st.face_slots[:] = st.face_slots[faces].copy()
     mismatches, _ = _compare(st, 4 * STEPS)
     assert len(mismatches) > 0
+
+
+@pytest.mark.parametrize("d,n,density,seed", [(3, 108, 0.5, 9), (2, 100, 0.5, 10)])
+def test_oracle_catches_an_ignored_horizon(d, n, density, seed):
+    """The horizon matters: with every horizon set to inf before each step (a stale candidate
+    is then taken to be the particle's only predicted collision, and no full scan follows),
+    the oracle finds missed collisions."""
+    eng = _random_state(d, n, density, 1.0, 0.0, seed)
+
+    def ignore_horizon(st):
+        st.horizon[:] = np.inf
+
+    mismatches, _ = _compare(eng.state, 4 * STEPS, before_step=ignore_horizon)
+    assert len(mismatches) > 0
+
+
+def test_checkpoint_without_horizon_matches_brute_force():
+    """A state read from a checkpoint that predates the horizon (state_from_arrays fills -inf)
+    continues exactly: every next event is the brute-force one."""
+    eng = _random_state(3, 108, 0.5, 0.8, 1.0, 11)
+    arrays = {k: v for k, v in zip(K.State._fields, eng.state, strict=True) if k != "horizon"}
+    st = state_from_arrays(arrays)
+    assert np.all(st.horizon == -np.inf)
+    mismatches, counts = _compare(st, STEPS)
+    assert mismatches == [] and counts["collision"] > 20

@@ -136,7 +136,8 @@ def new_state(params: RunParams) -> State:
         body=body, image=np.zeros((n, 3), np.int64), cell=np.zeros((n, 4), np.int64),
         cell_head=np.full(m**d, -1, np.int64), cell_link=np.full((n, 2), -1, np.int64),
         ev_time=np.full(n, np.inf), coll_time=np.full(n, np.inf), coll_partner=np.full(n, -1, np.int64),
-        coll_stamp=np.zeros(n, np.int64), cross_time=np.full(n, np.inf), cross_face=np.zeros(n, np.int64),
+        coll_stamp=np.zeros(n, np.int64), horizon=np.full(n, np.inf),
+        cross_time=np.full(n, np.inf), cross_face=np.zeros(n, np.int64),
         count=np.zeros(n, np.int64), tree=np.zeros(2 * half, np.int64), tree_time=np.full(2 * half, np.inf),
         neigh_offset=offsets, wrap=wrap, wrap_shift=wrap_shift, all_slots=np.arange(3**d, dtype=np.int64),
         face_slots=_face_slots(d),
@@ -145,6 +146,18 @@ def new_state(params: RunParams) -> State:
     )
     K.initialize(st)
     return st
+
+
+def state_from_arrays(arrays) -> State:
+    """Build a State from a mapping of its field names to arrays (a checkpoint read back).
+
+    A checkpoint written before the candidate horizon existed has no ``horizon``; it gets
+    -inf, which sends every particle to a full prediction at its next crossing or stale
+    candidate (exact, only slower for those few events).
+    """
+    n = np.asarray(arrays["body"]).shape[0]
+    fill = {"horizon": np.full(n, -np.inf)}
+    return K.as_records(State(*(np.ascontiguousarray(arrays[k]) if k in arrays else fill[k] for k in State._fields)))
 
 
 def copy_state(st: State) -> State:

@@ -16,7 +16,9 @@ e^{w(s-s_ref)/2} reaches REBASE_FACTOR, or s - s_ref reaches REBASE_SPAN.
 Pieces (the classic EDMD layout, Rapaport / Smallenburg):
 * cell list of m^d cells of side >= sigma, with explicit cell-crossing events;
 * lazy updates: particle i is stored at its own clock time;
-* one scheduled event per particle, invalidated by the partner's event counter;
+* one scheduled event per particle, invalidated by the partner's event counter, with
+  a horizon (the earliest prediction not kept): a stale candidate with nothing
+  predicted before its horizon costs no new scan;
 * a complete binary (tournament) tree over particles as the event queue.
 
 Everything lives in plain arrays (``State``); the scalars have names (0-d records
@@ -39,6 +41,11 @@ from numba import njit
 #: released (the analysis may run in another thread meanwhile); divisions follow IEEE (no test
 #: for zero per division: the prediction keeps inf/nan out of the results by selects).
 JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+#: The event loop itself runs without Numba's runtime (NRT): it allocates nothing, and
+#: with the runtime every array unpacked from the Cells/Events groups in the inlined
+#: helpers cost an atomic reference-count update per event (17 % of the loop's time
+#: at N = 500). Rebases and sorts, which allocate, run outside it.
+EVENT_LOOP_JIT = {**JIT, "_nrt": False}
 
 INF = np.inf
 REBASE_FACTOR = 1.0e4
@@ -95,8 +102,9 @@ PARAM_DTYPE = np.dtype([
 #: Field names kept under their former index-constant names (read with ``st.counter[K.PROD_COLLISIONS]``).
 PROD_COLLISIONS = "prod_collisions"
 
-# Status codes returned by advance()
+# Status codes returned by advance(); _run_events also stops with DUE_REBASE / DUE_SORT
 OK_SAMPLES, OK_BUDGET, ERR_OVERLAP, ERR_COLLAPSE = 0, 1, -2, -3
+DUE_REBASE, DUE_SORT = 2, 3
 # Kinds of event popped from the queue
 EV_COLLISION, EV_CROSSING, EV_STALE, EV_REBASE = 0, 1, 2, 3
 
@@ -117,6 +125,7 @@ class State(NamedTuple):
     coll_time: np.ndarray    # (N,) tau of the earliest predicted collision
     coll_partner: np.ndarray  # (N,) int64 its partner, -1 if none
     coll_stamp: np.ndarray   # (N,) int64 the partner's counter when predicted
+    horizon: np.ndarray      # (N,) tau of the earliest collision of i predicted but not kept (see _scan)
     cross_time: np.ndarray   # (N,) tau of the next cell crossing
     cross_face: np.ndarray   # (N,) int64 its face 2*axis + (direction > 0)
     count: np.ndarray        # (N,) int64 collisions of each particle (event validity)
@@ -208,6 +217,7 @@ class Events(NamedTuple):
     coll_time: np.ndarray
     coll_partner: np.ndarray
     coll_stamp: np.ndarray
+    horizon: np.ndarray
     cross_time: np.ndarray
     cross_face: np.ndarray
     count: np.ndarray
@@ -226,8 +236,8 @@ def _cells(st):
 
 @njit(inline="always", **JIT)
 def _events(st):
-    return Events(st.ev_time, st.coll_time, st.coll_partner, st.coll_stamp, st.cross_time, st.cross_face, st.count,
-                  st.tree, st.tree_time)
+    return Events(st.ev_time, st.coll_time, st.coll_partner, st.coll_stamp, st.horizon, st.cross_time,
+                  st.cross_face, st.count, st.tree, st.tree_time)
 
 
 # ----------------------------------------------------------------------- queue
@@ -274,7 +284,7 @@ def _tree_build(tree, tree_time, ev_time):
 @njit(inline="always", **JIT)
 def _schedule(i, events):
     """Particle i's event is the earlier of its collision candidate and its crossing."""
-    ev_time, coll_time, _, _, cross_time, _, _, tree, tree_time = events
+    ev_time, coll_time, _, _, _, cross_time, _, _, tree, tree_time = events
     ev_time[i] = min(coll_time[i], cross_time[i])
     _tree_update(tree, tree_time, ev_time, i)
 
@@ -319,7 +329,7 @@ def _move(body, i, t):
 def _crossing(i, t, d, body, cells, events, par):
     """Next cell crossing of particle i, at or after clock time t (depends on i alone)."""
     cell, _, _, _, _, _, _, _ = cells
-    _, _, _, _, cross_time, cross_face, _, _, _ = events
+    _, _, _, _, _, cross_time, cross_face, _, _, _ = events
     a = par.cell_side
     ti = body[i, T_LOCAL]
     best = INF
@@ -346,12 +356,15 @@ def _scan(i, t, slots, body, cells, events, par):
     """Earliest collision of i after clock time t with the particles of the given stencil slots.
 
     Improves on the stored candidate (coll_*), which the caller resets for a full scan.
-    The contact time solves |r + g dt| = sigma for the earliest root, written as
-    c/(sqrt(b^2 - g^2 c) - b) (no cancellation). The z components are 0 for d = 2,
-    so one code serves both dimensions.
+    Every prediction found but not kept lowers i's horizon to its time, so that the
+    candidate list stays complete below the horizon: every collision of i predicted
+    earlier than horizon[i], with a partner unchanged since it was scanned, is the
+    candidate. The contact time solves |r + g dt| = sigma for the earliest root,
+    written as c/(sqrt(b^2 - g^2 c) - b) (no cancellation). The z components are 0 for
+    d = 2, so one code serves both dimensions.
     """
     cell, head, link, off, wrap, wsh, _, _ = cells
-    _, coll_time, coll_partner, coll_stamp, _, _, count, _, _ = events
+    _, coll_time, coll_partner, coll_stamp, horizon, _, _, count, _, _ = events
     sigma2 = par.sigma * par.sigma
     ti = body[i, T_LOCAL]
     dti = t - ti
@@ -368,6 +381,7 @@ def _scan(i, t, slots, body, cells, events, par):
     cz = cell[i, 3] + 1
     best = coll_time[i]
     partner = coll_partner[i]
+    dropped = horizon[i]
     for q in range(slots.shape[0]):
         s = slots[q]
         ax = cx + off[s, 0]
@@ -398,38 +412,92 @@ def _scan(i, t, slots, body, cells, events, par):
                 root = cc / (math.sqrt(max(disc, 0.0)) - b)
                 tij = t + max(root, 0.0)
                 tij = tij if (b < 0.0) and (disc > 0.0 or cc <= 0.0) else INF
-                if tij < best:
-                    best = tij
-                    partner = j
+                if tij < dropped:
+                    if tij < best:
+                        dropped = min(dropped, best)  # best is inf, not below, after a stale one is dropped
+                        best = tij
+                        partner = j
+                    else:
+                        dropped = tij
             j = link[j, 0]
     coll_time[i] = best
     coll_partner[i] = partner
+    # a face scan starts from a valid candidate (or none): the stamp is the partner's counter now
     coll_stamp[i] = count[partner] if partner >= 0 else 0
+    horizon[i] = dropped
 
 
 @njit(inline="always", **JIT)
 def _predict(i, t, d, body, cells, events, par):
     """Full prediction for particle i from clock time t: its crossing and every neighbour cell."""
-    _, coll_time, coll_partner, _, _, _, _, _, _ = events
+    _, coll_time, coll_partner, _, horizon, _, _, _, _, _ = events
     _, _, _, _, _, _, all_slots, _ = cells
     _crossing(i, t, d, body, cells, events, par)
     coll_time[i] = INF
     coll_partner[i] = -1
+    horizon[i] = INF
     _scan(i, t, all_slots, body, cells, events, par)
     _schedule(i, events)
 
 
 @njit(inline="always", **JIT)
-def _predict_new_cells(i, t, d, face, body, cells, events, par):
-    """Predict after i crossed `face` with a still-valid candidate.
+def _candidate_valid(i, events):
+    """Return whether i's collision candidate still holds (it has one; the partner has not collided since)."""
+    _, _, coll_partner, coll_stamp, _, _, _, count, _, _ = events
+    p = coll_partner[i]
+    return p >= 0 and coll_stamp[i] == count[p]
 
-    The candidate is the best of the old neighbours, so only the cells that just became
-    adjacent are scanned.
+
+@njit(inline="always", **JIT)
+def _drop_stale_candidate(i, events):
+    """Forget i's candidate if its partner has collided since it was predicted.
+
+    A stale prediction says nothing about the pair any more (the partner's own new
+    prediction covers it), so the horizon stays where it is.
+    """
+    _, coll_time, coll_partner, _, _, _, _, _, _, _ = events
+    if not _candidate_valid(i, events):
+        coll_time[i] = INF
+        coll_partner[i] = -1
+
+
+@njit(inline="always", **JIT)
+def _candidate_complete(i, events):
+    """Return whether i's candidate (valid, or none) is its earliest collision: not past the horizon.
+
+    With no candidate this holds only where no prediction was ever dropped (horizon inf).
+    """
+    _, coll_time, _, _, horizon, _, _, _, _, _ = events
+    return coll_time[i] <= horizon[i]
+
+
+@njit(inline="always", **JIT)
+def _update_after_event(kind, i, partner, face, t, d, body, cells, events, par):
+    """Who is predicted anew after an event, and how far (DynamO's fullUpdate, with a horizon).
+
+    * collision of i and partner: both, fully (their old candidates are void);
+    * crossing of i: its crossing, and only the cells that just became adjacent through
+      `face`, merged into its candidate once a stale one is dropped;
+    * stale candidate popped: dropped.
+
+    After a crossing or a stale candidate, i's candidate (or none) is its event if it is
+    not past the horizon (_scan); otherwise i is predicted fully. Every other particle
+    keeps its event: one whose candidate was i or partner finds it stale (by the
+    collision counters) when it comes up.
     """
     _, _, _, _, _, _, _, face_slots = cells
-    _crossing(i, t, d, body, cells, events, par)
-    _scan(i, t, face_slots[face], body, cells, events, par)
-    _schedule(i, events)
+    if kind == EV_COLLISION:
+        _predict(i, t, d, body, cells, events, par)
+        _predict(partner, t, d, body, cells, events, par)
+        return
+    _drop_stale_candidate(i, events)
+    if kind == EV_CROSSING:
+        _crossing(i, t, d, body, cells, events, par)
+        _scan(i, t, face_slots[face], body, cells, events, par)
+    if _candidate_complete(i, events):
+        _schedule(i, events)
+    else:
+        _predict(i, t, d, body, cells, events, par)
 
 
 @njit(**JIT)
@@ -438,41 +506,6 @@ def _predict_all(st, t):
     for i in range(body.shape[0]):
         _predict(i, t, d, body, cells, events, par)
     _tree_build(st.tree, st.tree_time, st.ev_time)
-
-
-@njit(inline="always", **JIT)
-def _candidate_valid(i, events):
-    """Return whether i's collision candidate still holds (it has one; the partner has not collided since)."""
-    _, _, coll_partner, coll_stamp, _, _, count, _, _ = events
-    p = coll_partner[i]
-    return p >= 0 and coll_stamp[i] == count[p]
-
-
-@njit(inline="always", **JIT)
-def _has_no_candidate(i, events):
-    _, _, coll_partner, _, _, _, _, _, _ = events
-    return coll_partner[i] < 0
-
-
-@njit(inline="always", **JIT)
-def _update_after_event(kind, i, partner, face, t, d, body, cells, events, par):
-    """Who is predicted anew after an event, and how far (DynamO's fullUpdate).
-
-    * collision of i and partner: both, fully (their old candidates are void);
-    * crossing of i with a still-valid candidate (or none): i's crossing, and only the
-      cells that just became adjacent through `face`;
-    * crossing with a stale candidate, or a stale candidate popped: i, fully.
-
-    Every other particle keeps its event: one whose candidate was i or partner is found
-    stale (by the collision counters) when it comes up, and is predicted then.
-    """
-    if kind == EV_COLLISION:
-        _predict(i, t, d, body, cells, events, par)
-        _predict(partner, t, d, body, cells, events, par)
-    elif kind == EV_CROSSING and (_has_no_candidate(i, events) or _candidate_valid(i, events)):
-        _predict_new_cells(i, t, d, face, body, cells, events, par)
-    else:
-        _predict(i, t, d, body, cells, events, par)
 
 
 # ------------------------------------------------------------------- events
@@ -737,17 +770,37 @@ def advance(st, max_collisions, n_samples, out_time, out_pos, out_img, out_vel, 
 
     Samples fall at exact times s_k = s_origin + k*Delta** and only read the state,
     so the trajectory is the same whatever the sampling. Returns (status, samples).
+    The events run in :func:`_run_events`; the rebases and sorts it stops for (which
+    allocate) run here.
+    """
+    start = st.counter[()].collisions
+    done = 0
+    while True:
+        status, done = _run_events(st, start, max_collisions, n_samples, done, out_time, out_pos, out_img,
+                                   out_vel, out_temp, out_coll)
+        if status == DUE_REBASE:
+            _rebase(st, st.clock[()].tau_rebase)
+        elif status == DUE_SORT:
+            _rebase(st, st.clock[()].tau_now)
+        else:
+            return status, done
+
+
+@njit(**EVENT_LOOP_JIT)
+def _run_events(st, start, max_collisions, n_samples, done, out_time, out_pos, out_img, out_vel, out_temp,
+                out_coll):
+    """Run the event loop until the samples are written, the budget is spent, or a rebase or sort is due.
+
     Each event: pop the earliest (queue), execute it (collision, crossing, or nothing
     for a stale candidate), then predict anew whoever it concerns (_update_after_event).
+    Returns (status, samples written so far), status DUE_REBASE or DUE_SORT included.
     """
     body, image = st.body, st.image
     cells, events = _cells(st), _events(st)
-    ev_time, _, _, _, _, _, _, tree, _ = events
+    ev_time, _, _, _, _, _, _, _, tree, _ = events
     clock, counter, par = st.clock[()], st.counter[()], st.param[()]
     d = st.dimension[0]
     dt_sample = par.sample_interval
-    done = 0
-    start = counter.collisions
     tau_k = _sample_tau(clock, counter, par)
     while True:
         i = tree[1]
@@ -766,13 +819,9 @@ def advance(st, max_collisions, n_samples, out_time, out_pos, out_img, out_vel, 
         if counter.collisions - start >= max_collisions:
             return OK_BUDGET, done
         if t > t_rb:
-            _rebase(st, t_rb)
-            tau_k = _sample_tau(clock, counter, par)
-            continue
+            return DUE_REBASE, done
         if counter.collisions >= counter.next_sort:
-            _rebase(st, clock.tau_now)
-            tau_k = _sample_tau(clock, counter, par)
-            continue
+            return DUE_SORT, done
         kind, status = _execute(i, t, d, body, image, cells, events, par, clock, counter)
         if status != OK_SAMPLES:
             return status, done
@@ -785,7 +834,7 @@ def _execute(i, t, d, body, image, cells, events, par, clock, counter):
     Returns (kind, status): EV_CROSSING, EV_COLLISION or EV_STALE (the candidate's partner
     has collided since it was predicted: nothing happens but i's new prediction).
     """
-    ev_time, coll_time, coll_partner, _, cross_time, cross_face, count, tree, _ = events
+    ev_time, coll_time, coll_partner, _, _, cross_time, cross_face, count, tree, _ = events
     clock.tau_now = t
     counter.events += 1
     p = coll_partner[i]
@@ -814,7 +863,7 @@ def step_event(st):
     face its next crossing face, t the event's clock reading (tau, before a rebase resets it).
     """
     cells, events = _cells(st), _events(st)
-    ev_time, coll_time, coll_partner, _, cross_time, cross_face, count, tree, _ = events
+    ev_time, coll_time, coll_partner, _, _, cross_time, cross_face, count, tree, _ = events
     clock, counter, par = st.clock[()], st.counter[()], st.param[()]
     i = tree[1]
     t = ev_time[i]
