@@ -167,7 +167,7 @@ def test_oracle_catches_a_broken_face_scan(d, n, density, seed):
     eng = _random_state(d, n, density, 1.0, 0.0, seed)
     st = eng.state
     faces = np.arange(2 * d) ^ 1  # up <-> down for every axis
-    st.face_slots[:] = st.face_slots[faces].copy()
+    st.face_step[:] = st.face_step[faces].copy()
     mismatches, _ = _compare(st, 4 * STEPS)
     assert len(mismatches) > 0
 

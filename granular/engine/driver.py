@@ -6,7 +6,6 @@ No JAX here. Units: the paper's reduced units (lengths in ell, time s*, v**).
 """
 from __future__ import annotations
 
-import itertools
 import math
 from typing import Callable, Iterator, NamedTuple, Optional, Tuple
 
@@ -73,14 +72,12 @@ class SampleBlock(NamedTuple):
 COLLAPSE_RATE_FACTOR = 50.0
 
 
-def _stencil(m: int, d: int, box: float):
-    """Stencil offsets (3^d, 3) and the periodic wrap tables of a cell coordinate."""
-    offsets = np.zeros((3**d, 3), dtype=np.int64)
-    offsets[:, :d] = list(itertools.product((-1, 0, 1), repeat=d))
+def _wrap_tables(m: int, box: float):
+    """Periodic wrap tables of a cell coordinate x = -1..m: the cell in the box, and the image shift."""
     x = np.arange(-1, m + 1)
     wrap = np.mod(x, m).astype(np.int64)
     shift = np.where(x < 0, -box, np.where(x >= m, box, 0.0))
-    return offsets, wrap, shift
+    return wrap, shift
 
 
 #: Target number of particles per cell at low density (cells are never below sigma).
@@ -96,18 +93,13 @@ def cells_per_side(params: RunParams, occupancy: float = None) -> int:
     return max(3, int(math.floor(box / side * (1.0 + 1e-12))))
 
 
-def _face_slots(d: int) -> np.ndarray:
-    """Return, for each face 2*axis + up, the stencil slots whose offset along axis is +-1.
+def face_steps(d: int) -> np.ndarray:
+    """Cell step along the axis of each face 2*axis + up: -1 for the down face, +1 for the up face.
 
-    These are the cells that become adjacent when a particle enters the next cell through it.
+    After entering a cell through a face, the cells one layer further along that step are
+    the ones that became adjacent.
     """
-    offsets = list(itertools.product((-1, 0, 1), repeat=d))
-    faces = np.empty((2 * d, 3 ** (d - 1)), dtype=np.int64)
-    for axis in range(d):
-        for up in (0, 1):
-            sign = 1 if up else -1
-            faces[2 * axis + up] = [s for s, off in enumerate(offsets) if off[axis] == sign]
-    return faces
+    return np.tile(np.array([-1, 1], dtype=np.int64), d)
 
 
 def new_state(params: RunParams) -> State:
@@ -120,7 +112,7 @@ def new_state(params: RunParams) -> State:
     body[:, K.U:K.U + d] = maxwell_velocities(n, d, INITIAL_TEMPERATURE, rng)
     body[:, K.S_LAST] = -np.inf
     m = cells_per_side(params)
-    offsets, wrap, wrap_shift = _stencil(m, d, box)
+    wrap, wrap_shift = _wrap_tables(m, box)
     half = 1 << max(1, (n - 1).bit_length())
     param = np.zeros((), K.PARAM_DTYPE)
     param["sigma"] = sigma
@@ -139,8 +131,7 @@ def new_state(params: RunParams) -> State:
         coll_stamp=np.zeros(n, np.int64), horizon=np.full(n, np.inf),
         cross_time=np.full(n, np.inf), cross_face=np.zeros(n, np.int64),
         count=np.zeros(n, np.int64), tree=np.zeros(2 * half, np.int64), tree_time=np.full(2 * half, np.inf),
-        neigh_offset=offsets, wrap=wrap, wrap_shift=wrap_shift, all_slots=np.arange(3**d, dtype=np.int64),
-        face_slots=_face_slots(d),
+        wrap=wrap, wrap_shift=wrap_shift, face_step=face_steps(d),
         clock=np.zeros((), K.CLOCK_DTYPE), counter=counter, param=param,
         dimension=np.array([d], np.int64), ids=np.arange(n, dtype=np.int64),
     )
@@ -153,10 +144,12 @@ def state_from_arrays(arrays) -> State:
 
     A checkpoint written before the candidate horizon existed has no ``horizon``; it gets
     -inf, which sends every particle to a full prediction at its next crossing or stale
-    candidate (exact, only slower for those few events).
+    candidate (exact, only slower for those few events). Its stencil tables (``neigh_offset``,
+    ``all_slots``, ``face_slots``) are not read; ``face_step`` follows from the dimension.
     """
     n = np.asarray(arrays["body"]).shape[0]
-    fill = {"horizon": np.full(n, -np.inf)}
+    d = int(np.asarray(arrays["dimension"]).ravel()[0])
+    fill = {"horizon": np.full(n, -np.inf), "face_step": face_steps(d)}
     return K.as_records(State(*(np.ascontiguousarray(arrays[k]) if k in arrays else fill[k] for k in State._fields)))
 
 

@@ -131,11 +131,9 @@ class State(NamedTuple):
     count: np.ndarray        # (N,) int64 collisions of each particle (event validity)
     tree: np.ndarray         # (2P,) int64 tournament tree over particles: winner of each node
     tree_time: np.ndarray    # (2P,) float64 the winner's event time
-    neigh_offset: np.ndarray  # (3^d, 3) int64 cell offsets of the stencil (z offset 0 for d = 2)
     wrap: np.ndarray         # (m+2,) int64 periodic cell coordinate of x+1 for x = -1..m
     wrap_shift: np.ndarray   # (m+2,) float64 the image shift (times L) that goes with it
-    all_slots: np.ndarray    # (3^d,) int64 every stencil slot
-    face_slots: np.ndarray   # (2d, 3^(d-1)) int64 slots newly adjacent after crossing a face
+    face_step: np.ndarray    # (2d,) int64 cell step along the axis of face 2*axis + up: -1 (down), +1 (up)
     clock: np.ndarray        # () CLOCK_DTYPE
     counter: np.ndarray      # () COUNTER_DTYPE
     param: np.ndarray        # () PARAM_DTYPE
@@ -203,11 +201,9 @@ class Cells(NamedTuple):
     cell: np.ndarray
     head: np.ndarray
     link: np.ndarray
-    offset: np.ndarray
     wrap: np.ndarray
     wrap_shift: np.ndarray
-    all_slots: np.ndarray
-    face_slots: np.ndarray
+    face_step: np.ndarray
 
 
 class Events(NamedTuple):
@@ -230,8 +226,7 @@ class Events(NamedTuple):
 # (measured: the loop ran at 0.6x), a positional unpack does not.
 @njit(inline="always", **JIT)
 def _cells(st):
-    return Cells(st.cell, st.cell_head, st.cell_link, st.neigh_offset, st.wrap, st.wrap_shift, st.all_slots,
-                 st.face_slots)
+    return Cells(st.cell, st.cell_head, st.cell_link, st.wrap, st.wrap_shift, st.face_step)
 
 
 @njit(inline="always", **JIT)
@@ -328,7 +323,7 @@ def _move(body, i, t):
 @njit(inline="always", **JIT)
 def _crossing(i, t, d, body, cells, events, par):
     """Next cell crossing of particle i, at or after clock time t (depends on i alone)."""
-    cell, _, _, _, _, _, _, _ = cells
+    cell, _, _, _, _, _ = cells
     _, _, _, _, _, cross_time, cross_face, _, _, _ = events
     a = par.cell_side
     ti = body[i, T_LOCAL]
@@ -352,18 +347,20 @@ def _crossing(i, t, d, body, cells, events, par):
 
 
 @njit(inline="always", **JIT)
-def _scan(i, t, slots, body, cells, events, par):
-    """Earliest collision of i after clock time t with the particles of the given stencil slots.
+def _scan(i, t, d, face, body, cells, events, par):
+    """Earliest collision of i after clock time t with the particles of its neighbour cells.
 
-    Improves on the stored candidate (coll_*), which the caller resets for a full scan.
-    Every prediction found but not kept lowers i's horizon to its time, so that the
-    candidate list stays complete below the horizon: every collision of i predicted
-    earlier than horizon[i], with a partner unchanged since it was scanned, is the
-    candidate. The contact time solves |r + g dt| = sigma for the earliest root,
+    face < 0: all 3^d neighbour cells; face = 2*axis + up: only the 3^(d-1) cells that
+    became adjacent when i entered its cell through that face (one layer further along
+    the axis). Improves on the stored candidate (coll_*), which the caller resets for a
+    full scan. Every prediction found but not kept lowers i's horizon to its time, so
+    that the candidate list stays complete below the horizon: every collision of i
+    predicted earlier than horizon[i], with a partner unchanged since it was scanned,
+    is the candidate. The contact time solves |r + g dt| = sigma for the earliest root,
     written as c/(sqrt(b^2 - g^2 c) - b) (no cancellation). The z components are 0 for
     d = 2, so one code serves both dimensions.
     """
-    cell, head, link, off, wrap, wsh, _, _ = cells
+    cell, head, link, wrap, wsh, face_step = cells
     _, coll_time, coll_partner, coll_stamp, horizon, _, _, count, _, _ = events
     sigma2 = par.sigma * par.sigma
     ti = body[i, T_LOCAL]
@@ -374,7 +371,19 @@ def _scan(i, t, slots, body, cells, events, par):
     x0 = body[i, 0] + u0 * dti
     x1 = body[i, 1] + u1 * dti
     x2 = body[i, 2] + u2 * dti
-    # neighbour cells from the coordinates: small tables instead of a per-cell stencil
+    # the stencil as loop bounds per axis (the C-style triple loop; no slot tables to chase)
+    x_lo, y_lo, z_lo = -1, -1, (-1 if d == 3 else 0)
+    x_hi, y_hi, z_hi = 1, 1, -z_lo
+    if face >= 0:
+        step = face_step[face]
+        axis = face >> 1
+        if axis == 0:
+            x_lo = x_hi = step
+        elif axis == 1:
+            y_lo = y_hi = step
+        else:
+            z_lo = z_hi = step
+    # wrap tables are indexed by coordinate + 1 (they cover -1..m)
     m = wrap.shape[0] - 2
     cx = cell[i, 1] + 1
     cy = cell[i, 2] + 1
@@ -382,44 +391,47 @@ def _scan(i, t, slots, body, cells, events, par):
     best = coll_time[i]
     partner = coll_partner[i]
     dropped = horizon[i]
-    for q in range(slots.shape[0]):
-        s = slots[q]
-        ax = cx + off[s, 0]
-        ay = cy + off[s, 1]
-        az = cz + off[s, 2]
-        j = head[wrap[ax] + m * (wrap[ay] + m * wrap[az])]
-        if j < 0:
-            continue
-        h0 = wsh[ax] - x0
-        h1 = wsh[ay] - x1
+    for dz in range(z_lo, z_hi + 1):
+        az = cz + dz
+        plane = m * m * wrap[az]
         h2 = wsh[az] - x2
-        while j >= 0:
-            if j != i:
-                dtj = t - body[j, T_LOCAL]
-                w0 = body[j, 3]
-                w1 = body[j, 4]
-                w2 = body[j, 5]
-                r0 = body[j, 0] + w0 * dtj + h0
-                r1 = body[j, 1] + w1 * dtj + h1
-                r2 = body[j, 2] + w2 * dtj + h2
-                w0 -= u0
-                w1 -= u1
-                w2 -= u2
-                b = r0 * w0 + r1 * w1 + r2 * w2
-                cc = r0 * r0 + r1 * r1 + r2 * r2 - sigma2
-                disc = b * b - (w0 * w0 + w1 * w1 + w2 * w2) * cc
-                # branch-light: the root is computed for every pair and kept by selects
-                root = cc / (math.sqrt(max(disc, 0.0)) - b)
-                tij = t + max(root, 0.0)
-                tij = tij if (b < 0.0) and (disc > 0.0 or cc <= 0.0) else INF
-                if tij < dropped:
-                    if tij < best:
-                        dropped = min(dropped, best)  # best is inf, not below, after a stale one is dropped
-                        best = tij
-                        partner = j
-                    else:
-                        dropped = tij
-            j = link[j, 0]
+        for dy in range(y_lo, y_hi + 1):
+            ay = cy + dy
+            row = plane + m * wrap[ay]
+            h1 = wsh[ay] - x1
+            for dx in range(x_lo, x_hi + 1):
+                ax = cx + dx
+                j = head[row + wrap[ax]]
+                if j < 0:
+                    continue
+                h0 = wsh[ax] - x0
+                while j >= 0:
+                    if j != i:
+                        dtj = t - body[j, T_LOCAL]
+                        w0 = body[j, 3]
+                        w1 = body[j, 4]
+                        w2 = body[j, 5]
+                        r0 = body[j, 0] + w0 * dtj + h0
+                        r1 = body[j, 1] + w1 * dtj + h1
+                        r2 = body[j, 2] + w2 * dtj + h2
+                        w0 -= u0
+                        w1 -= u1
+                        w2 -= u2
+                        b = r0 * w0 + r1 * w1 + r2 * w2
+                        cc = r0 * r0 + r1 * r1 + r2 * r2 - sigma2
+                        disc = b * b - (w0 * w0 + w1 * w1 + w2 * w2) * cc
+                        # branch-light: the root is computed for every pair and kept by selects
+                        root = cc / (math.sqrt(max(disc, 0.0)) - b)
+                        tij = t + max(root, 0.0)
+                        tij = tij if (b < 0.0) and (disc > 0.0 or cc <= 0.0) else INF
+                        if tij < dropped:
+                            if tij < best:
+                                dropped = min(dropped, best)  # best is inf, not below, after a stale one is dropped
+                                best = tij
+                                partner = j
+                            else:
+                                dropped = tij
+                    j = link[j, 0]
     coll_time[i] = best
     coll_partner[i] = partner
     # a face scan starts from a valid candidate (or none): the stamp is the partner's counter now
@@ -431,12 +443,11 @@ def _scan(i, t, slots, body, cells, events, par):
 def _predict(i, t, d, body, cells, events, par):
     """Full prediction for particle i from clock time t: its crossing and every neighbour cell."""
     _, coll_time, coll_partner, _, horizon, _, _, _, _, _ = events
-    _, _, _, _, _, _, all_slots, _ = cells
     _crossing(i, t, d, body, cells, events, par)
     coll_time[i] = INF
     coll_partner[i] = -1
     horizon[i] = INF
-    _scan(i, t, all_slots, body, cells, events, par)
+    _scan(i, t, d, -1, body, cells, events, par)
     _schedule(i, events)
 
 
@@ -485,7 +496,6 @@ def _update_after_event(kind, i, partner, face, t, d, body, cells, events, par):
     keeps its event: one whose candidate was i or partner finds it stale (by the
     collision counters) when it comes up.
     """
-    _, _, _, _, _, _, _, face_slots = cells
     if kind == EV_COLLISION:
         _predict(i, t, d, body, cells, events, par)
         _predict(partner, t, d, body, cells, events, par)
@@ -493,7 +503,7 @@ def _update_after_event(kind, i, partner, face, t, d, body, cells, events, par):
     _drop_stale_candidate(i, events)
     if kind == EV_CROSSING:
         _crossing(i, t, d, body, cells, events, par)
-        _scan(i, t, face_slots[face], body, cells, events, par)
+        _scan(i, t, d, face, body, cells, events, par)
     if _candidate_complete(i, events):
         _schedule(i, events)
     else:
@@ -584,7 +594,7 @@ def _collide(i, j, t, d, body, count, par, clock, counter):
 @njit(inline="always", **JIT)
 def _cross(i, code, t, body, image, cells, par, counter):
     """Particle i leaves its cell through face `code` (2*axis + up) at clock time t."""
-    cell, head, link, _, _, _, _, _ = cells
+    cell, head, link, _, _, _ = cells
     a = par.cell_side
     m = par.cells_per_side
     k = code // 2
