@@ -33,7 +33,6 @@ import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import numpy as np
-import optax
 from jax import lax
 
 from . import _exported, require_x64
@@ -271,6 +270,10 @@ def _fit_one(s, curve, omega, mask, whiten, absolute_sigma, max_steps, gtol):
     starts = jnp.stack([_START_LOG_L, _START_LOG_L - log_area], axis=-1)
     start = starts[jnp.argmin(jax.vmap(loss)(starts))]
 
+    # Imported here, at trace time: a process that reads the traced fit back
+    # (analysis._exported) never needs optax, whose import takes 0.2 s.
+    import optax
+
     solver = optax.lbfgs()
     value_and_grad = optax.value_and_grad_from_state(loss)
 
@@ -381,29 +384,34 @@ def fit_memory_kernel(
     jit-compiled vmap, so scalar or per-point σ, any mask and any batch shape with
     the same B and n share one compilation. Composes with jit and vmap.
     """
-    s = _f64(s)
-    C = _f64(C)
+    # Concrete inputs are prepared in NumPy: the same exact operations (casts,
+    # broadcasts, comparisons, one IEEE division), but each jnp call outside jit is
+    # one more XLA program to trace and load in every process.
+    traced = any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((s, C, omega, sigma, mask, covariance)))
+    xp = jnp if traced else np
+    s = xp.asarray(s, dtype=xp.float64)
+    C = xp.asarray(C, dtype=xp.float64)
     n = s.shape[-1]
     batch_shape = C.shape[:-1]
     flat = int(np.prod(batch_shape, dtype=int))
-    omega = jnp.broadcast_to(_f64(omega), batch_shape).reshape(flat)
-    mask = truncation_mask(C) if mask is None else jnp.broadcast_to(jnp.asarray(mask, bool), C.shape)
-    mask = mask & jnp.isfinite(C) & (s != 0.0)
+    omega = xp.broadcast_to(xp.asarray(omega, dtype=xp.float64), batch_shape).reshape(flat)
+    mask = truncation_mask(C) if mask is None else xp.broadcast_to(xp.asarray(mask, bool), C.shape)
+    mask = xp.asarray(mask) & xp.isfinite(C) & (s != 0.0)
     curves = C.reshape(flat, n)
 
     if covariance is not None:
-        cov = jnp.broadcast_to(_f64(covariance), batch_shape + (n, n)).reshape(flat, n, n)
+        cov = xp.broadcast_to(xp.asarray(covariance, dtype=xp.float64), batch_shape + (n, n)).reshape(flat, n, n)
         result = _exported.call(
             _fit_batch_covariance, (s, curves, omega, mask.reshape(flat, n), cov),
             {"max_steps": int(max_steps), "gtol": float(gtol)}, "fit_batch_covariance",
         )
     else:
         if sigma is None:
-            sig = jnp.ones(C.shape)
+            sig = xp.ones(C.shape)
         else:
-            sig = jnp.broadcast_to(_f64(sigma), C.shape)
-            mask = mask & (sig > 0.0) & jnp.isfinite(sig)
-        weight = jnp.where(mask, 1.0 / jnp.where(mask, sig, 1.0), 0.0)
+            sig = xp.broadcast_to(xp.asarray(sigma, dtype=xp.float64), C.shape)
+            mask = mask & (sig > 0.0) & xp.isfinite(sig)
+        weight = xp.where(mask, 1.0 / xp.where(mask, sig, 1.0), 0.0)
         # Through a serialized traced program (analysis._exported): tracing the L-BFGS
         # loop under vmap costs seconds in every new process otherwise.
         result = _exported.call(
