@@ -19,7 +19,6 @@ import inspect
 import os
 
 import jax
-import jax.numpy as jnp
 
 __all__ = ["call"]
 
@@ -65,7 +64,8 @@ def call(jitted, args: tuple, static: dict, name: str):
     except ImportError:
         _available = False
         return jitted(*args, **static)
-    args = tuple(jnp.asarray(a) for a in args)
+    # device_put, not jnp.asarray: the latter compiles a program per NumPy input
+    args = tuple(jax.device_put(a) for a in args)
     sig = repr((name, [(a.shape, str(a.dtype)) for a in args], sorted(static.items()),
                 jax.__version__, _source_hash(jitted), jax.default_backend()))
     key = hashlib.sha256(sig.encode()).hexdigest()[:32]

@@ -209,8 +209,9 @@ def fit_decay_rate(pool, dt, n_sigma=DEFAULT_N_SIGMA, start_drop=DEFAULT_START_D
     if single:
         p = p[:, None, :]
     mean, err, deleted, valid = _reduce_pool(p, int(groups))
-    out = _fit(jnp.asarray(mean), jnp.asarray(err), jnp.asarray(deleted), jnp.asarray(valid),
-               jnp.float64(dt), float(n_sigma), float(start_drop), float(log_cut), float(max_fraction))
+    # NumPy arguments straight to the jit'd fit (jnp.asarray would compile a program for each)
+    out = _fit(mean, err, deleted, valid, np.float64(dt), float(n_sigma), float(start_drop), float(log_cut),
+               float(max_fraction))
     if single:
         out = tuple(x[0] for x in out)
     r, re, amp, c0, c0e, t0, t1, npts, chi, ok = out
