@@ -38,6 +38,7 @@ from functools import cached_property, lru_cache
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from . import require_x64
 from .correlation import block_vacf_components
@@ -229,7 +230,8 @@ def analyse_block(time, position, unwrapped, velocity, box: float, origin, cells
     (series, rows, moments) : dicts of NumPy float64 arrays (one device-to-host transfer).
     """
     f = block_program(int(cells), str(projection), bool(rows), bool(fields))
+    # np.float64, not jnp.float64: the same float64 argument without a conversion program
     out = f(jnp.asarray(time, jnp.float64), jnp.asarray(position, jnp.float64),
             jnp.asarray(unwrapped, jnp.float64),
-            jnp.asarray(velocity, jnp.float64), jnp.float64(box), jnp.asarray(origin, jnp.float64))
+            jnp.asarray(velocity, jnp.float64), np.float64(box), jnp.asarray(origin, jnp.float64))
     return jax.device_get(out)

@@ -138,7 +138,8 @@ class VelocityMoments:
 
     def _a2(self, rows, w):
         m = np.average(rows, axis=0, weights=w)
-        return float(a2_from_moments(m[0], m[1], self.dimension))
+        # 0-d arrays, not NumPy scalars, which jnp.asarray converts with an XLA program
+        return float(a2_from_moments(m[0:1].reshape(()), m[1:2].reshape(()), self.dimension))
 
     @property
     def a2(self) -> float:
