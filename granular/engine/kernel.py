@@ -22,11 +22,11 @@ Pieces (the classic EDMD layout, Rapaport / Smallenburg):
 * a complete binary (tournament) tree over particles as the event queue.
 
 Everything lives in plain arrays (``State``); the scalars have names (0-d records
-``clock``, ``counter``, ``param``). Every function is ``numba.njit(**JIT)``; the helpers
-are inlined into the one hot loop, ``advance``, which pops an event (queue), executes it
-(``_execute``: collision, crossing, or a stale candidate) and hands who must be predicted
-anew to one rule, ``_update_after_event``. Lengths are in ell, so sigma = n* (see
-docs/architecture.md). Per particle, ``body`` holds one cache line: x y z ux uy uz tau_i
+``clock``, ``counter``, ``param``). Every function is ``numba.njit(**JIT)``, but the one
+hot loop, ``_run_events`` (``EVENT_LOOP_JIT``, called by ``advance``), into which the helpers
+are inlined: it pops an event (queue), executes it (``_execute``: collision, crossing, or a
+stale candidate) and hands who must be predicted anew to one rule, ``_update_after_event``.
+Lengths are in ell, so sigma = n* (see docs/architecture.md). Per particle, ``body`` holds one cache line: x y z ux uy uz tau_i
 s_last (for d = 2 the z components are identically 0, so one code serves both).
 """
 from __future__ import annotations
@@ -221,9 +221,10 @@ class Events(NamedTuple):
     tree_time: np.ndarray
 
 
-# The hot helpers take these groups and unpack them positionally: reading a field of a
-# tuple by name inside the event loop costs a reference-count update per read in Numba
-# (measured: the loop ran at 0.6x), a positional unpack does not.
+# The hot helpers take these groups and unpack them positionally. With Numba's runtime on,
+# reading a field of the State by name in the loop cost a reference-count update per read
+# (the loop ran at 0.6x) and each unpacked array one per event; the loop now runs without
+# the runtime (EVENT_LOOP_JIT), so neither costs anything there.
 @njit(inline="always", **JIT)
 def _cells(st):
     return Cells(st.cell, st.cell_head, st.cell_link, st.wrap, st.wrap_shift, st.face_step)
