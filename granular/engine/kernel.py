@@ -26,8 +26,9 @@ Everything lives in plain arrays (``State``); the scalars have names (0-d record
 hot loop, ``_run_events`` (``EVENT_LOOP_JIT``, called by ``advance``), into which the helpers
 are inlined: it pops an event (queue), executes it (``_execute``: collision, crossing, or a
 stale candidate) and hands who must be predicted anew to one rule, ``_update_after_event``.
-Lengths are in ell, so sigma = n* (see docs/architecture.md). Per particle, ``body`` holds one cache line: x y z ux uy uz tau_i
-s_last (for d = 2 the z components are identically 0, so one code serves both).
+Lengths are in ell, so sigma = n* (see docs/architecture.md). Per particle, ``body`` holds
+one cache line: x y z ux uy uz tau_i s_last (for d = 2 the z components are identically 0,
+so one code serves both).
 """
 from __future__ import annotations
 
