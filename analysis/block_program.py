@@ -42,7 +42,7 @@ import numpy as np
 
 from . import require_x64
 from .correlation import block_vacf_components
-from .currents import block_current_correlations
+from .currents import axis_phase_factors, block_current_correlations
 from .diffusion import block_msd_fft
 from .local_flow import (
     cell_relative_velocity,
@@ -83,16 +83,25 @@ class BlockView:
         return cell_relative_velocity(self.position, self.velocity, self.box, m=self.cells)
 
     @cached_property
+    def axis_phases(self):
+        """(cos θ_a, sin θ_a), θ_a = 2πx_a/L, each (d, nb, N): the one pass of trigonometry.
+
+        For K₊ = (2π/L)ê_a these are cos k·r_i and sin k·r_i themselves; every wave
+        vector of the current correlations is built from them by products.
+        """
+        return axis_phase_factors(jnp.moveaxis(self.position, -1, 0), self.box)
+
+    @cached_property
     def modes(self):
         """Momentum density of the smallest wave vectors, shared by Eq. (18) and the shear modes.
 
         Returns (cos k·r_i, sin k·r_i) of shape (nb, N, n_k), and Σ_i v_i cos k·r_i,
         Σ_i v_i sin k·r_i of shape (nb, n_k, d), for K₊ = (2π/L)ê_a; one pass of
-        trigonometry for both analysis.local_flow.fourier_flow and shear_mode_ratios.
+        trigonometry (:attr:`axis_phases`) for analysis.local_flow.fourier_flow,
+        shear_mode_ratios and the current correlations.
         """
         kvec = smallest_wavevectors(self.velocity.shape[-1], self.box)
-        phase = self.position @ kvec.T
-        c, s = jnp.cos(phase), jnp.sin(phase)
+        c, s = (jnp.moveaxis(x, 0, -1) for x in self.axis_phases)
         return (c, s, jnp.einsum("...nk,...nd->...kd", c, self.velocity),
                 jnp.einsum("...nk,...nd->...kd", s, self.velocity), kvec)
 
@@ -123,7 +132,8 @@ class BlockView:
     @cached_property
     def currents(self):
         """Current correlations C_⊥(k, lag), C_∥(k, lag) of the smallest |k| shells (analysis.currents)."""
-        return block_current_correlations(self.position, self.velocity, self.box, self.velocity.shape[-1])
+        return block_current_correlations(self.position, self.velocity, self.box, self.velocity.shape[-1],
+                                          axis_phases=self.axis_phases)
 
     @cached_property
     def square_displacement(self):

@@ -115,43 +115,82 @@ def shell_wavenumbers(box: float, dimension: int, max_index_squared: int = MAX_I
 SAMPLE_BATCH = 64
 
 
-def _phase_factors(position_t, m, box):
-    """e^{−ik·r} for every k = 2πm/L: positions (d, ..., N) → real, imaginary parts (n_k, ..., N).
+def axis_phase_factors(position_t, box):
+    """cos θ_a, sin θ_a of θ_a = 2πx_a/L, the factors every e^{−ik·r} is built from.
 
-    One cosine and one sine per vector and particle. (Building the powers of
-    e^{−2πi x_a/L} by complex products needs only d of each, but under XLA:CPU it
-    measured no faster, and on an accelerator trig is cheap.) The particle axis is
-    last: XLA:CPU vectorises elementwise work along the minor axis.
+    position_t : (d, ..., N) positions in ℓ, particle axis last → two arrays of that shape.
     """
-    kvec = (2.0 * jnp.pi / box) * jnp.asarray(np.asarray(m), jnp.float64)  # (n_k, d)
-    phase = jnp.tensordot(kvec, position_t, axes=(1, 0))  # (n_k, ..., N)
-    return jnp.cos(phase), -jnp.sin(phase)
+    theta = (2.0 * jnp.pi / box) * position_t
+    return jnp.cos(theta), jnp.sin(theta)
 
 
-def _momentum_density(position_t, velocity_t, m, box):
+def _axis_power(cos_a, sin_a, power: int):
+    """e^{−i·power·θ} = (cos θ − i sin θ)^power by complex products (power ≠ 0 an integer)."""
+    base_re, base_im = (cos_a, -sin_a) if power > 0 else (cos_a, sin_a)
+    re, im = base_re, base_im
+    for _ in range(abs(power) - 1):
+        re, im = re * base_re - im * base_im, re * base_im + im * base_re
+    return re, im
+
+
+def _phase_products(cos_axis, sin_axis, m):
+    """e^{−ik·r_i} = Π_a e^{−i m_a θ_a} for every k = 2πm/L: (d, ..., N) → re, im (n_k, ..., N).
+
+    Products of the d per-axis factors instead of a cosine and a sine per vector:
+    XLA:CPU evaluates float64 trigonometry at ~25 ns a value, a complex product at
+    a few; the results agree with cos k·r, sin k·r to a few ulp.
+    """
+    powers = {}
+    out_re, out_im = [], []
+    for mv in np.asarray(m):
+        re = im = None
+        for a, ma in enumerate(mv):
+            if ma == 0:
+                continue
+            if (a, ma) not in powers:
+                powers[a, ma] = _axis_power(cos_axis[a], sin_axis[a], int(ma))
+            f_re, f_im = powers[a, ma]
+            if re is None:
+                re, im = f_re, f_im
+            else:
+                re, im = re * f_re - im * f_im, re * f_im + im * f_re
+        out_re.append(re)
+        out_im.append(im)
+    return jnp.stack(out_re), jnp.stack(out_im)
+
+
+def _momentum_density(position_t, velocity_t, m, box, axis_phases=None):
     """j(k, t) = Σ_i v_i e^{−ik·r_i}: (d, nb, N) → real, imaginary parts (nb, n_k, d).
 
+    axis_phases : the (cos θ_a, sin θ_a) of :func:`axis_phase_factors`, (d, nb, N)
+        each, when the caller has them already (the block program shares them with
+        the Fourier flow of Eq. 18); computed here otherwise.
+
+    The per-axis factors are made once for the block, outside the loop: inside it
+    XLA would fuse the cosine into every product and evaluate it again for each k.
     lax.map over batches of :data:`SAMPLE_BATCH` samples bounds the memory at
     O(SAMPLE_BATCH·N·n_k), whatever nb (the block is zero-padded to a whole number
     of batches; zero velocities add nothing and the padding is cut off).
     """
     d, nb, n = velocity_t.shape
+    cos_axis, sin_axis = axis_phase_factors(position_t, box) if axis_phases is None else axis_phases
     batch = min(SAMPLE_BATCH, nb)
     steps = -(-nb // batch)
     pad = steps * batch - nb
     if pad:
-        position_t = jnp.concatenate([position_t, jnp.zeros((d, pad, n))], axis=1)
-        velocity_t = jnp.concatenate([velocity_t, jnp.zeros((d, pad, n))], axis=1)
+        zeros = jnp.zeros((d, pad, n))
+        cos_axis, sin_axis, velocity_t = (jnp.concatenate([x, zeros], axis=1)
+                                          for x in (cos_axis, sin_axis, velocity_t))
 
     def chunks(x):
         return jnp.moveaxis(x.reshape(d, steps, batch, n), 1, 0)  # (steps, d, batch, N)
 
-    def one(pv):
-        p, v = pv  # (d, batch, N)
-        er, ei = _phase_factors(p, m, box)  # (n_k, batch, N)
+    def one(csv):
+        c, s, v = csv  # (d, batch, N)
+        er, ei = _phase_products(c, s, m)  # (n_k, batch, N)
         return jnp.einsum("ktn,dtn->tkd", er, v), jnp.einsum("ktn,dtn->tkd", ei, v)
 
-    re, im = jax.lax.map(one, (chunks(position_t), chunks(velocity_t)))
+    re, im = jax.lax.map(one, (chunks(cos_axis), chunks(sin_axis), chunks(velocity_t)))
     return re.reshape((-1,) + re.shape[2:])[:nb], im.reshape((-1,) + im.shape[2:])[:nb]
 
 
@@ -171,12 +210,12 @@ def _time_correlation(re, im):
 
 
 @partial(jax.jit, static_argnames=("dimension", "max_index_squared"))
-def _block_currents(position_t, velocity_t, box, dimension, max_index_squared):
+def _block_currents(position_t, velocity_t, box, dimension, max_index_squared, axis_phases=None):
     m, shell, shells = current_wavevectors(dimension, max_index_squared)
     n_shells = len(shells)
     n = velocity_t.shape[-1]
     khat = jnp.asarray(m / np.linalg.norm(m, axis=1, keepdims=True), jnp.float64)
-    re, im = _momentum_density(position_t, velocity_t, m, box)  # (nb, n_k, d)
+    re, im = _momentum_density(position_t, velocity_t, m, box, axis_phases)  # (nb, n_k, d)
     par_re = jnp.sum(re * khat, axis=-1, keepdims=True)
     par_im = jnp.sum(im * khat, axis=-1, keepdims=True)
     trans = _time_correlation(re - par_re * khat, im - par_im * khat) / ((dimension - 1) * n)
@@ -193,7 +232,7 @@ def _block_currents(position_t, velocity_t, box, dimension, max_index_squared):
 
 
 def block_current_correlations(position, velocity, box, dimension: int,
-                               max_index_squared: int = MAX_INDEX_SQUARED) -> dict:
+                               max_index_squared: int = MAX_INDEX_SQUARED, axis_phases=None) -> dict:
     """One pool row of each current correlation of a block (module docstring).
 
     Parameters
@@ -203,6 +242,9 @@ def block_current_correlations(position, velocity, box, dimension: int,
     box : L/ℓ, the side of the periodic box.
     dimension : d, 2 or 3 (static).
     max_index_squared : largest |m|² of the shells (static; default 4).
+    axis_phases : optional (cos θ_a, sin θ_a), θ_a = 2πx_a/L, each (d, nb, N) as
+        :func:`axis_phase_factors` makes them from the positions (particle axis
+        last), for a caller that has them already; made from ``position`` otherwise.
 
     Returns
     -------
@@ -216,9 +258,10 @@ def block_current_correlations(position, velocity, box, dimension: int,
     if vel.ndim != 3 or vel.shape[-1] != dimension or pos.shape != vel.shape:
         raise ValueError(f"position and velocity must both be (nb, N, {dimension}), "
                          f"got {pos.shape} and {vel.shape}")
-    # particle axis last (see _phase_factors); traceable, so it can sit inside a caller's jit
+    # particle axis last: XLA:CPU vectorises elementwise work along the minor axis;
+    # traceable, so it can sit inside a caller's jit
     return _block_currents(jnp.moveaxis(pos, -1, 0), jnp.moveaxis(vel, -1, 0), jnp.asarray(box, jnp.float64),
-                           int(dimension), int(max_index_squared))
+                           int(dimension), int(max_index_squared), axis_phases)
 
 
 def current_pool_rows(position, velocity, box, dimension: int) -> dict:

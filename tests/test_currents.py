@@ -107,3 +107,23 @@ def test_block_correlations_trace_inside_a_callers_jit():
     inside = jax.jit(lambda a, b, L: block_current_correlations(a, b, L, 3))(x, v, 5.0)
     for key in direct:
         np.testing.assert_allclose(np.asarray(inside[key]), np.asarray(direct[key]), rtol=1e-12)
+
+
+@pytest.mark.parametrize("d,max_index_squared", [(2, 4), (3, 4), (3, 9)])
+def test_phase_products_equal_the_trigonometry_of_k_dot_r(d, max_index_squared):
+    # e^{-ik.r} built from the per-axis factors (components -3..3, powers by products)
+    # against cos and sin of k.r itself, at wrapped and far-unwrapped positions
+    import jax.numpy as jnp
+
+    from analysis.currents import _phase_products, axis_phase_factors
+
+    box = 7.3
+    m, _, _ = current_wavevectors(d, max_index_squared)
+    assert np.abs(m).max() == int(np.sqrt(max_index_squared)) and (m < 0).any()
+    rng = np.random.default_rng(11)
+    position = np.concatenate([rng.uniform(0, box, (d, 2, 50)), rng.uniform(-40 * box, 40 * box, (d, 2, 50))], axis=1)
+    re, im = _phase_products(*axis_phase_factors(jnp.asarray(position), box), m)
+    phase = np.tensordot((2 * np.pi / box) * m, position, axes=(1, 0))
+    tolerance = 50 * np.finfo(float).eps * max(1.0, np.abs(phase).max())
+    np.testing.assert_allclose(np.asarray(re), np.cos(phase), rtol=0, atol=tolerance)
+    np.testing.assert_allclose(np.asarray(im), -np.sin(phase), rtol=0, atol=tolerance)
