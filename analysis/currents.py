@@ -50,6 +50,7 @@ import numpy as np
 
 from . import require_x64
 from .correlation import fft_length
+from .trig import sincos_turns
 
 require_x64()
 
@@ -116,12 +117,14 @@ SAMPLE_BATCH = 64
 
 
 def axis_phase_factors(position_t, box):
-    """cos θ_a, sin θ_a of θ_a = 2πx_a/L, the factors every e^{−ik·r} is built from.
+    """Return cos θ_a and sin θ_a, θ_a = 2πx_a/L: the factors every e^{−ik·r} is built from.
+
+    By :func:`analysis.trig.sincos_turns` of x_a/L: vectorised, where XLA:CPU's own
+    float64 cos and sin are not.
 
     position_t : (d, ..., N) positions in ℓ, particle axis last → two arrays of that shape.
     """
-    theta = (2.0 * jnp.pi / box) * position_t
-    return jnp.cos(theta), jnp.sin(theta)
+    return sincos_turns(position_t / box)
 
 
 def _axis_power(cos_a, sin_a, power: int):
@@ -136,9 +139,9 @@ def _axis_power(cos_a, sin_a, power: int):
 def _phase_products(cos_axis, sin_axis, m):
     """e^{−ik·r_i} = Π_a e^{−i m_a θ_a} for every k = 2πm/L: (d, ..., N) → re, im (n_k, ..., N).
 
-    Products of the d per-axis factors instead of a cosine and a sine per vector:
-    XLA:CPU evaluates float64 trigonometry at ~25 ns a value, a complex product at
-    a few; the results agree with cos k·r, sin k·r to a few ulp.
+    Products of the d per-axis factors instead of a cosine and a sine per vector
+    (a complex product is a few flops); the results agree with cos k·r, sin k·r to
+    a few ulp.
     """
     powers = {}
     out_re, out_im = [], []
