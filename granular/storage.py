@@ -711,6 +711,9 @@ class RunFile:
     def __init__(self, f: h5py.File):
         self.f = f
         self.path = f.filename
+        #: open handles of the growing datasets, by path: an h5py lookup by name costs
+        #: more than the append itself; cleared wherever datasets are deleted
+        self._handles: Dict[str, h5py.Dataset] = {}
 
     # ---------------------------------------------------------- creation
     @classmethod
@@ -843,17 +846,23 @@ class RunFile:
         ds.resize(n0 + data.shape[0], axis=0)
         ds[n0:] = data
 
+    def _dataset(self, name: str) -> h5py.Dataset:
+        """Return the dataset at path ``name``, through the handle cache."""
+        ds = self._handles.get(name)
+        if ds is None:
+            ds = self._handles[name] = self.f[name]
+        return ds
+
     def append_samples(self, step, time, **values) -> None:
         """Per-sample observables: step (k,), time (k,) and every name of PER_SAMPLE."""
-        obs = self.f["observables"]
         missing = set(PER_SAMPLE) - set(values)
         if missing:
             raise ValueError(f"missing observables {sorted(missing)}")
-        first = obs[PER_SAMPLE[0]]
-        self._append(first["step"], step)
-        self._append(first["time"], time)
+        first = f"observables/{PER_SAMPLE[0]}"
+        self._append(self._dataset(first + "/step"), step)
+        self._append(self._dataset(first + "/time"), time)
         for name in PER_SAMPLE:
-            self._append(obs[name]["value"], values[name])
+            self._append(self._dataset(f"observables/{name}/value"), values[name])
 
     def append_frames(self, step, time, position, image, velocity) -> None:
         """Append trajectory frames to ``/particles/all`` (H5MD layout).
@@ -885,13 +894,13 @@ class RunFile:
         rows = np.asarray(rows)
         if rows.shape[0] == 0:
             return
-        if name not in self.f:
+        if name not in self._handles and name not in self.f:
             shape = rows.shape[1:]
             rb = int(np.prod(shape, dtype=np.int64)) * rows.dtype.itemsize
             self.f.create_dataset(name, shape=(0,) + shape, maxshape=(None,) + shape, dtype=rows.dtype,
                                   chunks=(_chunk_rows(rb, target=1 << 16, cap=1024),) + shape)
             self._chunk_bytes = None
-        self._append(self.f[name], rows)
+        self._append(self._dataset(name), rows)
 
     def chunk_bytes(self) -> int:
         """Return the bytes of one chunk of every growing dataset, summed.
@@ -921,6 +930,7 @@ class RunFile:
         """(Re)write a small group of fixed arrays and attributes (None values are skipped)."""
         if name in self.f:
             del self.f[name]
+            self._handles.clear()
         g = self.f.create_group(name)
         for k, v in (arrays or {}).items():
             if v is not None:
@@ -946,6 +956,7 @@ class RunFile:
         the groups in ``drop``.
         """
         removed = 0
+        self._handles.clear()
         now = self.positions()
         for name, n in now.items():
             if name not in positions:

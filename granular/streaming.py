@@ -11,9 +11,9 @@ granular.analysis_worker) while the engine, whose loop releases the GIL, produce
 next block: the run pipeline hands block k to the analysis and asks the engine for
 block k+1 before it waits for block k's results, which are then written in order, so
 the run file is the same with and without the overlap. ``GRANULAR_ANALYSIS_THREAD``:
-``process`` (the worker process), ``1`` (the thread), ``auto`` (the process when a
-core is idle); unset, the analysis runs inline (docs/performance.md, "Where a run's
-time goes", has the measurements).
+``auto`` or unset (the thread when a core is idle, else inline), ``1`` (the thread),
+``process`` (the worker process), ``0`` (inline); docs/performance.md, "Where a
+run's time goes", has the measurements.
 """
 
 from __future__ import annotations
@@ -99,7 +99,7 @@ def _setting(name: str, default: str, values: tuple, allowed: str) -> str:
 
 
 def _analysis_setting() -> str:
-    return _setting(ANALYSIS_ENV, "0", _INLINE_VALUES + _THREAD_VALUES + ("process", "auto"),
+    return _setting(ANALYSIS_ENV, "auto", _INLINE_VALUES + _THREAD_VALUES + ("process", "auto"),
                     "must be 0, 1 (thread), 'process' or 'auto'")
 
 
@@ -108,14 +108,16 @@ def _correlator_setting() -> str:
 
 
 def _overlap_default():
-    """GRANULAR_ANALYSIS_THREAD: 'process', 1 (thread), 0 or unset (inline), 'auto'.
+    """GRANULAR_ANALYSIS_THREAD: 'auto' or unset, 1 (thread), 'process', or 0 (inline).
 
-    Inline by default: in the measurements so far (docs/performance.md) a second
-    thread made runs slower, as XLA's CPU thread pool and the GIL compete with
-    the engine; 'process' analyses full blocks in a second process
-    (granular.analysis_worker), which shares neither. 'auto' uses the process
-    when the CPUs this process may use exceed the 1-minute load average by a
-    whole core. The choice changes timings only, never the run file's numbers.
+    'auto' (the default) runs the analysis in a second thread when the CPUs this
+    process may use exceed the 1-minute load average by a whole core, and inline
+    otherwise: since the block program's trigonometry became vectorised and its
+    phase factors shared, the thread overlaps the engine (paper protocol, N = 108:
+    wall 1.44 × engine against 2.01 inline and 1.53 with the process,
+    docs/performance.md). 'process' analyses full blocks in a second process
+    (granular.analysis_worker). Sweep workers, which already fill the cores, run
+    inline. The choice changes timings only, never the run file's numbers.
     """
     value = _analysis_setting()
     if value in _INLINE_VALUES:
@@ -132,7 +134,7 @@ def _overlap_default():
         load = os.getloadavg()[0]
     except (AttributeError, OSError):
         load = 0.0
-    return "process" if cpus - load >= 1.0 else False
+    return "thread" if cpus - load >= 1.0 else False
 
 
 def check_environment() -> None:

@@ -119,7 +119,9 @@ def test_analysis_mode_from_the_environment(monkeypatch):
         monkeypatch.setenv("GRANULAR_ANALYSIS_THREAD", value)
         assert _overlap_default() == mode
     monkeypatch.setenv("GRANULAR_ANALYSIS_THREAD", "auto")
-    assert _overlap_default() in (False, "process")
+    assert _overlap_default() in (False, "thread")
+    monkeypatch.delenv("GRANULAR_ANALYSIS_THREAD")
+    assert _overlap_default() in (False, "thread")
     monkeypatch.setenv("GRANULAR_ANALYSIS_THREAD", "sometimes")
     with pytest.raises(ValueError, match="GRANULAR_ANALYSIS_THREAD"):
         _overlap_default()

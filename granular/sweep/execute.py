@@ -170,9 +170,10 @@ class SweepSummary:
 def _local_cluster(workers: int):
     from distributed import LocalCluster
 
-    # One thread per worker; keep JAX/XLA, BLAS and Numba from oversubscribing the cores.
+    # One thread per worker; keep JAX/XLA, BLAS and Numba from oversubscribing the cores,
+    # and the analysis inline (the workers fill the cores already).
     # (float64 JAX is set by granular/_jax.py when a worker imports granular.)
-    for k, v in {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+    for k, v in {"GRANULAR_ANALYSIS_THREAD": "0", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
                  "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1",
                  "XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"}.items():
         os.environ.setdefault(k, v)
