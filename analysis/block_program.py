@@ -29,8 +29,9 @@ The numbers equal those of the separate public functions (block_vacf_components,
 block_msd_fft, cell_relative_velocity, fourier_relative_velocity,
 kinetic_temperature, shear_mode_ratios, msd_from_origin, velocity_moments) to
 round-off: the program calls the same functions, except that the Fourier flow
-(Eq. 18) and the shear-mode ratios share one pass over cos k·r_i, sin k·r_i
-(:attr:`BlockView.modes`).
+(Eq. 18), the shear-mode ratios and the current correlations share one pass of
+trigonometry, cos and sin of 2πx_a/L by analysis.trig.sincos_turns
+(:attr:`BlockView.axis_phases`), where the public functions call ``jnp.cos``.
 """
 from __future__ import annotations
 
