@@ -41,7 +41,7 @@ def _timed(args, series, rows, moments, repeat: int = 3) -> float:
     tables = ((bp.SERIES, series), (bp.ROWS, rows), (bp.MOMENTS, moments))
     saved = [dict(t) for t, _ in tables]
     try:
-        for (table, keep), full in zip(tables, saved):
+        for (table, keep), full in zip(tables, saved, strict=True):
             table.clear()
             table.update({k: full[k] for k in (full if keep is None else keep)})
         bp.block_program.cache_clear()
@@ -53,7 +53,7 @@ def _timed(args, series, rows, moments, repeat: int = 3) -> float:
             best = min(best, time.perf_counter() - t0)
         return best
     finally:
-        for (table, _), full in zip(tables, saved):
+        for (table, _), full in zip(tables, saved, strict=True):
             table.clear()
             table.update(full)
         bp.block_program.cache_clear()

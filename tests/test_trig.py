@@ -1,12 +1,11 @@
 """cos 2πu and sin 2πu of analysis.trig against exact values."""
+import mpmath
 import numpy as np
-import pytest
 
 from analysis.trig import sincos_turns
 
 
 def _exact(u):
-    mpmath = pytest.importorskip("mpmath")
     mpmath.mp.dps = 40
     c = np.array([float(mpmath.cos(2 * mpmath.pi * mpmath.mpf(float(x)))) for x in u])
     s = np.array([float(mpmath.sin(2 * mpmath.pi * mpmath.mpf(float(x)))) for x in u])
