@@ -127,12 +127,17 @@ def axis_phase_factors(position_t, box):
     return sincos_turns(position_t / box)
 
 
+def _complex_product(a_re, a_im, b_re, b_im):
+    """(a_re + i a_im)(b_re + i b_im) as real and imaginary parts."""
+    return a_re * b_re - a_im * b_im, a_re * b_im + a_im * b_re
+
+
 def _axis_power(cos_a, sin_a, power: int):
     """e^{−i·power·θ} = (cos θ − i sin θ)^power by complex products (power ≠ 0 an integer)."""
     base_re, base_im = (cos_a, -sin_a) if power > 0 else (cos_a, sin_a)
     re, im = base_re, base_im
     for _ in range(abs(power) - 1):
-        re, im = re * base_re - im * base_im, re * base_im + im * base_re
+        re, im = _complex_product(re, im, base_re, base_im)
     return re, im
 
 
@@ -153,10 +158,7 @@ def _phase_products(cos_axis, sin_axis, m):
             if (a, ma) not in powers:
                 powers[a, ma] = _axis_power(cos_axis[a], sin_axis[a], int(ma))
             f_re, f_im = powers[a, ma]
-            if re is None:
-                re, im = f_re, f_im
-            else:
-                re, im = re * f_re - im * f_im, re * f_im + im * f_re
+            re, im = (f_re, f_im) if re is None else _complex_product(re, im, f_re, f_im)
         out_re.append(re)
         out_im.append(im)
     return jnp.stack(out_re), jnp.stack(out_im)
