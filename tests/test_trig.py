@@ -27,7 +27,7 @@ def test_sincos_turns_is_exact_to_a_few_ulp_over_every_quadrant():
     # the float64 input u is exact; the bound is a few ulp of 1 (one rounding of
     # r = 2π f, the polynomials' 2^-53, the final additions)
     assert np.abs(c - c_exact).max() <= 4e-16
-    assert np.abs(s - s_exact).max() <= 4e-16 * np.maximum(1.0, np.abs(u) / 1e5).max()
+    assert np.abs(s - s_exact).max() <= 4e-16
     # exact where the answer is exact
     np.testing.assert_array_equal(np.asarray(sincos_turns(quarter)[0]), np.round(np.cos(2 * np.pi * quarter)))
 
