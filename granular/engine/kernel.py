@@ -422,10 +422,14 @@ def _scan(i, t, d, face, body, cells, events, par):
                         b = r0 * w0 + r1 * w1 + r2 * w2
                         cc = r0 * r0 + r1 * r1 + r2 * r2 - sigma2
                         disc = b * b - (w0 * w0 + w1 * w1 + w2 * w2) * cc
-                        # branch-light: the root is computed for every pair and kept by selects
+                        # branch-free: the root is computed for every pair, and a pair that does not
+                        # meet gets +inf added (a select of constants). Selecting the root itself let
+                        # LLVM sink the sqrt and division behind two unpredictable branches. Where
+                        # the pair meets (b < 0) the denominator is > 0 and the sum is exact.
                         root = cc / (math.sqrt(max(disc, 0.0)) - b)
-                        tij = t + max(root, 0.0)
-                        tij = tij if (b < 0.0) and (disc > 0.0 or cc <= 0.0) else INF
+                        meets = (b < 0.0) & ((disc > 0.0) | (cc <= 0.0))  # no short circuit: no branch
+                        miss = 0.0 if meets else INF
+                        tij = (t + max(root, 0.0)) + miss
                         if tij < dropped:
                             if tij < best:
                                 dropped = min(dropped, best)  # best is inf, not below, after a stale one is dropped
