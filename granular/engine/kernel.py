@@ -332,18 +332,14 @@ def _crossing(i, t, d, body, cells, events, par):
     best = INF
     face = 0
     for k in range(d):
+        # selects, not branches: the sign of v is a coin toss for the predictor
         v = body[i, U + k]
-        if v > 0.0:
-            tc = ti + ((cell[i, 1 + k] + 1) * a - body[i, k]) / v
-            f = 2 * k + 1
-        elif v < 0.0:
-            tc = ti + (cell[i, 1 + k] * a - body[i, k]) / v
-            f = 2 * k
-        else:
-            continue
-        if tc < best:
-            best = tc
-            face = f
+        up = 1 if v > 0.0 else 0
+        tc = ti + ((cell[i, 1 + k] + up) * a - body[i, k]) / v
+        tc = tc if v != 0.0 else INF
+        f = 2 * k + up
+        face = f if tc < best else face
+        best = min(tc, best)
     cross_time[i] = max(best, t)
     cross_face[i] = face
 
