@@ -190,7 +190,10 @@ def test_checkpoint_without_horizon_matches_brute_force():
     """A state read from a checkpoint that predates the horizon (state_from_arrays fills -inf)
     continues exactly: every next event is the brute-force one."""
     eng = _random_state(3, 108, 0.5, 0.8, 1.0, 11)
-    arrays = {k: v for k, v in zip(K.State._fields, eng.state, strict=True) if k != "horizon"}
+    # the layout such a checkpoint has: one array per event field, under the former names
+    arrays = {k: v for k, v in zip(K.State._fields, eng.state, strict=True) if k != "event"}
+    arrays.update({old: eng.state.event[name] for old, name in K.EVENT_ARRAYS.items()
+                   if old != "horizon"})
     st = state_from_arrays(arrays)
     assert np.all(st.horizon == -np.inf)
     mismatches, counts = _compare(st, STEPS)

@@ -127,14 +127,12 @@ def new_state(params: RunParams) -> State:
     st = State(
         body=body, image=np.zeros((n, 3), np.int64), cell=np.zeros((n, 4), np.int64),
         cell_head=np.full(m**d, -1, np.int64), cell_link=np.full((n, 2), -1, np.int64),
-        ev_time=np.full(n, np.inf), coll_time=np.full(n, np.inf), coll_partner=np.full(n, -1, np.int64),
-        coll_stamp=np.zeros(n, np.int64), horizon=np.full(n, np.inf),
-        cross_time=np.full(n, np.inf), cross_face=np.zeros(n, np.int64),
-        count=np.zeros(n, np.int64), tree=np.zeros(2 * half, np.int64), tree_time=np.full(2 * half, np.inf),
+        event=new_events(n), tree=np.zeros(2 * half, np.int64), tree_time=np.full(2 * half, np.inf),
         wrap=wrap, wrap_shift=wrap_shift, face_step=face_steps(d),
         clock=np.zeros((), K.CLOCK_DTYPE), counter=counter, param=param,
         dimension=np.array([d], np.int64), ids=np.arange(n, dtype=np.int64),
     )
+    st = aligned_state(st)
     K.initialize(st)
     return st
 
@@ -142,20 +140,68 @@ def new_state(params: RunParams) -> State:
 def state_from_arrays(arrays) -> State:
     """Build a State from a mapping of its field names to arrays (a checkpoint read back).
 
-    A checkpoint written before the candidate horizon existed has no ``horizon``; it gets
-    -inf, which sends every particle to a full prediction at its next crossing or stale
+    A checkpoint written before the event records (``event``, EVENT_DTYPE) holds the
+    per-particle event arrays separately (``ev_time``, ``coll_time``, ...); they are packed
+    into records here. A checkpoint written before the candidate horizon existed has no
+    ``horizon``; it gets -inf, which sends every particle to a full prediction at its next crossing or stale
     candidate (exact, only slower for those few events). Its stencil tables (``neigh_offset``,
     ``all_slots``, ``face_slots``) are not read; ``face_step`` follows from the dimension.
     """
     n = np.asarray(arrays["body"]).shape[0]
     d = int(np.asarray(arrays["dimension"]).ravel()[0])
-    fill = {"horizon": np.full(n, -np.inf), "face_step": face_steps(d)}
-    return K.as_records(State(*(np.ascontiguousarray(arrays[k]) if k in arrays else fill[k] for k in State._fields)))
+    fill = {"face_step": face_steps(d), "event": _event_records(arrays, n)}
+    return aligned_state(K.as_records(State(*(np.asarray(arrays[k]) if k in arrays and k != "event" else fill[k]
+                                              for k in State._fields))))
+
+
+def new_events(n: int) -> np.ndarray:
+    """Return the event records of n particles with nothing scheduled (EVENT_DTYPE)."""
+    event = np.zeros(n, K.EVENT_DTYPE)
+    for name in ("time", "coll_time", "cross_time", "horizon"):
+        event[name] = np.inf
+    event["partner"] = -1
+    return event
+
+
+def _event_records(arrays, n: int) -> np.ndarray:
+    """``event`` of a checkpoint, or built from the separate arrays that older checkpoints hold."""
+    event = new_events(n)
+    if "event" in arrays:
+        stored = np.asarray(arrays["event"])
+        for name in K.EVENT_DTYPE.names:
+            event[name] = stored[name]
+        return event
+    for old, name in K.EVENT_ARRAYS.items():
+        if old in arrays:
+            event[name] = np.asarray(arrays[old])
+    if "horizon" not in arrays:
+        event["horizon"] = -np.inf
+    return event
+
+
+#: Byte alignment of every state array: a row of ``body`` and a record of ``event`` (64 B each)
+#: then lie in one cache line instead of straddling two (the misses that dominate at large N).
+STATE_ALIGNMENT = 64
+
+
+def aligned_copy(a) -> np.ndarray:
+    """Return a C-contiguous copy of `a` whose data start on a STATE_ALIGNMENT-byte boundary."""
+    a = np.asarray(a)
+    raw = np.empty(a.nbytes + STATE_ALIGNMENT, np.uint8)
+    start = -raw.ctypes.data % STATE_ALIGNMENT
+    out = raw[start:start + a.nbytes].view(a.dtype).reshape(a.shape)
+    out[...] = a
+    return out
+
+
+def aligned_state(st: State) -> State:
+    """Return a deep copy of ``st`` with every array aligned (:func:`aligned_copy`)."""
+    return State(*(aligned_copy(a) for a in st))
 
 
 def copy_state(st: State) -> State:
-    """Return a deep copy of ``st`` (every array copied)."""
-    return State(*(np.array(a, copy=True) for a in st))
+    """Return a deep copy of ``st`` (every array copied, and aligned)."""
+    return aligned_state(st)
 
 
 class Engine:

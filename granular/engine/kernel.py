@@ -100,6 +100,24 @@ PARAM_DTYPE = np.dtype([
     ("cells_per_side", np.int64),     # m
 ])
 
+#: State.event, one record per particle (64 bytes, one cache line when aligned): everything
+#: an event of the particle reads or writes besides its body, so that at large N an event
+#: costs one miss for it instead of one per array.
+EVENT_DTYPE = np.dtype([
+    ("time", np.float64),        # tau of the scheduled event: min(coll_time, cross_time)
+    ("coll_time", np.float64),   # tau of the earliest predicted collision
+    ("cross_time", np.float64),  # tau of the next cell crossing
+    ("horizon", np.float64),     # tau of the earliest collision predicted but not kept (see _scan)
+    ("partner", np.int64),       # the collision candidate's partner, -1 if none
+    ("stamp", np.int64),         # the partner's collision count when predicted
+    ("face", np.int64),          # face of the next crossing, 2*axis + (direction > 0)
+    ("count", np.int64),         # collisions of this particle (event validity)
+], align=True)
+#: The former per-particle event arrays of State, and the EVENT_DTYPE field each became.
+EVENT_ARRAYS = {"ev_time": "time", "coll_time": "coll_time", "coll_partner": "partner",
+                "coll_stamp": "stamp", "horizon": "horizon", "cross_time": "cross_time",
+                "cross_face": "face", "count": "count"}
+
 #: Field names kept under their former index-constant names (read with ``st.counter[K.PROD_COLLISIONS]``).
 PROD_COLLISIONS = "prod_collisions"
 
@@ -114,7 +132,9 @@ class State(NamedTuple):
     """Full dynamic state of the engine (plain arrays: a checkpoint is these arrays).
 
     ``clock``, ``counter`` and ``param`` are 0-d records (CLOCK_DTYPE, COUNTER_DTYPE,
-    PARAM_DTYPE); the kernel reads them as ``st.clock[()].tau_now``.
+    PARAM_DTYPE); the kernel reads them as ``st.clock[()].tau_now``. The per-particle
+    event fields live in one record array, ``event``; the properties below give them
+    under their former array names (views, for tests and tools).
     """
 
     body: np.ndarray         # (N, 8) x y z, u_x u_y u_z, local clock tau_i, s* of last collision
@@ -122,14 +142,7 @@ class State(NamedTuple):
     cell: np.ndarray         # (N, 4) int64: linear cell, then cell coordinates along x y z
     cell_head: np.ndarray    # (ncell,) int64 first particle of a cell, -1 if empty
     cell_link: np.ndarray    # (N, 2) int64 next, previous particle in the same cell
-    ev_time: np.ndarray      # (N,) tau of the scheduled event: min(coll_time, cross_time)
-    coll_time: np.ndarray    # (N,) tau of the earliest predicted collision
-    coll_partner: np.ndarray  # (N,) int64 its partner, -1 if none
-    coll_stamp: np.ndarray   # (N,) int64 the partner's counter when predicted
-    horizon: np.ndarray      # (N,) tau of the earliest collision of i predicted but not kept (see _scan)
-    cross_time: np.ndarray   # (N,) tau of the next cell crossing
-    cross_face: np.ndarray   # (N,) int64 its face 2*axis + (direction > 0)
-    count: np.ndarray        # (N,) int64 collisions of each particle (event validity)
+    event: np.ndarray        # (N,) EVENT_DTYPE: scheduled event, candidate, crossing, horizon, count
     tree: np.ndarray         # (2P,) int64 tournament tree over particles: winner of each node
     tree_time: np.ndarray    # (2P,) float64 the winner's event time
     wrap: np.ndarray         # (m+2,) int64 periodic cell coordinate of x+1 for x = -1..m
@@ -140,6 +153,46 @@ class State(NamedTuple):
     param: np.ndarray        # () PARAM_DTYPE
     dimension: np.ndarray    # (1,) int64
     ids: np.ndarray          # (N,) int64 particle number stored in each slot (slots are cell-sorted)
+
+    @property
+    def ev_time(self):
+        """``event["time"]``, under its former name (a view)."""
+        return self.event["time"]
+
+    @property
+    def coll_time(self):
+        """``event["coll_time"]``, under its former name (a view)."""
+        return self.event["coll_time"]
+
+    @property
+    def coll_partner(self):
+        """``event["partner"]``, under its former name (a view)."""
+        return self.event["partner"]
+
+    @property
+    def coll_stamp(self):
+        """``event["stamp"]``, under its former name (a view)."""
+        return self.event["stamp"]
+
+    @property
+    def horizon(self):
+        """``event["horizon"]``, under its former name (a view)."""
+        return self.event["horizon"]
+
+    @property
+    def cross_time(self):
+        """``event["cross_time"]``, under its former name (a view)."""
+        return self.event["cross_time"]
+
+    @property
+    def cross_face(self):
+        """``event["face"]``, under its former name (a view)."""
+        return self.event["face"]
+
+    @property
+    def count(self):
+        """``event["count"]``, under its former name (a view)."""
+        return self.event["count"]
 
 
 _LEGACY = ((CLOCK_DTYPE, "clock"), (COUNTER_DTYPE, "counter"), (PARAM_DTYPE, "param"))
@@ -208,16 +261,9 @@ class Cells(NamedTuple):
 
 
 class Events(NamedTuple):
-    """Each particle's scheduled event, its validity stamps, and the queue over them."""
+    """Each particle's event record (EVENT_DTYPE), and the queue over them."""
 
-    ev_time: np.ndarray
-    coll_time: np.ndarray
-    coll_partner: np.ndarray
-    coll_stamp: np.ndarray
-    horizon: np.ndarray
-    cross_time: np.ndarray
-    cross_face: np.ndarray
-    count: np.ndarray
+    event: np.ndarray
     tree: np.ndarray
     tree_time: np.ndarray
 
@@ -233,20 +279,19 @@ def _cells(st):
 
 @njit(inline="always", **JIT)
 def _events(st):
-    return Events(st.ev_time, st.coll_time, st.coll_partner, st.coll_stamp, st.horizon, st.cross_time,
-                  st.cross_face, st.count, st.tree, st.tree_time)
+    return Events(st.event, st.tree, st.tree_time)
 
 
 # ----------------------------------------------------------------------- queue
 @njit(inline="always", **JIT)
-def _tree_update(tree, tree_time, ev_time, i):
+def _tree_update(tree, tree_time, time, i):
     """Particle i's event time changed: replay its matches up the tree.
 
     Internal nodes keep the winner's time next to its index, so a sibling is read
     from the same cache line; the climb stops as soon as a node's result is unchanged.
     """
     node = tree.shape[0] // 2 + i
-    tree_time[node] = ev_time[i]
+    tree_time[node] = time
     node >>= 1
     while node >= 1:
         a = 2 * node
@@ -263,12 +308,12 @@ def _tree_update(tree, tree_time, ev_time, i):
 
 
 @njit(**JIT)
-def _tree_build(tree, tree_time, ev_time):
+def _tree_build(tree, tree_time, event):
     half = tree.shape[0] // 2
-    n = ev_time.shape[0]
+    n = event.shape[0]
     for k in range(half):
         tree[half + k] = k if k < n else -1
-        tree_time[half + k] = ev_time[k] if k < n else INF
+        tree_time[half + k] = event[k].time if k < n else INF
     for node in range(half - 1, 0, -1):
         a = 2 * node
         b = a + 1
@@ -281,9 +326,10 @@ def _tree_build(tree, tree_time, ev_time):
 @njit(inline="always", **JIT)
 def _schedule(i, events):
     """Particle i's event is the earlier of its collision candidate and its crossing."""
-    ev_time, coll_time, _, _, _, cross_time, _, _, tree, tree_time = events
-    ev_time[i] = min(coll_time[i], cross_time[i])
-    _tree_update(tree, tree_time, ev_time, i)
+    event, tree, tree_time = events
+    e = event[i]
+    e.time = min(e.coll_time, e.cross_time)
+    _tree_update(tree, tree_time, e.time, i)
 
 
 # ------------------------------------------------------------------ cell list
@@ -325,8 +371,8 @@ def _move(body, i, t):
 @njit(inline="always", **JIT)
 def _crossing(i, t, d, body, cells, events, par):
     """Next cell crossing of particle i, at or after clock time t (depends on i alone)."""
-    cell, _, _, _, _, _ = cells
-    _, _, _, _, _, cross_time, cross_face, _, _, _ = events
+    cell = cells[0]
+    e = events[0][i]
     a = par.cell_side
     ti = body[i, T_LOCAL]
     best = INF
@@ -340,8 +386,8 @@ def _crossing(i, t, d, body, cells, events, par):
         f = 2 * k + up
         face = f if tc < best else face
         best = min(tc, best)
-    cross_time[i] = max(best, t)
-    cross_face[i] = face
+    e.cross_time = max(best, t)
+    e.face = face
 
 
 @njit(inline="always", **JIT)
@@ -359,7 +405,8 @@ def _scan(i, t, d, face, body, cells, events, par):
     d = 2, so one code serves both dimensions.
     """
     cell, head, link, wrap, wsh, face_step = cells
-    _, coll_time, coll_partner, coll_stamp, horizon, _, _, count, _, _ = events
+    event = events[0]
+    e = event[i]
     sigma2 = par.sigma * par.sigma
     ti = body[i, T_LOCAL]
     dti = t - ti
@@ -386,9 +433,9 @@ def _scan(i, t, d, face, body, cells, events, par):
     cx = cell[i, 1] + 1
     cy = cell[i, 2] + 1
     cz = cell[i, 3] + 1
-    best = coll_time[i]
-    partner = coll_partner[i]
-    dropped = horizon[i]
+    best = e.coll_time
+    partner = e.partner
+    dropped = e.horizon
     for dz in range(z_lo, z_hi + 1):
         az = cz + dz
         plane = m * m * wrap[az]
@@ -434,21 +481,21 @@ def _scan(i, t, d, face, body, cells, events, par):
                             else:
                                 dropped = tij
                     j = link[j, 0]
-    coll_time[i] = best
-    coll_partner[i] = partner
+    e.coll_time = best
+    e.partner = partner
     # a face scan starts from a valid candidate (or none): the stamp is the partner's counter now
-    coll_stamp[i] = count[partner] if partner >= 0 else 0
-    horizon[i] = dropped
+    e.stamp = event[partner].count if partner >= 0 else 0
+    e.horizon = dropped
 
 
 @njit(inline="always", **JIT)
 def _predict(i, t, d, body, cells, events, par):
     """Full prediction for particle i from clock time t: its crossing and every neighbour cell."""
-    _, coll_time, coll_partner, _, horizon, _, _, _, _, _ = events
+    e = events[0][i]
     _crossing(i, t, d, body, cells, events, par)
-    coll_time[i] = INF
-    coll_partner[i] = -1
-    horizon[i] = INF
+    e.coll_time = INF
+    e.partner = -1
+    e.horizon = INF
     _scan(i, t, d, -1, body, cells, events, par)
     _schedule(i, events)
 
@@ -456,9 +503,9 @@ def _predict(i, t, d, body, cells, events, par):
 @njit(inline="always", **JIT)
 def _candidate_valid(i, events):
     """Return whether i's collision candidate still holds (it has one; the partner has not collided since)."""
-    _, _, coll_partner, coll_stamp, _, _, _, count, _, _ = events
-    p = coll_partner[i]
-    return p >= 0 and coll_stamp[i] == count[p]
+    event = events[0]
+    p = event[i].partner
+    return p >= 0 and event[i].stamp == event[p].count
 
 
 @njit(inline="always", **JIT)
@@ -468,10 +515,10 @@ def _drop_stale_candidate(i, events):
     A stale prediction says nothing about the pair any more (the partner's own new
     prediction covers it), so the horizon stays where it is.
     """
-    _, coll_time, coll_partner, _, _, _, _, _, _, _ = events
     if not _candidate_valid(i, events):
-        coll_time[i] = INF
-        coll_partner[i] = -1
+        e = events[0][i]
+        e.coll_time = INF
+        e.partner = -1
 
 
 @njit(inline="always", **JIT)
@@ -480,8 +527,8 @@ def _candidate_complete(i, events):
 
     With no candidate this holds only where no prediction was ever dropped (horizon inf).
     """
-    _, coll_time, _, _, horizon, _, _, _, _, _ = events
-    return coll_time[i] <= horizon[i]
+    e = events[0][i]
+    return e.coll_time <= e.horizon
 
 
 @njit(inline="always", **JIT)
@@ -517,7 +564,7 @@ def _predict_all(st, t):
     body, cells, events, par, d = st.body, _cells(st), _events(st), st.param[()], st.dimension[0]
     for i in range(body.shape[0]):
         _predict(i, t, d, body, cells, events, par)
-    _tree_build(st.tree, st.tree_time, st.ev_time)
+    _tree_build(st.tree, st.tree_time, st.event)
 
 
 # ------------------------------------------------------------------- events
@@ -534,7 +581,7 @@ def _accumulate_temperature(clock, w, n, d, t):
 
 
 @njit(inline="always", **JIT)
-def _collide(i, j, t, d, body, count, par, clock, counter):
+def _collide(i, j, t, d, body, event, par, clock, counter):
     """Binary inelastic collision, Eq. (9), at clock time t. Returns a status."""
     sigma = par.sigma
     box = par.box
@@ -586,8 +633,8 @@ def _collide(i, j, t, d, body, count, par, clock, counter):
     clock.kinetic -= 0.5 * (1.0 - alpha * alpha) * gn * gn
     # collisional momentum transfer sigma |dp| in ** units (v** = u (1 + w tau/2))
     clock.virial += sigma * delta * (1.0 + 0.5 * w * t)
-    count[i] += 1
-    count[j] += 1
+    event[i].count += 1
+    event[j].count += 1
     counter.collisions += 1
     counter.prod_collisions += 1
     return OK_SAMPLES
@@ -631,14 +678,14 @@ def _sort_by_cell(st):
     body = st.body.copy()
     image = st.image.copy()
     cell = st.cell.copy()
-    count = st.count.copy()
+    event = st.event.copy()
     ids = st.ids.copy()
     for new in range(n):
         old = order[new]
         st.body[new] = body[old]
         st.image[new] = image[old]
         st.cell[new] = cell[old]
-        st.count[new] = count[old]
+        st.event[new] = event[old]
         st.ids[new] = ids[old]
     st.cell_head[:] = -1
     for i in range(n - 1, -1, -1):
@@ -809,14 +856,14 @@ def _run_events(st, start, max_collisions, n_samples, done, out_time, out_pos, o
     """
     body, image = st.body, st.image
     cells, events = _cells(st), _events(st)
-    ev_time, _, _, _, _, _, _, _, tree, _ = events
+    event, tree, _ = events
     clock, counter, par = st.clock[()], st.counter[()], st.param[()]
     d = st.dimension[0]
     dt_sample = par.sample_interval
     tau_k = _sample_tau(clock, counter, par)
     while True:
         i = tree[1]
-        t = ev_time[i]
+        t = event[i].time
         t_rb = clock.tau_rebase
         if n_samples > 0:
             t_lim = min(t, t_rb)
@@ -846,17 +893,18 @@ def _execute(i, t, d, body, image, cells, events, par, clock, counter):
     Returns (kind, status): EV_CROSSING, EV_COLLISION or EV_STALE (the candidate's partner
     has collided since it was predicted: nothing happens but i's new prediction).
     """
-    ev_time, coll_time, coll_partner, _, _, cross_time, cross_face, count, tree, _ = events
+    event = events[0]
+    e = event[i]
     clock.tau_now = t
     counter.events += 1
-    p = coll_partner[i]
-    face = cross_face[i]
-    if cross_time[i] <= coll_time[i]:
+    p = e.partner
+    face = e.face
+    if e.cross_time <= e.coll_time:
         kind = EV_CROSSING
         _cross(i, face, t, body, image, cells, par, counter)
     elif _candidate_valid(i, events):
         kind = EV_COLLISION
-        status = _collide(i, p, t, d, body, count, par, clock, counter)
+        status = _collide(i, p, t, d, body, event, par, clock, counter)
         if status != OK_SAMPLES:
             return kind, status
     else:
@@ -875,12 +923,12 @@ def step_event(st):
     face its next crossing face, t the event's clock reading (tau, before a rebase resets it).
     """
     cells, events = _cells(st), _events(st)
-    ev_time, coll_time, coll_partner, _, _, cross_time, cross_face, count, tree, _ = events
+    event, tree, _ = events
     clock, counter, par = st.clock[()], st.counter[()], st.param[()]
     i = tree[1]
-    t = ev_time[i]
-    p = coll_partner[i]
-    face = cross_face[i]
+    t = event[i].time
+    p = event[i].partner
+    face = event[i].face
     if t > clock.tau_rebase:
         _rebase(st, clock.tau_rebase)
         return EV_REBASE, i, p, face, t, OK_SAMPLES
@@ -897,4 +945,4 @@ def collide_pair(st, i, j, t):
 
     Returns the status of :func:`_collide` (for tests of the collision rule).
     """
-    return _collide(i, j, t, st.dimension[0], st.body, st.count, st.param[()], st.clock[()], st.counter[()])
+    return _collide(i, j, t, st.dimension[0], st.body, st.event, st.param[()], st.clock[()], st.counter[()])
