@@ -28,7 +28,8 @@ are inlined: it pops an event (queue), executes it (``_execute``: collision, cro
 stale candidate) and hands who must be predicted anew to one rule, ``_update_after_event``.
 Lengths are in ell, so sigma = n* (see docs/architecture.md). Per particle, ``body`` holds
 one cache line: x y z ux uy uz tau_i s_last (for d = 2 the z components are identically 0,
-so one code serves both).
+so one code serves both), and ``event`` another: the particle's scheduled event, collision
+candidate, crossing, horizon and collision count (``EVENT_DTYPE``).
 """
 from __future__ import annotations
 
