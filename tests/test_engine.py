@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from granular.engine import Engine, copy_state
+from granular.engine.driver import STATE_ALIGNMENT, state_from_arrays
 from granular.engine import kernel as K
 from granular.params import RunParams
 
@@ -379,3 +380,34 @@ def test_event_loop_releases_the_gil():
     worker.join()
     assert int(st.counter["collisions"]) == 405_000
     assert turns > 200_000
+
+
+def test_state_from_separate_event_arrays():
+    """A checkpoint with the former separate event arrays (ev_time, coll_time, ...) is packed
+    into the event records and continues exactly like the original state."""
+    a = _engine(n=108, density=0.5, restitution=0.8, seed=3)
+    a.run(3000)
+    a.set_dynamics(0.8, 1.0)
+    a.run(3000)
+    arrays = {k: v for k, v in zip(K.State._fields, copy_state(a.state), strict=True) if k != "event"}
+    arrays.update({old: a.state.event[name].copy() for old, name in K.EVENT_ARRAYS.items()})
+    b = Engine(a.params, state_from_arrays(arrays))
+    assert b.state.event.tobytes() == a.state.event.tobytes()
+    for e in (a, b):
+        e.run(5000)
+    for x, y in zip(a.state, b.state, strict=True):
+        assert np.array_equal(x, y)
+    assert b.counters() == a.counters()
+
+
+def test_state_arrays_are_aligned_to_cache_lines():
+    """Every array of a new, copied or restored state starts on a 64-byte boundary, and an
+    event record is one 64-byte line, so no particle's record straddles two lines."""
+    assert K.EVENT_DTYPE.itemsize == STATE_ALIGNMENT == 64
+    a = _engine(n=108, density=0.5, restitution=0.8, seed=4)
+    a.run(1000)
+    restored = state_from_arrays(dict(zip(K.State._fields, a.state, strict=True)))
+    for st in (a.state, copy_state(a.state), restored):
+        for name, arr in zip(K.State._fields, st, strict=True):
+            assert arr.ctypes.data % STATE_ALIGNMENT == 0, name
+            assert arr.flags.c_contiguous, name
