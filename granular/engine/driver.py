@@ -132,7 +132,7 @@ def new_state(params: RunParams) -> State:
         clock=np.zeros((), K.CLOCK_DTYPE), counter=counter, param=param,
         dimension=np.array([d], np.int64), ids=np.arange(n, dtype=np.int64),
     )
-    st = aligned_state(st)
+    st = copy_state(st)
     K.initialize(st)
     return st
 
@@ -150,7 +150,7 @@ def state_from_arrays(arrays) -> State:
     n = np.asarray(arrays["body"]).shape[0]
     d = int(np.asarray(arrays["dimension"]).ravel()[0])
     fill = {"face_step": face_steps(d), "event": _event_records(arrays, n)}
-    return aligned_state(K.as_records(State(*(np.asarray(arrays[k]) if k in arrays and k != "event" else fill[k]
+    return copy_state(K.as_records(State(*(np.asarray(arrays[k]) if k in arrays and k != "event" else fill[k]
                                               for k in State._fields))))
 
 
@@ -194,14 +194,9 @@ def aligned_copy(a) -> np.ndarray:
     return out
 
 
-def aligned_state(st: State) -> State:
-    """Return a deep copy of ``st`` with every array aligned (:func:`aligned_copy`)."""
-    return State(*(aligned_copy(a) for a in st))
-
-
 def copy_state(st: State) -> State:
-    """Return a deep copy of ``st`` (every array copied, and aligned)."""
-    return aligned_state(st)
+    """Return a deep copy of ``st``, every array aligned (:func:`aligned_copy`)."""
+    return State(*(aligned_copy(a) for a in st))
 
 
 class Engine:

@@ -155,45 +155,15 @@ class State(NamedTuple):
     dimension: np.ndarray    # (1,) int64
     ids: np.ndarray          # (N,) int64 particle number stored in each slot (slots are cell-sorted)
 
-    @property
-    def ev_time(self):
-        """``event["time"]``, under its former name (a view)."""
-        return self.event["time"]
 
-    @property
-    def coll_time(self):
-        """``event["coll_time"]``, under its former name (a view)."""
-        return self.event["coll_time"]
+def _event_field(name: str) -> property:
+    """Read-only view ``st.event[name]`` (Python side only; the kernel reads the records)."""
+    return property(lambda st: st.event[name], doc=f'``event["{name}"]``, under its former name (a view).')
 
-    @property
-    def coll_partner(self):
-        """``event["partner"]``, under its former name (a view)."""
-        return self.event["partner"]
 
-    @property
-    def coll_stamp(self):
-        """``event["stamp"]``, under its former name (a view)."""
-        return self.event["stamp"]
-
-    @property
-    def horizon(self):
-        """``event["horizon"]``, under its former name (a view)."""
-        return self.event["horizon"]
-
-    @property
-    def cross_time(self):
-        """``event["cross_time"]``, under its former name (a view)."""
-        return self.event["cross_time"]
-
-    @property
-    def cross_face(self):
-        """``event["face"]``, under its former name (a view)."""
-        return self.event["face"]
-
-    @property
-    def count(self):
-        """``event["count"]``, under its former name (a view)."""
-        return self.event["count"]
+# the former per-particle event arrays stay readable under their names (st.coll_partner, ...)
+for _old, _name in EVENT_ARRAYS.items():
+    setattr(State, _old, _event_field(_name))
 
 
 _LEGACY = ((CLOCK_DTYPE, "clock"), (COUNTER_DTYPE, "counter"), (PARAM_DTYPE, "param"))
