@@ -134,8 +134,8 @@ class State(NamedTuple):
 
     ``clock``, ``counter`` and ``param`` are 0-d records (CLOCK_DTYPE, COUNTER_DTYPE,
     PARAM_DTYPE); the kernel reads them as ``st.clock[()].tau_now``. The per-particle
-    event fields live in one record array, ``event``; the properties below give them
-    under their former array names (views, for tests and tools).
+    event fields live in one record array, ``event``; properties made after the class
+    (``_event_field``) give them under their former array names (views, for tests and tools).
     """
 
     body: np.ndarray         # (N, 8) x y z, u_x u_y u_z, local clock tau_i, s* of last collision
