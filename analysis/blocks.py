@@ -22,6 +22,8 @@ require_x64()
 __all__ = [
     "fft_length",
     "mean_power_autocorrelation",
+    "PARTICLE_CHUNK",
+    "particle_mean_autocorrelation",
     "split_blocks",
     "PoolStatistics",
     "pool_mean_error",
@@ -69,6 +71,54 @@ def mean_power_autocorrelation(x: jnp.ndarray, mean_axes: tuple) -> jnp.ndarray:
     f = jnp.fft.rfft(x, n=nfft, axis=-1)
     power = jnp.mean(f.real**2 + f.imag**2, axis=mean_axes)
     return jnp.fft.irfft(power, n=nfft, axis=-1)[..., :n]
+
+
+#: Particles per step of :func:`particle_mean_autocorrelation`: 8 particles × d = 3 series of
+#: 2048 complex frequencies are 0.4 MB, within a core's L2 cache (docs/performance.md).
+PARTICLE_CHUNK = 8
+
+
+def particle_mean_autocorrelation(x: jnp.ndarray, chunk: int = PARTICLE_CHUNK) -> jnp.ndarray:
+    """Σ_j x_ia(j+lag)x_ia(j), lags 0..nb−1, averaged over the particles i; samples first.
+
+    The same sums as :func:`mean_power_autocorrelation` of the series moved to the last
+    axis, but the particles go through the FFT ``chunk`` at a time and their power
+    spectra are accumulated (a scan), so the working set of a step stays in cache
+    whatever N: a whole block's spectra (N·d·nfft complex numbers, 25 MB at N = 500)
+    would not. The sum over particles is taken in a different order, so the result
+    agrees with the unchunked one to round-off (1e-14 relative), not bit for bit.
+
+    Parameters
+    ----------
+    x : (..., nb, N, d) array
+        Per-particle series, samples first (any units u), any leading batch axes.
+    chunk : int
+        Particles per FFT step.
+
+    Returns
+    -------
+    (..., d, nb) array, in u²
+        The particle-averaged sums over origins (not yet divided by nb − lag).
+    """
+    nb, n, d = x.shape[-3:]
+    nfft = fft_length(nb)
+    axis = x.ndim - 2
+
+    def power(part):  # (..., nb, P, d) → Σ_P |FFT_t|², (..., d, nfft//2+1)
+        f = jnp.fft.rfft(jnp.moveaxis(part, -3, -1), n=nfft, axis=-1)
+        return jnp.sum(f.real**2 + f.imag**2, axis=-3)
+
+    chunk = max(1, min(int(chunk), n))
+    steps, rest = divmod(n, chunk)
+
+    def step(total, i):
+        return total + power(jax.lax.dynamic_slice_in_dim(x, i * chunk, chunk, axis=axis)), None
+
+    total = jnp.zeros(x.shape[:-3] + (d, nfft // 2 + 1), x.dtype)
+    total, _ = jax.lax.scan(step, total, jnp.arange(steps))
+    if rest:  # the last n % chunk particles, a static slice (no padded copy of the block)
+        total = total + power(jax.lax.slice_in_dim(x, steps * chunk, n, axis=axis))
+    return jnp.fft.irfft(total / n, n=nfft, axis=-1)[..., :nb]
 
 
 def split_blocks(pending, samples, block_size: int):

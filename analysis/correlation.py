@@ -40,6 +40,7 @@ from .blocks import (  # noqa: F401  (fft_length, PoolStatistics: re-exported, p
     fft_length,
     mean_power_autocorrelation,
     normalized_vacf,
+    particle_mean_autocorrelation,
     pool_mean_error,
     split_blocks,
 )
@@ -76,8 +77,7 @@ def block_vacf_components(velocity: jnp.ndarray) -> jnp.ndarray:
     """
     v = jnp.asarray(velocity, dtype=jnp.float64)
     nb = v.shape[-3]
-    x = jnp.moveaxis(v, -3, -1)  # (..., N, d, nb): FFT along the contiguous axis
-    acf = mean_power_autocorrelation(x, mean_axes=(-3,))  # (..., d, nb)
+    acf = particle_mean_autocorrelation(v)  # (..., d, nb)
     origins = nb - jnp.arange(nb, dtype=jnp.float64)
     return jnp.moveaxis(acf / origins, -1, -2)
 

@@ -45,7 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import require_x64
-from .blocks import mean_power_autocorrelation, normalized_vacf, split_blocks
+from .blocks import normalized_vacf, particle_mean_autocorrelation, split_blocks
 from .constants import LOG_CUT
 
 require_x64()
@@ -247,7 +247,7 @@ def block_msd_fft(unwrapped: jnp.ndarray) -> jnp.ndarray:
     origins = (nb - m).astype(jnp.float64)[:, None]
     s1 = (upper + lower) / origins
     # position autocorrelation, averaged over particles, summed over components
-    s2 = mean_power_autocorrelation(jnp.moveaxis(q, ax, -1), mean_axes=(-3,))  # (..., d, nb)
+    s2 = particle_mean_autocorrelation(q)  # (..., d, nb)
     s2 = jnp.sum(s2, axis=-2) / (nb - m).astype(jnp.float64)
     return jnp.mean(s1, axis=-1) - 2.0 * s2
 

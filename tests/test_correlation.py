@@ -43,6 +43,21 @@ def test_fft_equals_direct(shape):
                                atol=1e-12 * np.abs(direct).max() * shape[2])
 
 
+@pytest.mark.parametrize("chunk", [1, 3, 8, 19, 64])
+def test_particle_chunks_equal_one_transform(chunk):
+    # 19 particles: whole chunks plus a remainder, one chunk, or more than N; a batch axis in front
+    from analysis.blocks import mean_power_autocorrelation, particle_mean_autocorrelation
+
+    rng = np.random.default_rng(4)
+    x = rng.normal(size=(2, 40, 19, 3)) + 0.2
+    chunked = np.asarray(particle_mean_autocorrelation(x, chunk=chunk))
+    whole = np.asarray(mean_power_autocorrelation(np.moveaxis(x, -3, -1), mean_axes=(-3,)))
+    assert chunked.shape == (2, 3, 40)
+    np.testing.assert_allclose(chunked, whole, rtol=0, atol=1e-13 * np.abs(whole).max())
+    direct = np.asarray(vacf_direct_components(x[1])) * (40 - np.arange(40))[:, None]
+    np.testing.assert_allclose(chunked[1].T, direct, rtol=0, atol=1e-12 * np.abs(direct).max())
+
+
 def test_direct_matches_literal_eq13():
     # Eq. (13) written out as loops, for one small block
     rng = np.random.default_rng(2)
