@@ -33,6 +33,7 @@ from analysis.diffusion import SingleOriginMSD
 from analysis.multitau import MultiTauCorrelator, levels_for, to_uniform_grid
 from analysis.observables import VelocityMoments
 
+from . import _malloc
 from .engine import SampleBlock
 from .params import RunParams
 
@@ -285,6 +286,8 @@ class StreamingAnalysis:
             correlator = "multitau" if accumulators is not None and "vacf_raw" in accumulators \
                 else choose_correlator(params)
         self.correlator = correlator
+        if correlator == "multitau":
+            _malloc.return_freed_memory()  # memory-bound: glibc's defaults (granular/_malloc.py)
         #: samples per engine hand-off (run.py asks the engine for blocks of this many)
         self.chunk = params.block if correlator == "block" else _chunk_for(params.block)
         if accumulators is None:

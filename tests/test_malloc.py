@@ -25,13 +25,19 @@ PROBE = textwrap.dedent("""
         del a
         out["kept"] = resident() - before
     t = threading.Thread(target=work); t.start(); t.join()
-    print(m._applied, out["kept"])
+    applied = m._applied
+    if "RETURN" in os.environ:  # after return_freed_memory, glibc's defaults again
+        m.return_freed_memory()
+        t = threading.Thread(target=work); t.start(); t.join()
+    print(applied, out["kept"])
 """)
 BLOCK = 64 * 2**20
 
 
-def _probe(keep: str):
+def _probe(keep: str, give_back: bool = False):
     env = {**os.environ, _malloc.KEEP_MEMORY_ENV: keep}
+    if give_back:
+        env["RETURN"] = "1"
     out = subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True, text=True, check=True)
     applied, kept = out.stdout.split()
     return applied == "True", int(kept)
@@ -46,3 +52,5 @@ def test_freed_memory_is_kept_and_the_opt_out_restores_the_default():
     applied_off, kept_off = _probe("0")
     assert not applied_off
     assert kept_off < 0.1 * BLOCK  # glibc's default: unmapped at the free
+    applied_back, kept_back = _probe("1", give_back=True)
+    assert applied_back and kept_back < 0.1 * BLOCK  # return_freed_memory: the default again
