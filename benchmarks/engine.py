@@ -3,6 +3,7 @@
     python benchmarks/engine.py                       # N = 108 ... 32000, four state points
     python benchmarks/engine.py --quick               # N = 108, 500 at n* = 0.5, alpha = 0.9
     python benchmarks/engine.py --anchor PATH [--sizes 108 500 32000]
+    python benchmarks/engine.py --sizes 108 500 --densities 0.1 0.25 --occupancy 0.5 0.1   # cell size
 
 Ours: elastic melt, switch to the HCS dynamics with the paper's w* (Enskog, Gaussian),
 equilibration, then the best of three timed stretches of ``--collisions`` collisions
@@ -35,7 +36,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from granular.engine import Engine  # noqa: E402
+from granular.engine import Engine, driver  # noqa: E402
 from granular.params import RunParams  # noqa: E402
 
 
@@ -133,24 +134,35 @@ def main(argv=None):
     ap.add_argument("--sizes", type=int, nargs="+", help="particle numbers (default 108 500 4000 32000)")
     ap.add_argument("--collisions", type=float, default=2e6, help="collisions per timed stretch (default 2e6)")
     ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
+    ap.add_argument("--densities", type=float, nargs="+", help="n* of the state points (alpha = 0.9)")
+    ap.add_argument("--occupancy", type=float, nargs="+",
+                    help="d = 3 cell occupancies (driver.CELL_OCCUPANCY) timed side by side at each point")
     args = ap.parse_args(argv)
     if args.anchor and not os.access(args.anchor, os.X_OK):
         ap.error(f"--anchor: {args.anchor} is not an executable file")
     core = pin_to_one_core()
     sizes = args.sizes or ([108, 500] if args.quick else [108, 500, 4000, 32000])
     cases = [(0.5, 0.9)] if (args.quick or args.anchor) else [(0.5, 1.0), (0.5, 0.9), (0.1, 1.0), (0.1, 0.9)]
+    if args.densities:
+        cases = [(density, 0.9) for density in args.densities]
+    occupancies = args.occupancy or [driver.CELL_OCCUPANCY[3]]
+    default_occupancy = dict(driver.CELL_OCCUPANCY)
     load0 = load_average()
     measure(108, 0.5, 0.9, collisions=2e4, reps=1)  # JIT warm-up / cache load
     print(f"pinned to core {core or '-'}; load average {load0}")
-    head = f"{'N':>8} {'n*':>5} {'alpha':>5} {'collisions/s':>13} {'events/s':>11}"
+    head = f"{'N':>8} {'n*':>5} {'alpha':>5} {'occ':>5} {'m':>4} {'collisions/s':>13} {'events/s':>11}"
     print(head + (f" {'anchor/s':>11} {'ratio':>6}" if args.anchor else ""))
     rows = []
     for n in sizes:
-        for density, alpha in cases:
+        for density, alpha, occupancy in ((d_, a_, o_) for d_, a_ in cases for o_ in occupancies):
+            driver.CELL_OCCUPANCY.update({3: occupancy})
+            m = driver.cells_per_side(RunParams(n=n, density=density))
             r = measure(n, density, alpha, collisions=args.collisions)
-            row = {"n": n, "density": density, "restitution": alpha, **r}
-            line = (f"{n:8d} {density:5.2f} {alpha:5.2f} {r['collisions_per_second']:13.0f} "
-                    f"{r['events_per_second']:11.0f}")
+            driver.CELL_OCCUPANCY.update(default_occupancy)
+            row = {"n": n, "density": density, "restitution": alpha, "cell_occupancy": occupancy,
+                   "cells_per_side": m, **r}
+            line = (f"{n:8d} {density:5.2f} {alpha:5.2f} {occupancy:5.2f} {m:4d} "
+                    f"{r['collisions_per_second']:13.0f} {r['events_per_second']:11.0f}")
             if args.anchor:
                 a = measure_anchor(args.anchor, n, density, collisions=args.collisions)
                 row["anchor_collisions_per_second"] = a["collisions_per_second"]
@@ -158,7 +170,8 @@ def main(argv=None):
                 line += f" {a['collisions_per_second']:11.0f} {row['ratio']:6.2f}"
             rows.append(row)
             print(line, flush=True)
-    ref = {r["n"]: r["collisions_per_second"] for r in rows if r["density"] == 0.5 and r["restitution"] == 0.9}
+    ref = {r["n"]: r["collisions_per_second"] for r in rows
+           if r["density"] == 0.5 and r["restitution"] == 0.9 and r["cell_occupancy"] == occupancies[0]}
     if 500 in ref:
         for n in sorted(ref):
             if n != 500:

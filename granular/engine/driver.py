@@ -80,13 +80,17 @@ def _wrap_tables(m: int, box: float):
     return wrap, shift
 
 
-#: Target number of particles per cell at low density (cells are never below sigma).
-CELL_OCCUPANCY = 0.5
+#: Target number of particles per cell at low density, by dimension (cells are never below
+#: sigma). Measured (docs/performance.md, "Cell size at low density"): in d = 3 the smallest
+#: cells are fastest down to n* = 0.05 (e.g. N = 108, n* = 0.1: 713 k collisions/s with
+#: cells of side 1.03 sigma against 575 k at 0.5 per cell), so 0.1 only bounds the cell
+#: count (at most 10 N) in dilute boxes; in d = 2 the smallest cells are slower at n* = 0.1.
+CELL_OCCUPANCY = {2: 0.5, 3: 0.1}
 
 
 def cells_per_side(params: RunParams, occupancy: float = None) -> int:
-    """m: cells of side L/m >= sigma holding about CELL_OCCUPANCY particles each."""
-    occ = CELL_OCCUPANCY if occupancy is None else occupancy
+    """m: cells of side L/m >= sigma holding about CELL_OCCUPANCY[d] particles each."""
+    occ = CELL_OCCUPANCY[params.dimension] if occupancy is None else occupancy
     sigma, box = params.diameter, params.box
     number_density = params.n / box**params.dimension
     side = max(sigma, (occ / number_density) ** (1.0 / params.dimension))
