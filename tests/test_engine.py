@@ -382,6 +382,29 @@ def test_event_loop_releases_the_gil():
     assert turns > 200_000
 
 
+def test_checkpoint_keeps_its_cell_count(monkeypatch):
+    """A state written with another cell size (the earlier 0.5 particles per cell at n* = 0.1)
+    resumes with its own cells, bit for bit, whatever driver.CELL_OCCUPANCY now says."""
+    from granular.engine import driver
+
+    params = RunParams(n=108, density=0.1, restitution=0.9, seed=5)
+    monkeypatch.setitem(driver.CELL_OCCUPANCY, 3, 0.5)
+    a = Engine(params)
+    m_then = int(a.state.param[()]["cells_per_side"])
+    a.run(3000)
+    a.set_dynamics(0.9, 0.5)
+    a.run(3000)
+    arrays = dict(zip(K.State._fields, copy_state(a.state), strict=True))
+    monkeypatch.setitem(driver.CELL_OCCUPANCY, 3, 0.1)
+    assert driver.cells_per_side(params) > m_then  # the default now gives smaller cells
+    b = Engine(params, state_from_arrays(arrays))
+    assert int(b.state.param[()]["cells_per_side"]) == m_then
+    for e in (a, b):
+        e.run(5000)
+    for x, y in zip(a.state, b.state, strict=True):
+        assert np.array_equal(x, y)
+
+
 def test_state_from_separate_event_arrays():
     """A checkpoint with the former separate event arrays (ev_time, coll_time, ...) is packed
     into the event records and continues exactly like the original state."""
