@@ -13,6 +13,9 @@ call each (compilation excluded; it is reported apart):
   correlators, reported per N_Δ samples (memory O(N × lags): the mode for
   N ≳ 10⁵, where a block of N_Δ samples no longer fits).
 
+The process keeps freed memory for the next block where a run would (granular/_malloc.py:
+the block analysis at most 1/8 of the available memory; ``GRANULAR_KEEP_MEMORY=0`` never).
+
 Runs on JAX's default device (a GPU where jax[cuda] is installed) and writes
 JSON (``--json``); ``--plot`` draws docs/figures/perf_analysis_scaling.png from
 one or more JSON files. Paths whose estimated memory exceeds ``--memory-gib``
@@ -35,6 +38,8 @@ sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _here]
 sys.path.insert(0, os.path.dirname(_here))
 
 import granular  # noqa: E402,F401  (configures JAX: float64, compilation cache)
+from granular import _malloc  # noqa: E402
+from granular.streaming import available_memory  # noqa: E402
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -160,6 +165,8 @@ def main(argv=None):
         fits = FIELDS * args.block * n * 3 * 8 <= args.memory_gib * 2**30
         row = {"n": n, "block": args.block, "device": dev.platform, "device_kind": dev.device_kind,
                "separate_seconds": None, "program_seconds": None, "multitau_seconds": None}
+        # the memory policy of a run (granular/_malloc.py): freed memory kept where the block is small
+        row["kept_memory"] = _malloc.reuse_memory_for(FIELDS * args.block * n * 3 * 8, available_memory())
         if fits:
             b = block(n, args.block)
             f_sep, s_sep = timed(lambda b=b: separate(*b), args.repeat)
@@ -167,6 +174,7 @@ def main(argv=None):
             row.update(separate_seconds=s_sep, program_seconds=s_pro, separate_compile_seconds=f_sep - s_sep,
                        program_compile_seconds=f_pro - s_pro)
         if args.multitau:
+            _malloc.return_freed_memory()  # as a run with the multiple-tau correlator
             # the stream holds O(N × lags); only the synthetic inputs are a block: time fewer
             # samples where a whole block of inputs would not fit, and scale to N_Δ samples
             nsamp = args.block

@@ -6,14 +6,13 @@ separate package ``analysis``; ``granular.run`` and ``granular.cli`` join the tw
 Importing ``granular`` configures JAX once (:func:`granular._jax.configure`, which
 imports no JAX itself): float64 (``JAX_ENABLE_X64=1``, unless the user set it) and
 the persistent compilation cache in ``~/.cache/granular/jax`` (opt out with
-``GRANULAR_JAX_CACHE=0``). Before that it sets glibc's allocator to keep freed
-memory for reuse (:func:`granular._malloc.keep_freed_memory`; opt out with
-``GRANULAR_KEEP_MEMORY=0``), so the per-block analysis does not fault in a new
-working set at every block.
+``GRANULAR_JAX_CACHE=0``). Before that it gives glibc's allocator one arena for
+every thread (:func:`granular._malloc.single_arena`; opt out with
+``GRANULAR_KEEP_MEMORY=0``), so that a run can keep freed memory for its next block.
 """
-from ._malloc import keep_freed_memory as _keep_freed_memory
+from ._malloc import single_arena as _single_arena
 
-_keep_freed_memory()
+_single_arena()
 
 from ._jax import configure as _configure_jax  # noqa: E402
 

@@ -52,10 +52,20 @@ def _initialise(parent: int) -> None:
     import analysis.block_program  # noqa: F401  (imports JAX with the flags above)
 
 
+_memory_policy_set = False
+
+
 def _analyse(args: tuple) -> tuple:
     """Run analyse_block on one block's arrays; return ((series, rows, moments), seconds)."""
+    global _memory_policy_set
     from analysis.block_program import analyse_block
 
+    if not _memory_policy_set:  # as the run's own process does (StreamingAnalysis, granular/_malloc.py)
+        from . import _malloc
+        from .streaming import BLOCK_PROGRAM_FIELDS, available_memory
+
+        _malloc.reuse_memory_for(BLOCK_PROGRAM_FIELDS * args[3].nbytes, available_memory())
+        _memory_policy_set = True
     t0 = time.perf_counter()
     out = analyse_block(*args[:6], cells=args[6], projection=args[7], rows=args[8], fields=args[9])
     return out, time.perf_counter() - t0

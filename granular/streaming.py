@@ -286,8 +286,10 @@ class StreamingAnalysis:
             correlator = "multitau" if accumulators is not None and "vacf_raw" in accumulators \
                 else choose_correlator(params)
         self.correlator = correlator
-        if correlator == "multitau":
-            _malloc.return_freed_memory()  # memory-bound: glibc's defaults (granular/_malloc.py)
+        if correlator == "block":  # reuse the block program's memory where it is small (granular/_malloc.py)
+            _malloc.reuse_memory_for(block_bytes(params), available_memory())
+        else:
+            _malloc.return_freed_memory()
         #: samples per engine hand-off (run.py asks the engine for blocks of this many)
         self.chunk = params.block if correlator == "block" else _chunk_for(params.block)
         if accumulators is None:

@@ -1,4 +1,4 @@
-"""The allocator settings of granular/_malloc.py: freed memory is reused, not faulted in again."""
+"""The allocator settings of granular/_malloc.py: freed memory is kept for the next block, where it is small."""
 import os
 import subprocess
 import sys
@@ -6,13 +6,16 @@ import textwrap
 
 import pytest
 
-from granular import _malloc
+from granular import _malloc, streaming
+from granular_runs import tiny_params
 
-# A worker thread (as XLA's) allocates, touches and frees 64 MB; the resident memory of
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt, /proc/self/statm")
+
+# A worker thread (as XLA's) allocates, touches and frees 64 MiB; the resident memory of
 # the process after the free says whether the pages were kept for the next request or
 # handed back to the kernel (glibc's default for a block that large: munmap).
 PROBE = textwrap.dedent("""
-    import os, threading
+    import os, sys, threading
     import numpy as np
     import granular, granular._malloc as m
     def resident():
@@ -24,33 +27,47 @@ PROBE = textwrap.dedent("""
         a = np.ones(8 * 2**20)  # 64 MiB, every page touched
         del a
         out["kept"] = resident() - before
+    for step in sys.argv[1:]:
+        getattr(m, step)()
     t = threading.Thread(target=work); t.start(); t.join()
-    applied = m._applied
-    if "RETURN" in os.environ:  # after return_freed_memory, glibc's defaults again
-        m.return_freed_memory()
-        t = threading.Thread(target=work); t.start(); t.join()
-    print(applied, out["kept"])
+    print(m._mallopt is not None, out["kept"])
 """)
 BLOCK = 64 * 2**20
 
 
-def _probe(keep: str, give_back: bool = False):
+def _probe(*steps, keep: str = "1"):
     env = {**os.environ, _malloc.KEEP_MEMORY_ENV: keep}
-    if give_back:
-        env["RETURN"] = "1"
-    out = subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True, text=True, check=True)
-    applied, kept = out.stdout.split()
-    return applied == "True", int(kept)
+    out = subprocess.run([sys.executable, "-c", PROBE, *steps], env=env, capture_output=True, text=True,
+                         check=True)
+    glibc, kept = out.stdout.split()
+    return glibc == "True", int(kept)
 
 
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt, /proc/self/statm")
-def test_freed_memory_is_kept_and_the_opt_out_restores_the_default():
-    applied, kept = _probe("1")
-    if not applied:
+def test_freed_memory_is_kept_only_when_asked_and_the_opt_out_restores_the_default():
+    glibc, kept = _probe("keep_freed_memory")
+    if not glibc:
         pytest.skip("the C library is not glibc")
     assert kept > 0.9 * BLOCK  # freed, but still the process's: the next block reuses it
-    applied_off, kept_off = _probe("0")
-    assert not applied_off
-    assert kept_off < 0.1 * BLOCK  # glibc's default: unmapped at the free
-    applied_back, kept_back = _probe("1", give_back=True)
-    assert applied_back and kept_back < 0.1 * BLOCK  # return_freed_memory: the default again
+    assert _probe()[1] < 0.1 * BLOCK  # import granular alone (one arena): glibc unmaps at the free
+    assert _probe("keep_freed_memory", "return_freed_memory")[1] < 0.1 * BLOCK
+    off_glibc, kept_off = _probe("keep_freed_memory", keep="0")
+    assert not off_glibc and kept_off < 0.1 * BLOCK  # GRANULAR_KEEP_MEMORY=0: nothing changed
+
+
+def test_a_run_keeps_memory_only_for_a_block_analysis_small_beside_the_memory(monkeypatch):
+    if not _malloc.single_arena():
+        pytest.skip("the C library is not glibc, or GRANULAR_KEEP_MEMORY=0")
+    params = tiny_params()
+    need = streaming.block_bytes(params)
+    try:
+        monkeypatch.setattr(streaming, "available_memory", lambda: _malloc.KEEP_FRACTION * need)
+        streaming.StreamingAnalysis(params, correlator="block")
+        assert _malloc.kept
+        monkeypatch.setattr(streaming, "available_memory", lambda: _malloc.KEEP_FRACTION * need - 1)
+        streaming.StreamingAnalysis(params, correlator="block")
+        assert not _malloc.kept
+        assert _malloc.reuse_memory_for(1.0, 8.0)
+        streaming.StreamingAnalysis(params, correlator="multitau")
+        assert not _malloc.kept  # the memory-bound correlator: glibc's defaults
+    finally:
+        _malloc.return_freed_memory()
