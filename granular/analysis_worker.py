@@ -26,6 +26,8 @@ import time
 from concurrent.futures import Future, ProcessPoolExecutor
 from typing import Optional
 
+from . import _malloc
+
 __all__ = ["WORKER_XLA_FLAGS", "AnalysisWorker"]
 
 #: XLA's CPU client in one thread: the worker keeps to one core.
@@ -40,32 +42,28 @@ def _exit_with_parent(parent: int, period: float = 1.0) -> None:
             os._exit(0)
 
 
-def _initialise(parent: int) -> None:
-    """Configure JAX in the worker (float64, persistent cache) and import the block program."""
+def _initialise(parent: int, keep_memory: bool) -> None:
+    """Configure JAX in the worker (float64, persistent cache) and import the block program.
+
+    ``keep_memory``: the run's own choice (granular/_malloc.py, made by StreamingAnalysis),
+    applied here too, since the worker is the process that analyses the blocks.
+    """
     import threading
 
     threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True,
                      name="granular-parent-watch").start()
+    if keep_memory:
+        _malloc.keep_freed_memory()
     from ._jax import configure
 
     configure()
     import analysis.block_program  # noqa: F401  (imports JAX with the flags above)
 
 
-_memory_policy_set = False
-
-
 def _analyse(args: tuple) -> tuple:
     """Run analyse_block on one block's arrays; return ((series, rows, moments), seconds)."""
-    global _memory_policy_set
     from analysis.block_program import analyse_block
 
-    if not _memory_policy_set:  # as the run's own process does (StreamingAnalysis, granular/_malloc.py)
-        from . import _malloc
-        from .streaming import BLOCK_PROGRAM_FIELDS, available_memory
-
-        _malloc.reuse_memory_for(BLOCK_PROGRAM_FIELDS * args[3].nbytes, available_memory())
-        _memory_policy_set = True
     t0 = time.perf_counter()
     out = analyse_block(*args[:6], cells=args[6], projection=args[7], rows=args[8], fields=args[9])
     return out, time.perf_counter() - t0
@@ -102,7 +100,7 @@ class AnalysisWorker:
         if self._pool is None:
             with _environment(XLA_FLAGS=WORKER_XLA_FLAGS):
                 self._pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
-                                                 initializer=_initialise, initargs=(os.getpid(),))
+                                                 initializer=_initialise, initargs=(os.getpid(), _malloc.kept))
                 self._pool.submit(int, 0)  # spawns now, inside the environment above
         return self
 

@@ -71,3 +71,21 @@ def test_a_run_keeps_memory_only_for_a_block_analysis_small_beside_the_memory(mo
         assert not _malloc.kept  # the memory-bound correlator: glibc's defaults
     finally:
         _malloc.return_freed_memory()
+
+
+def test_the_analysis_worker_follows_the_runs_choice():
+    if not _malloc.single_arena():
+        pytest.skip("the C library is not glibc, or GRANULAR_KEEP_MEMORY=0")
+    from granular.analysis_worker import AnalysisWorker
+
+    try:
+        for keep in (True, False):
+            _malloc.keep_freed_memory() if keep else _malloc.return_freed_memory()
+            worker = AnalysisWorker().start()
+            try:
+                in_worker = worker._pool.submit(eval, "__import__('granular._malloc', fromlist=['kept']).kept")
+                assert in_worker.result(timeout=120) is keep
+            finally:
+                worker.close()
+    finally:
+        _malloc.return_freed_memory()
