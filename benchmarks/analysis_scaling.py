@@ -39,7 +39,7 @@ sys.path.insert(0, os.path.dirname(_here))
 
 import granular  # noqa: E402,F401  (configures JAX: float64, compilation cache)
 from granular import _malloc  # noqa: E402
-from granular.streaming import available_memory  # noqa: E402
+from granular.streaming import BLOCK_PROGRAM_FIELDS, available_memory  # noqa: E402
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -111,9 +111,6 @@ def multitau_chunks(b, chunk, block, lags=1024):
     return [c.take_row() for c in corr]
 
 
-FIELDS = 19  # peak memory of the block program in (N_Δ, N, d) float64 fields (granular.streaming)
-
-
 def plot(files, out):
     import matplotlib
 
@@ -162,11 +159,12 @@ def main(argv=None):
           f"{'compile sep':>12} {'compile prog':>13}")
     rows = []
     for n in args.particles:
-        fits = FIELDS * args.block * n * 3 * 8 <= args.memory_gib * 2**30
+        block_bytes = BLOCK_PROGRAM_FIELDS * args.block * n * 3 * 8  # the block program's peak
+        fits = block_bytes <= args.memory_gib * 2**30
         row = {"n": n, "block": args.block, "device": dev.platform, "device_kind": dev.device_kind,
                "separate_seconds": None, "program_seconds": None, "multitau_seconds": None}
         # the memory policy of a run (granular/_malloc.py): freed memory kept where the block is small
-        row["kept_memory"] = _malloc.reuse_memory_for(FIELDS * args.block * n * 3 * 8, available_memory())
+        row["kept_memory"] = _malloc.reuse_memory_for(block_bytes, available_memory())
         if fits:
             b = block(n, args.block)
             f_sep, s_sep = timed(lambda b=b: separate(*b), args.repeat)

@@ -22,6 +22,7 @@ Printed: both rates and ours/anchor, and the load average of the machine before 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import os
@@ -154,7 +155,7 @@ def main(argv=None):
     print(head + (f" {'anchor/s':>11} {'ratio':>6}" if args.anchor else ""))
     rows = []
     for n in sizes:
-        for density, alpha, occupancy in ((d_, a_, o_) for d_, a_ in cases for o_ in occupancies):
+        for (density, alpha), occupancy in itertools.product(cases, occupancies):
             driver.CELL_OCCUPANCY.update({3: occupancy})
             m = driver.cells_per_side(RunParams(n=n, density=density))
             r = measure(n, density, alpha, collisions=args.collisions)
