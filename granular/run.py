@@ -62,6 +62,13 @@ from .streaming import (BLOCK_PROGRAM_FIELDS, FOURIER_PROJECTION, LOCAL_FLOW_CEL
 PIECE = 1_000_000
 #: Default: a checkpoint every this many production blocks.
 DEFAULT_CHECKPOINT_EVERY = 20
+#: Seconds between writes of the finished blocks' rows to the run file, besides every
+#: checkpoint and the end of the run ($GRANULAR_WRITE_SECONDS; 0: after every block).
+#: Rows written after the last checkpoint are cut off by a resume anyway; between
+#: writes they wait in memory (storage.RunFile), so a block costs one HDF5 append
+#: per dataset every few seconds instead of some 18 each time.
+WRITE_SECONDS = 2.0
+WRITE_ENV = "GRANULAR_WRITE_SECONDS"
 #: Bytes kept free on the disk (and below ``ulimit -f``) for the metadata of a clean
 #: stop: a run stops before a block would eat into them (docs/reliability.md).
 DISK_RESERVE = 1 << 20
@@ -95,6 +102,20 @@ class RunOptions:
         for name in ("progress", "compress"):
             if not isinstance(getattr(self, name), bool):
                 raise ParameterError(name, getattr(self, name), "must be True or False")
+
+
+def write_seconds() -> float:
+    """Return $GRANULAR_WRITE_SECONDS (default :data:`WRITE_SECONDS`); SettingError unless a number >= 0."""
+    raw = os.environ.get(WRITE_ENV)
+    if raw is None or not raw.strip():
+        return WRITE_SECONDS
+    try:
+        value = float(raw)
+    except ValueError:
+        value = float("nan")
+    if not (math.isfinite(value) and value >= 0.0):
+        raise SettingError(WRITE_ENV, raw, "must be a number of seconds >= 0 (0: write after every block)")
+    return value
 
 
 def stored_options(f, progress: bool = True) -> RunOptions:
@@ -445,6 +466,7 @@ def preflight(params: RunParams, options: Optional["RunOptions"] = None, path=No
     options = options or RunOptions(progress=False)
     try:
         check_environment()
+        write_seconds()
     except SettingError as exc:
         raise ParameterError(*exc.args) from None
     est = estimate(params, options)
@@ -573,6 +595,8 @@ class _Run:
         self.analysis_seconds = float(counters.get("analysis_seconds", 0.0))
         self.analysis_blocks = int(counters.get("analysis_blocks", 0))
         self._checkpoint_bytes = estimate(params, options).checkpoint_bytes
+        self._write_seconds = write_seconds()
+        self._last_write = time.monotonic()
 
     # ----------------------------------------------------------- construction
     @classmethod
@@ -743,8 +767,10 @@ class _Run:
             if exc.write_failed:
                 self._close_quietly(exc)  # the file is written to no more
                 raise
-            # stopped before writing: the file is consistent; the status is recorded only if
-            # it surely fits (a metadata write that fails half-way could damage the file)
+            # stopped before writing: the file is consistent; the rows waiting since the last
+            # write are dropped (a resume cuts them off anyway), and the status is recorded only
+            # if it surely fits (a metadata write that fails half-way could damage the file)
+            self.rf.discard_pending()
             if storage.free_bytes(self.path) >= DISK_RESERVE // 2:
                 self._mark("interrupted", str(exc))
             raise
@@ -787,6 +813,7 @@ class _Run:
             os.close(sink)
             traceback.clear_frames(exc.__traceback__)
             exc.__traceback__ = None
+            self.rf.discard_pending()
             with contextlib.suppress(OSError, RuntimeError):
                 self.rf.close()
             gc.collect()
@@ -853,7 +880,7 @@ class _Run:
         self.analysis_seconds += seconds
         self.analysis_blocks += 1
         nb = len(block.time)
-        self._ensure_room(self._block_bytes(nb, per, rows))
+        self._ensure_room(self.rf.pending_bytes() + self._block_bytes(nb, per, rows))
         step = np.arange(self.samples, self.samples + nb, dtype=np.int64)
         k_traj = self.options.trajectory_every
         with storage.write_errors_raised(self.path):
@@ -865,7 +892,9 @@ class _Run:
                 if sel.any():
                     self.rf.append_frames(step[sel], block.time[sel], block.position[sel],
                                           block.image[sel], block.velocity[sel])
-            self.rf.flush()
+            if time.monotonic() - self._last_write >= self._write_seconds:
+                self.rf.flush()  # the waiting rows, one append per dataset (a checkpoint writes them too)
+                self._last_write = time.monotonic()
         self.samples += nb
         self.blocks += 1
         bar.update(0, float(np.mean(block.temperature)))
@@ -889,8 +918,10 @@ class _Run:
     def _finish(self) -> dict:
         from . import report
 
-        self._ensure_room(8.0 * self.params.n * (3 * self.params.dimension + 4))
         rf, eng = self.rf, self.eng
+        self._ensure_room(rf.pending_bytes() + 8.0 * self.params.n * (3 * self.params.dimension + 4))
+        with storage.write_errors_raised(self.path):
+            rf.flush()
         arrays, attrs = self.stream.single_origin_group()
         rf.write_group("/analysis/msd_single_origin", arrays, attrs)
         obs = eng.observables()

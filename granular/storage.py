@@ -44,12 +44,13 @@ stored only when a trajectory is asked for.
     /analysis/engine                        attrs: engine observables and counters at the end
     /analysis/results                       attrs: the report's numbers (subgroup memory_fit)
 
-The pools are appended at every checkpoint and at the end. Every growing dataset
-is chunked and resizable along its first axis, written uncompressed while the run
-goes (crash safety: see RunFile._series) and compressed (gzip + shuffle) when the
-finished file is repacked (:func:`repack`). The file is flushed after every block,
-so it can be read at any time (open it with ``locking=False`` while a run writes
-it). ``complete`` is set only at the very end.
+Every growing dataset is chunked and resizable along its first axis, written
+uncompressed while the run goes (crash safety: see RunFile._series) and compressed
+(gzip + shuffle) when the finished file is repacked (:func:`repack`). The rows of
+finished blocks wait in memory and are written, one append per dataset, at every
+checkpoint, at the end, and at least every ``run.WRITE_SECONDS`` (then the file is
+flushed), so it can be read at any time, a few seconds behind the run (open it with
+``locking=False`` while a run writes it). ``complete`` is set only at the very end.
 
 Checkpoints (:func:`write_checkpoint`) are separate HDF5 files, ``<run>.ckpt``,
 written to a temporary name, fsync'ed and moved into place with os.replace.
@@ -701,12 +702,24 @@ def _py(v):
 
 
 # ------------------------------------------------------------------ writer
+#: Bytes of appended rows that :class:`RunFile` holds in memory at most before it writes them
+#: out by itself (it writes them at every :meth:`RunFile.flush` otherwise).
+WRITE_BUFFER_BYTES = 1 << 24
+
+
 def _chunk_rows(row_bytes: int, target: int = 1 << 18, cap: int = 4096) -> int:
     return int(max(1, min(cap, target // max(row_bytes, 1))))
 
 
 class RunFile:
-    """Writer of one run file. Create with :meth:`create`, reopen with :meth:`reopen`."""
+    """Writer of one run file. Create with :meth:`create`, reopen with :meth:`reopen`.
+
+    Appended rows (:meth:`append_samples`, :meth:`append_rows`, :meth:`append_frames`)
+    wait in memory and reach the file at the next :meth:`flush` (or once
+    :data:`WRITE_BUFFER_BYTES` wait), with one resize and one write per dataset:
+    a block's rows go to some 18 datasets, and each HDF5 append costs about as much
+    as the rows of ten blocks written at once (docs/performance.md).
+    """
 
     def __init__(self, f: h5py.File):
         self.f = f
@@ -714,6 +727,9 @@ class RunFile:
         #: open handles of the growing datasets, by path: an h5py lookup by name costs
         #: more than the append itself; cleared wherever datasets are deleted
         self._handles: Dict[str, h5py.Dataset] = {}
+        #: rows appended but not yet written, by dataset path, in the order of appending
+        self._pending: Dict[str, list] = {}
+        self._pending_bytes = 0
 
     # ---------------------------------------------------------- creation
     @classmethod
@@ -853,16 +869,40 @@ class RunFile:
             ds = self._handles[name] = self.f[name]
         return ds
 
+    def _queue(self, name: str, data) -> None:
+        """Append ``data`` (rows along axis 0) to the dataset ``name`` at the next write."""
+        data = np.array(data, dtype=self._dataset(name).dtype)  # a copy: the caller may reuse its buffer
+        if data.shape[0] == 0:
+            return
+        self._pending.setdefault(name, []).append(data)
+        self._pending_bytes += data.nbytes
+        if self._pending_bytes >= WRITE_BUFFER_BYTES:
+            self.write_pending()
+
+    def pending_bytes(self) -> int:
+        """Return the bytes of the rows appended but not yet written to the file."""
+        return self._pending_bytes
+
+    def write_pending(self) -> None:
+        """Write the waiting rows, one resize and one write per dataset (no HDF5 flush)."""
+        pending, self._pending, self._pending_bytes = self._pending, {}, 0
+        for name, parts in pending.items():
+            self._append(self._dataset(name), parts[0] if len(parts) == 1 else np.concatenate(parts))
+
+    def discard_pending(self) -> None:
+        """Forget the rows not yet written (after a failed write: the file is touched no more)."""
+        self._pending, self._pending_bytes = {}, 0
+
     def append_samples(self, step, time, **values) -> None:
         """Per-sample observables: step (k,), time (k,) and every name of PER_SAMPLE."""
         missing = set(PER_SAMPLE) - set(values)
         if missing:
             raise ValueError(f"missing observables {sorted(missing)}")
         first = f"observables/{PER_SAMPLE[0]}"
-        self._append(self._dataset(first + "/step"), step)
-        self._append(self._dataset(first + "/time"), time)
+        self._queue(first + "/step", step)
+        self._queue(first + "/time", time)
         for name in PER_SAMPLE:
-            self._append(self._dataset(f"observables/{name}/value"), values[name])
+            self._queue(f"observables/{name}/value", values[name])
 
     def append_frames(self, step, time, position, image, velocity) -> None:
         """Append trajectory frames to ``/particles/all`` (H5MD layout).
@@ -880,14 +920,15 @@ class RunFile:
         velocity : array_like of float, shape (F, N, d)
             Scaled velocities v** of the frames.
         """
-        part = self.f["particles/all"]
-        self._append(part["position/step"], step)
-        self._append(part["position/time"], time)
-        self._append(part["position/value"], position)
-        self._append(part["image/value"], image)
-        self._append(part["velocity/value"], velocity)
-        box = part["box/edges/value"]
-        self._append(box, np.full((len(step), box.shape[1]), float(self.f["parameters"].attrs["box"])))
+        part = "particles/all/"
+        self._queue(part + "position/step", step)
+        self._queue(part + "position/time", time)
+        self._queue(part + "position/value", position)
+        self._queue(part + "image/value", image)
+        self._queue(part + "velocity/value", velocity)
+        edges = self._dataset(part + "box/edges/value")
+        self._queue(part + "box/edges/value",
+                    np.full((len(step), edges.shape[1]), float(self.f["parameters"].attrs["box"])))
 
     def append_rows(self, name: str, rows) -> None:
         """Append rows to a growing /analysis dataset (created on first use)."""
@@ -900,7 +941,7 @@ class RunFile:
             self.f.create_dataset(name, shape=(0,) + shape, maxshape=(None,) + shape, dtype=rows.dtype,
                                   chunks=(_chunk_rows(rb, target=1 << 16, cap=1024),) + shape)
             self._chunk_bytes = None
-        self._append(self._dataset(name), rows)
+        self._queue(name, rows)
 
     def chunk_bytes(self) -> int:
         """Return the bytes of one chunk of every growing dataset, summed.
@@ -923,8 +964,9 @@ class RunFile:
         return out
 
     def rows(self, name: str) -> int:
-        """Return the number of rows of the dataset ``name`` (0 if it does not exist yet)."""
-        return int(self.f[name].shape[0]) if name in self.f else 0
+        """Return the number of rows of the dataset ``name``, waiting ones included (0 if it does not exist yet)."""
+        waiting = sum(len(r) for r in self._pending.get(name, ()))
+        return int(self.f[name].shape[0]) + waiting if name in self.f else 0
 
     def write_group(self, name: str, arrays: Optional[dict] = None, attrs: Optional[dict] = None) -> None:
         """(Re)write a small group of fixed arrays and attributes (None values are skipped)."""
@@ -939,7 +981,8 @@ class RunFile:
 
     # ---------------------------------------------------------- positions, trimming
     def positions(self) -> Dict[str, int]:
-        """Length of every resizable dataset (the file's write position)."""
+        """Length of every resizable dataset (the file's write position; waiting rows are written first)."""
+        self.write_pending()
         out: Dict[str, int] = {}
 
         def visit(name, obj):
@@ -956,8 +999,8 @@ class RunFile:
         the groups in ``drop``.
         """
         removed = 0
-        self._handles.clear()
         now = self.positions()
+        self._handles.clear()
         for name, n in now.items():
             if name not in positions:
                 # created after the checkpoint: only /analysis datasets are created lazily
@@ -988,13 +1031,17 @@ class RunFile:
             self.f.attrs[k] = v
 
     def flush(self) -> None:
-        """Flush the HDF5 file's buffers to the operating system."""
+        """Write the waiting rows and flush the HDF5 file's buffers to the operating system."""
+        self.write_pending()
         self.f.flush()
 
     def close(self) -> None:
-        """Close the HDF5 file (a no-op if it is already closed)."""
+        """Write the waiting rows and close the HDF5 file (a no-op if it is already closed)."""
         if self.f.id.valid:
-            self.f.close()
+            try:
+                self.write_pending()
+            finally:
+                self.f.close()
 
 
 # ------------------------------------------------------------------ attributes

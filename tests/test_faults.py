@@ -28,7 +28,7 @@ from granular.params import ParameterError, RunParams
 from granular_runs import completed_run, tiny_params
 
 GRANULAR = [sys.executable, "-c", "from granular.cli import main; main()"]
-ENV = {**os.environ, "JAX_ENABLE_X64": "1"}
+ENV = {**os.environ, "JAX_ENABLE_X64": "1", "GRANULAR_WRITE_SECONDS": "0"}  # every block on disk at once: rows to trim
 
 #: ~3500 samples in 54 blocks of 64; a production checkpoint every 2 blocks.
 OPTS = dict(trajectory_every=7, checkpoint_every=2)
@@ -690,7 +690,8 @@ def test_timestamps_are_utc_iso_8601(done):
         assert "seed" in f["parameters"].attrs
 
 
-@pytest.mark.parametrize("name,value", [("GRANULAR_ANALYSIS_THREAD", "sometimes"), ("GRANULAR_CORRELATOR", "bogus")])
+@pytest.mark.parametrize("name,value", [("GRANULAR_ANALYSIS_THREAD", "sometimes"), ("GRANULAR_CORRELATOR", "bogus"),
+                                        ("GRANULAR_WRITE_SECONDS", "-1"), ("GRANULAR_WRITE_SECONDS", "soon")])
 def test_a_meaningless_environment_setting_is_refused_before_the_file(runner, tmp_path, monkeypatch, name, value):
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv(name, value)

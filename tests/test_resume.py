@@ -16,7 +16,7 @@ from granular.cli import app
 from granular_runs import tiny_params
 
 GRANULAR = [sys.executable, "-c", "from granular.cli import main; main()"]
-ENV = {**os.environ, "JAX_ENABLE_X64": "1"}
+ENV = {**os.environ, "JAX_ENABLE_X64": "1", "GRANULAR_WRITE_SECONDS": "0"}  # every block on disk at once: rows to trim
 
 PROD = dict(production=60000)
 PROD_OPTS = dict(trajectory_every=7, checkpoint_every=3)
@@ -128,6 +128,25 @@ def test_sigkill_in_production_then_resume_is_bit_identical(tmp_path, reference,
     assert not os.path.exists(storage.checkpoint_path(path))
     with h5py.File(path, "r") as f:
         assert f.attrs["resumes"] == 1 and f.attrs["complete"]
+
+
+def test_sigkill_with_rows_held_in_memory_then_resume_is_bit_identical(tmp_path, reference):
+    """Rows written only at checkpoints (the default write interval outlasts this run): a kill loses
+    the rows held since the last checkpoint, which the resume makes again."""
+    path = tmp_path / "held.h5"
+    proc = subprocess.Popen(GRANULAR + ["run", *PROD_ARGS, "--output", str(path)],
+                            env={**ENV, "GRANULAR_WRITE_SECONDS": "3600"},
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    def ready():
+        meta = _checkpoint_meta(path)
+        return meta is not None and meta.get("phase") == "production" and meta["production_collisions"] >= 15000
+
+    _kill_when(proc, ready)
+    assert storage.file_state(path)["state"] == "interrupted-resumable"
+    res = CliRunner().invoke(app, ["run", "--resume", "--output", str(path), "--json", "--no-progress"])
+    assert res.exit_code == 0, res.output
+    assert storage.compare_files(reference, path) == []
 
 
 def test_sigkill_in_equilibration_then_resume_is_bit_identical(tmp_path):

@@ -167,3 +167,15 @@ def test_float32_jax_is_refused():
     out = subprocess.run([sys.executable, "-c", "import granular.run"], env=env, capture_output=True,
                          text=True, timeout=120)
     assert out.returncode != 0 and "float64" in out.stderr
+
+
+def test_buffered_writes_give_the_file_that_writing_every_block_gives(tmp_path, monkeypatch):
+    """Rows written every block (GRANULAR_WRITE_SECONDS=0) or held until a checkpoint: the same file."""
+    opts = R.RunOptions(trajectory_every=9, checkpoint_every=3, progress=False)
+    monkeypatch.setenv("GRANULAR_WRITE_SECONDS", "0")
+    R.run(tiny_params(), tmp_path / "every.h5", opts)
+    monkeypatch.setenv("GRANULAR_WRITE_SECONDS", "3600")
+    R.run(tiny_params(), tmp_path / "held.h5", opts)
+    assert storage.compare_files(tmp_path / "every.h5", tmp_path / "held.h5") == []
+    with h5py.File(tmp_path / "held.h5", "r") as f:
+        assert f["observables/temperature/value"].shape[0] == f["analysis/engine"].attrs["samples"] > 0

@@ -210,6 +210,38 @@ def test_positions_and_trim(tmp_path):
         rf.close()
 
 
+def test_appended_rows_wait_in_memory_until_a_flush(tmp_path, monkeypatch):
+    """Rows reach the file at flush (one append per dataset), at positions(), or once the buffer is full."""
+    p = RunParams(n=32, density=0.5, block=8)
+    path = tmp_path / "w.h5"
+    rf = storage.RunFile.create(path, p, 0.5, "input")
+    try:
+        rng = np.random.default_rng(3)
+        blocks = [{k: rng.standard_normal((8, 3) if k == "shear_mode_ratio" else 8) for k in storage.PER_SAMPLE}
+                  for _ in range(3)]
+        for b, per in enumerate(blocks):
+            per["collisions"] = np.arange(8 * b, 8 * b + 8)
+            rf.append_samples(np.arange(8 * b, 8 * b + 8), 0.1 * np.arange(8 * b, 8 * b + 8), **per)
+            rf.append_rows("/analysis/msd/pool", np.full((1, 8), float(b)))
+        assert rf.f["observables/temperature/value"].shape[0] == 0 and rf.f["analysis/msd/pool"].shape[0] == 0
+        assert rf.rows("observables/temperature/value") == 24 and rf.rows("/analysis/msd/pool") == 3
+        # per block: step, time, five scalar series and the (8, 3) ratios of 8 samples, one pool row of 8
+        assert rf.pending_bytes() == 3 * (8 * 8 * (2 + 5 + 3) + 8 * 8)
+        rf.flush()
+        assert rf.pending_bytes() == 0
+        f = rf.f  # the rows are in the file now
+        assert f["observables/temperature/value"][()].tolist() == \
+            np.concatenate([b["temperature"] for b in blocks]).tolist()
+        assert f["observables/shear_mode_ratio/value"].shape == (24, 3)
+        assert f["analysis/msd/pool"][:, 0].tolist() == [0.0, 1.0, 2.0]
+        assert f["observables/temperature/step"][()].tolist() == list(range(24))
+        monkeypatch.setattr(storage, "WRITE_BUFFER_BYTES", 100)  # a full buffer writes itself out
+        rf.append_rows("/analysis/msd/pool", np.full((2, 8), 5.0))
+        assert rf.pending_bytes() == 0 and rf.f["analysis/msd/pool"].shape[0] == 5
+    finally:
+        rf.close()
+
+
 def test_compare_files_sees_one_changed_value(traj, tmp_path):
     path, _ = traj
     import shutil
