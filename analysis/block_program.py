@@ -36,6 +36,7 @@ trigonometry, cos and sin of 2πx_a/L by analysis.trig.sincos_turns
 from __future__ import annotations
 
 from functools import cached_property, lru_cache
+from typing import Optional
 
 import jax
 import jax.numpy as jnp
@@ -72,11 +73,28 @@ class BlockView:
     origin : (N, d) unwrapped positions at the production origin (Eq. 11), in ℓ.
     cells : subcells per side of the cell method (paper: 3).
     projection : 'sum' (Eq. 18 as printed) or 'lstsq' (analysis.local_flow.fourier_flow).
+    valid : None, or the number of real samples of a padded block (the first ``valid``;
+        the rest repeat the last one, and every per-block sum leaves them out).
     """
 
-    def __init__(self, time, position, unwrapped, velocity, box, origin, cells: int, projection: str):
+    def __init__(self, time, position, unwrapped, velocity, box, origin, cells: int, projection: str,
+                 valid=None):
         self.time, self.position, self.unwrapped, self.velocity = time, position, unwrapped, velocity
         self.box, self.origin, self.cells, self.projection = box, origin, cells, projection
+        self.valid = valid
+
+    def sample_mean(self, x):
+        """Mean of ``x`` over the block's samples (axis 0), without a padded block's padding."""
+        if self.valid is None:
+            return jnp.mean(x, axis=0)
+        return jnp.sum(self.real_samples(x), axis=0) / self.valid
+
+    def real_samples(self, x):
+        """``x`` with a padded block's padding samples (axis 0) set to 0 (unchanged otherwise)."""
+        if self.valid is None:
+            return x
+        real = jnp.arange(x.shape[0]) < self.valid
+        return jnp.where(real.reshape((-1,) + (1,) * (x.ndim - 1)), x, 0.0)
 
     @cached_property
     def v_cell(self):
@@ -147,14 +165,14 @@ def _single_origin_moments(b: BlockView) -> dict:
     # Block terms of the Chan et al. pairwise update of SingleOriginMSD (line fit of Eq. 11).
     sd = b.square_displacement
     t = b.time
-    dt_b = t - jnp.mean(t)
-    y_mean = jnp.mean(sd, axis=0)
+    dt_b = b.real_samples(t - b.sample_mean(t))
+    y_mean = b.sample_mean(sd)
     return {"y_mean": y_mean, "s_ty": dt_b @ (sd - y_mean)}
 
 
 def _velocity_moments(b: BlockView):
     m2, m4 = velocity_moments(b.velocity)
-    return jnp.stack([jnp.mean(m2), jnp.mean(m4)])
+    return jnp.stack([b.sample_mean(m2), b.sample_mean(m4)])
 
 
 #: Per-sample series: name -> f(BlockView) -> (nb, ...).
@@ -192,7 +210,8 @@ MOMENTS = {
 
 
 @lru_cache(maxsize=None)
-def block_program(cells: int = 3, projection: str = "sum", rows: bool = True, fields: bool = False):
+def block_program(cells: int = 3, projection: str = "sum", rows: bool = True, fields: bool = False,
+                  padded: bool = False):
     """Return the jit-compiled per-block analysis for one configuration (compiled once per shape).
 
     Parameters
@@ -205,17 +224,23 @@ def block_program(cells: int = 3, projection: str = "sum", rows: bool = True, fi
         Also compute the :data:`ROWS` (a full block); False for a short last block.
     fields : bool
         Also return the :data:`FIELDS` (added to the moments dict).
+    padded : bool
+        The program takes a seventh argument, ``valid``: the block's real samples are
+        its first ``valid`` (a short block padded to a fixed length, so that one
+        program serves every length; :func:`analyse_block`). Needs ``rows=False``.
 
     Returns
     -------
     callable
-        ``f(time, position, unwrapped, velocity, box, origin) -> (series, rows, moments)``,
+        ``f(time, position, unwrapped, velocity, box, origin[, valid]) -> (series, rows, moments)``,
         three dicts of arrays keyed as :data:`SERIES`, :data:`ROWS`, :data:`MOMENTS`.
         The tables are read when the program is first traced for a shape.
     """
+    if padded and rows:
+        raise ValueError("a padded block has no pool rows (rows=False)")
 
-    def program(time, position, unwrapped, velocity, box, origin):
-        b = BlockView(time, position, unwrapped, velocity, box, origin, cells, projection)
+    def program(time, position, unwrapped, velocity, box, origin, valid=None):
+        b = BlockView(time, position, unwrapped, velocity, box, origin, cells, projection, valid)
         series = {k: f(b) for k, f in SERIES.items()}
         pool_rows = {k: f(b) for k, f in ROWS.items()} if rows else {}
         moments = {k: f(b) for k, f in MOMENTS.items()}
@@ -227,7 +252,8 @@ def block_program(cells: int = 3, projection: str = "sum", rows: bool = True, fi
 
 
 def analyse_block(time, position, unwrapped, velocity, box: float, origin, cells: int = 3,
-                  projection: str = "sum", rows: bool = True, fields: bool = False):
+                  projection: str = "sum", rows: bool = True, fields: bool = False,
+                  pad_to: Optional[int] = None):
     """Run :func:`block_program` on one block and bring the results back as NumPy.
 
     Parameters
@@ -235,11 +261,31 @@ def analyse_block(time, position, unwrapped, velocity, box: float, origin, cells
     time : (nb,) s*; position, unwrapped, velocity : (nb, N, d) in ℓ, ℓ and v**;
     box : L in ℓ; origin : (N, d) unwrapped production-origin positions in ℓ;
     cells, projection, rows, fields : see :func:`block_program`.
+    pad_to : int, optional
+        A block of fewer samples (with ``rows=False``: a run's short last block) is
+        padded to this many by repeating its last sample and analysed by the one
+        ``padded`` program of that length, instead of a program compiled for its own
+        length; the series and fields come back with nb samples, and the moments
+        leave the padding out (equal to the unpadded ones to round-off).
 
     Returns
     -------
     (series, rows, moments) : dicts of NumPy float64 arrays (one device-to-host transfer).
     """
+    nb = int(np.shape(time)[0])
+    if pad_to is not None and not rows and nb < int(pad_to):
+        f = block_program(int(cells), str(projection), False, bool(fields), padded=True)
+        extra = int(pad_to) - nb
+
+        def pad(x):
+            x = np.asarray(x, np.float64)
+            return np.concatenate([x, np.repeat(x[-1:], extra, axis=0)])
+
+        out = f(pad(time), pad(position), pad(unwrapped), pad(velocity), np.float64(box),
+                jnp.asarray(origin, jnp.float64), np.int64(nb))
+        series, pool_rows, moments = jax.device_get(out)
+        moments = {k: (v[:nb] if k in FIELDS else v) for k, v in moments.items()}
+        return {k: v[:nb] for k, v in series.items()}, pool_rows, moments
     f = block_program(int(cells), str(projection), bool(rows), bool(fields))
     # np.float64, not jnp.float64: the same float64 argument without a conversion program
     out = f(jnp.asarray(time, jnp.float64), jnp.asarray(position, jnp.float64),

@@ -325,8 +325,10 @@ class StreamingAnalysis:
         return self._compute_prepared(block, *self._prepare(block))
 
     def _compute_prepared(self, block: SampleBlock, q, full: bool, streamed: bool) -> tuple:
+        # a short block (the run's last) is padded to the hand-off length: one program for every length
         out = analyse_block(block.time, block.position, q, block.velocity, self.box, self.origin,
-                            cells=LOCAL_FLOW_CELLS, projection=FOURIER_PROJECTION, rows=full, fields=streamed)
+                            cells=LOCAL_FLOW_CELLS, projection=FOURIER_PROJECTION, rows=full, fields=streamed,
+                            pad_to=self.chunk)
         return self._accumulate(block, q, *out)
 
     def _prepare(self, block: SampleBlock) -> tuple:

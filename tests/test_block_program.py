@@ -74,6 +74,32 @@ def test_short_block_has_no_pool_rows_and_tables_are_read():
         block_program.cache_clear()
 
 
+def test_short_blocks_of_any_length_share_one_padded_program():
+    """A short block padded to the hand-off length: the series, fields and moments of its own
+    samples (the padding left out, to round-off), from one compiled program for every length."""
+    box = 5.0
+    full = _block(nb=24, box=box, seed=7)
+    q_full = full.unwrapped(box)
+    origin = q_full[0] - 0.1
+    program = block_program(3, "sum", False, True, padded=True)
+    for nb in (5, 11, 23):
+        t, x, q, v = full.time[:nb], full.position[:nb], q_full[:nb], full.velocity[:nb]
+        ser, rows, mom = analyse_block(t, x, q, v, box, origin, rows=False, fields=True, pad_to=24)
+        ref_ser, _, ref_mom = analyse_block(t, x, q, v, box, origin, rows=False, fields=True)
+        assert rows == {} and set(ser) == set(ref_ser) and set(mom) == set(ref_mom)
+        for k in ref_ser:
+            assert ser[k].shape == ref_ser[k].shape
+            np.testing.assert_allclose(ser[k], ref_ser[k], rtol=1e-12, atol=1e-14)
+        for k in ("velocity_cell", "velocity_fourier"):
+            np.testing.assert_allclose(mom[k], ref_mom[k], rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(mom["velocity_moments"], ref_mom["velocity_moments"], rtol=1e-13)
+        for k in ("y_mean", "s_ty"):
+            np.testing.assert_allclose(mom["single_origin"][k], ref_mom["single_origin"][k], rtol=1e-11, atol=1e-13)
+    assert program._cache_size() == 1  # traced and compiled once, for the padded length
+    with pytest.raises(ValueError, match="rows=False"):
+        block_program(3, "sum", True, False, padded=True)
+
+
 @pytest.mark.parametrize("overlap", [True, "process"])
 def test_streaming_worker_gives_the_same_results_in_order(overlap):
     p = tiny_params(block=16)
