@@ -257,13 +257,13 @@ def _warn_results(res: dict) -> None:
 
 
 def _emit(res: dict, as_json: bool, path) -> None:
-    from . import report
+    from . import results_text
 
     _warn_results(res)
     if as_json:
-        typer.echo(report.to_json(res))
+        typer.echo(results_text.to_json(res))
     else:
-        typer.echo(report.format_results(res))
+        typer.echo(results_text.format_results(res))
         typer.echo(f"results in {path}")
 
 
@@ -271,44 +271,57 @@ def _emit(res: dict, as_json: bool, path) -> None:
 def analyze_command(
     files: List[Path] = typer.Argument(..., help="Run files (.h5md, .h5)."),
     as_json: bool = typer.Option(False, "--json", help="One JSON object per file, one line each."),
+    recompute: bool = typer.Option(False, "--recompute",
+                                   help="Recompute from the pools even where the file holds this code's results."),
 ):
-    """Results of run files, recomputed from the stored pools (nothing is rerun)."""
-    from . import report, storage
+    """Results of run files, from the stored pools (nothing is rerun).
+
+    A finished file holds the results its run computed; they are printed as they are
+    when the same code computed them (granular.results_cache), and recomputed from the
+    pools otherwise, or with --recompute.
+    """
+    from . import results_text, storage  # report (and JAX) only where results are recomputed
 
     failed = False
     for path in files:
         try:
-            res = _analyze_one(path)
+            res = _analyze_one(path, recompute)
         except storage.RunFileError as exc:
             failed = True
             typer.echo(f"granular: error: {exc}", err=True)
             if as_json:
-                typer.echo(report.to_json({"path": str(path), "error": str(exc)}))
+                typer.echo(results_text.to_json({"path": str(path), "error": str(exc)}))
             continue
         _warn_results(res)
         if as_json:
-            typer.echo(report.to_json(res))
+            typer.echo(results_text.to_json(res))
         else:
             typer.echo(f"== {path}")
-            typer.echo(report.format_results(res))
+            typer.echo(results_text.format_results(res))
     if failed:
         raise typer.Exit(2)
 
 
-def _analyze_one(path) -> dict:
+def _analyze_one(path, recompute: bool = False) -> dict:
     """Return report.results(path), after the checks ``info`` makes too (storage.file_state).
 
     A file that is readable but not what analyze needs raises DamagedFileError.
+    Results that this code stored are read without importing report (and JAX).
     """
-    from . import report, storage
+    from . import results_cache, storage
 
     if os.path.isfile(path):
         storage.tidy(path)
     st = storage.file_state(path)
     if st["state"] == "damaged":
         raise storage.DamagedFileError(f"{path}: damaged run file: {st['problems'][0]}")
+    stored = None if recompute else results_cache.results(path)
+    if stored is not None:
+        return stored
+    from . import report
+
     try:
-        return report.results(path)
+        return report.results(path, recompute=recompute)
     except storage.RunFileError:
         raise
     except (KeyError, ValueError, TypeError, OSError, RuntimeError) as exc:
@@ -339,9 +352,9 @@ def info_command(
     if info["state"] == "damaged" and not as_json:
         _fail(f"{file}: damaged run file: {info['problems'][0]}")
     if as_json:
-        from . import report  # the JSON writer (and with it JAX)
+        from . import results_text  # the JSON writer
 
-        typer.echo(report.to_json(info))
+        typer.echo(results_text.to_json(info))
     else:
         p = info["parameters"]
         typer.echo(f"{file}: {info['state']} (status {info['status']}), {info['samples']:,} samples written")

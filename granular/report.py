@@ -43,7 +43,6 @@ Estimators (keys of the results dict):
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 from dataclasses import dataclass
@@ -61,8 +60,9 @@ from analysis.memory_kernel import fit_memory_kernel, truncation_mask
 from analysis.observables import VelocityMoments, measured_cooling_rate
 from analysis.observables import steady_temperature
 
-from . import storage
-from .shear_report import ShearModeResults, format_shear_modes, shear_mode_results
+from . import results_cache, storage
+from .results_text import ShearModeResults, format_results, to_json  # noqa: F401 (re-exported)
+from .shear_report import shear_mode_results
 
 UNITS_NOTE = (
     "Reduced units of Lutsko, Brey & Dufty, PRE 65, 051304 (2002): lengths in ell = 1/(n sigma^(d-1)) "
@@ -828,13 +828,18 @@ def store_results(f: h5py.File, res: dict) -> None:
         del f["analysis/results"]
     g = f.create_group("analysis/results")
     attrs = {k: v for k, v in res.items() if k not in ("complete", "path")}
+    cached = results_cache.cache_attrs(attrs)  # the dict itself, for results() to read back
     if isinstance(attrs.get("shear_modes"), list):  # HDF5 attributes hold per-shell lists, not a list of dicts
         attrs["shear_modes"] = ShearModeResults.from_json(attrs).to_attrs()["shear_modes"]
-    storage.write_attrs(g, attrs)
+    storage.write_attrs(g, {**attrs, **cached})
 
 
-def results(path, require_complete: bool = True) -> dict:
-    """Results of the run file at ``path`` (recomputed from the stored pools).
+def results(path, require_complete: bool = True, recompute: bool = False) -> dict:
+    """Results of the run file at ``path``, from the stored pools.
+
+    A complete file whose /analysis/results this same code stored
+    (granular.results_cache) gives those results, as recomputing would; otherwise
+    everything is recomputed from the stored pools.
 
     Parameters
     ----------
@@ -842,6 +847,8 @@ def results(path, require_complete: bool = True) -> dict:
         A run file written by ``granular run``.
     require_complete : bool
         Refuse a file whose run has not completed.
+    recompute : bool
+        Recompute even where this code's results are stored.
 
     Returns
     -------
@@ -864,95 +871,12 @@ def results(path, require_complete: bool = True) -> dict:
             hint = f"; resume it with `granular run --resume --output {path}`"
         raise storage.RunFileError(f"{path}: incomplete run ({st['state']}, status {st['status']}){hint}")
     with storage.open_run_file(path) as f:
-        res = compute_results(f)
+        res = None if recompute or not complete else results_cache.stored_results(f)
+        if res is None:
+            res = compute_results(f)
         res["complete"] = storage.is_complete(f)
     res["path"] = os.fspath(path)
     return res
-
-
-def to_json(res: dict) -> str:
-    """One-line JSON of a results dict; NaN and inf become null (JSON has no NaN).
-
-    Parameters
-    ----------
-    res : dict
-        A results dict.
-
-    Returns
-    -------
-    str
-    """
-    def clean(v):
-        if isinstance(v, dict):
-            return {k: clean(x) for k, x in v.items()}
-        if isinstance(v, (list, tuple)):
-            return [clean(x) for x in v]
-        if isinstance(v, (bool, np.bool_)):
-            return bool(v)
-        if isinstance(v, (int, np.integer)):
-            return int(v)
-        if isinstance(v, (float, np.floating)):
-            return storage.finite_or_none(v)
-        return v
-
-    return json.dumps(clean(res), separators=(", ", ": "), allow_nan=False)
-
-
-def _pm(x, e=None, digits=5) -> str:
-    if x is None or (isinstance(x, float) and not math.isfinite(x)):
-        return "n/a"
-    if e is None or not math.isfinite(e):
-        return f"{x:.{digits}g}"
-    return f"{x:.{digits}g} ± {e:.2g}"
-
-
-def format_results(res: dict) -> str:
-    """Human-readable summary of a results dict (the text of ``granular analyze``).
-
-    Parameters
-    ----------
-    res : dict
-        A results dict (:func:`compute_results`).
-
-    Returns
-    -------
-    str
-        Several lines, in the paper's reduced units.
-    """
-    r = res
-    mf = r.get("memory_fit", {})
-    lines = [
-        f"state point: N={r['n']}  n*={r['density']:g}  alpha={r['restitution']:g}  d={r['dimension']}  "
-        f"seed={r['seed']}  w*={r['w_star']:.6g} ({r['w_star_source']})",
-        f"production: {r['collisions']:,} collisions, {r['samples']:,} samples, {r.get('vacf_blocks', 0)} "
-        f"VACF blocks, s* = {r['duration']:.5g}",
-        f"T**            {_pm(r['temperature'], r['temperature_error'])}   cell {_pm(r['temperature_cell'])}"
-        f"   Fourier {_pm(r['temperature_fourier'])}",
-        f"zeta*          {_pm(r['cooling_rate'], r['cooling_rate_error'])}   Enskog {_pm(r['cooling_rate_enskog'])}"
-        f"   (Sonine {_pm(r['cooling_rate_enskog_sonine'])})",
-        f"Z = p/nT       {_pm(r['compressibility'])}   Enskog {_pm(r['compressibility_enskog'])}",
-        f"collision rate {_pm(r['collision_rate'])} per particle per s*   Enskog {_pm(r['collision_rate_enskog'])}",
-        f"a2             {_pm(r['a2'], r['a2_error'])}   Sonine theory {_pm(r['a2_sonine'])}",
-        "D** (ell^2/s*):",
-        f"  Green-Kubo        {_pm(r['D_green_kubo'], r['D_green_kubo_error'])}   truncated (ln C = -4) "
-        f"{_pm(r['D_green_kubo_truncated'], r['D_green_kubo_truncated_error'])}",
-        f"  GK cell flow      {_pm(r['D_green_kubo_cell'], r['D_green_kubo_cell_error'])}   "
-        f"GK Fourier flow {_pm(r['D_green_kubo_fourier'], r['D_green_kubo_fourier_error'])}",
-        f"  Einstein 1-origin {_pm(r['D_einstein'], r['D_einstein_error'])}   multi-origin "
-        f"{_pm(r['D_einstein_multi_origin'], r['D_einstein_multi_origin_error'])}",
-        f"  Enskog            {_pm(r['D_enskog'])}   D/D_E = {_pm(r['D_over_D_enskog'], r['D_over_D_enskog_error'])}"
-        f"   (cell {_pm(r['D_over_D_enskog_cell'])}, Fourier {_pm(r['D_over_D_enskog_fourier'])})",
-        f"memory kernel: gamma+ {_pm(mf.get('gamma_plus'), mf.get('gamma_plus_error'))}  gamma- "
-        f"{_pm(mf.get('gamma_minus'), mf.get('gamma_minus_error'))}  M(0) "
-        f"{_pm(mf.get('memory_amplitude'), mf.get('memory_amplitude_error'))}  lambda "
-        f"{_pm(mf.get('memory_decay_rate'), mf.get('memory_decay_rate_error'))}  (omega1** {_pm(mf.get('omega1'))})",
-        f"L/L_c {_pm(r['L_over_Lc'])}   shear-mode energy {_pm(r['shear_mode_energy'])} x equipartition "
-        f"({r['shear_mode_label']})",
-        f"engine {_pm(r['collisions_per_second'], digits=3)} collisions/s",
-    ]
-    if r.get("shear_modes"):
-        lines.append(format_shear_modes(ShearModeResults.from_json(r)))
-    return "\n".join(lines)
 
 
 def curves(path) -> dict:

@@ -32,7 +32,6 @@ A run without the pools (older files) gives NaN numbers, an empty
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import h5py
 import jax
@@ -45,128 +44,7 @@ from analysis.shear_modes import effective_viscosity, fit_decay_rate
 
 from . import storage
 from .instability import classify_state
-
-
-def _nan() -> float:
-    return float("nan")
-
-
-@dataclass(frozen=True)
-class ShearModeShell:
-    """One |k| shell: fit of C_⊥ and its Enskog counterpart (units: module docstring)."""
-
-    wavenumber: float
-    index_squared: int
-    decay_rate: float
-    decay_rate_error: float
-    decay_rate_enskog: float
-    mode_energy: float
-    mode_energy_error: float
-    longitudinal_energy: float
-    window: tuple
-    chi2_dof: float
-    n_points: int
-    viscosity: float
-
-    def to_json(self) -> dict:
-        """Return the shell as one entry of the ``shear_modes`` list of ``granular analyze --json``."""
-        return {"wavenumber": self.wavenumber, "index_squared": self.index_squared,
-                "decay_rate": self.decay_rate, "decay_rate_error": self.decay_rate_error,
-                "decay_rate_enskog": self.decay_rate_enskog, "mode_energy": self.mode_energy,
-                "mode_energy_error": self.mode_energy_error, "longitudinal_energy": self.longitudinal_energy,
-                "window": list(self.window), "chi2_dof": self.chi2_dof, "n_points": self.n_points,
-                "viscosity": self.viscosity}
-
-
-@dataclass(frozen=True)
-class ShearModeResults:
-    """Shear-mode results of a run (the smallest shell first in ``shells``)."""
-
-    shells: tuple = ()
-    decay_rate: float = field(default_factory=_nan)
-    decay_rate_error: float = field(default_factory=_nan)
-    decay_rate_enskog: float = field(default_factory=_nan)
-    decay_rate_enskog_full: float = field(default_factory=_nan)
-    viscosity: float = field(default_factory=_nan)
-    viscosity_error: float = field(default_factory=_nan)
-    viscosity_all_shells: float = field(default_factory=_nan)
-    viscosity_all_shells_error: float = field(default_factory=_nan)
-    viscosity_enskog: float = field(default_factory=_nan)
-    D_mode_coupling: float = field(default_factory=_nan)
-    D_mode_coupling_error: float = field(default_factory=_nan)
-    D_mode_coupling_enskog: float = field(default_factory=_nan)
-    D_enskog: float = field(default_factory=_nan)
-    dominance: float = field(default_factory=_nan)
-    state: str = "no current pools"
-    n_blocks: int = 0
-
-    def to_json(self) -> dict:
-        """Return the ``granular analyze --json`` keys (module docstring); NaN where not available."""
-        return {
-            "shear_mode_decay_rate": self.decay_rate,
-            "shear_mode_decay_rate_error": self.decay_rate_error,
-            "shear_mode_decay_rate_enskog": self.decay_rate_enskog,
-            "shear_mode_decay_rate_enskog_full": self.decay_rate_enskog_full,
-            "shear_viscosity_measured": self.viscosity,
-            "shear_viscosity_measured_error": self.viscosity_error,
-            "shear_viscosity_all_shells": self.viscosity_all_shells,
-            "shear_viscosity_all_shells_error": self.viscosity_all_shells_error,
-            "shear_viscosity_enskog": self.viscosity_enskog,
-            "D_mode_coupling": self.D_mode_coupling,
-            "D_mode_coupling_error": self.D_mode_coupling_error,
-            "D_mode_coupling_enskog": self.D_mode_coupling_enskog,
-            "shear_mode_dominance": self.dominance,
-            "shear_state": self.state,
-            "shear_mode_blocks": self.n_blocks,
-            "shear_modes": [s.to_json() for s in self.shells],
-        }
-
-    @classmethod
-    def from_json(cls, res: dict) -> "ShearModeResults":
-        """Return the typed results of the keys of :meth:`to_json` in ``res`` (null read as NaN).
-
-        Parameters
-        ----------
-        res : dict
-            A results dict (``granular analyze --json``, or a sweep record's ``result``).
-            ``shear_modes`` may be the list of :meth:`to_json` or the dict of per-shell
-            lists of :meth:`to_attrs`.
-        """
-        def num(key):
-            v = res.get(key)
-            return _nan() if v is None else float(v)
-
-        rows = res.get("shear_modes") or []
-        if isinstance(rows, dict):
-            keys = list(rows)
-            # the per-shell lists of one run have one entry per shell each
-            rows = [dict(zip(keys, vals, strict=True)) for vals in zip(*(rows[k] for k in keys), strict=True)]
-        shells = []
-        for r in rows:
-            vals = {k: (_nan() if r[k] is None else r[k]) for k in ShearModeShell.__dataclass_fields__}
-            vals["window"] = tuple(float(x) for x in vals["window"])
-            vals["index_squared"], vals["n_points"] = int(vals["index_squared"]), int(vals["n_points"])
-            shells.append(ShearModeShell(**vals))
-        return cls(
-            shells=tuple(shells), decay_rate=num("shear_mode_decay_rate"),
-            decay_rate_error=num("shear_mode_decay_rate_error"),
-            decay_rate_enskog=num("shear_mode_decay_rate_enskog"),
-            decay_rate_enskog_full=num("shear_mode_decay_rate_enskog_full"),
-            viscosity=num("shear_viscosity_measured"), viscosity_error=num("shear_viscosity_measured_error"),
-            viscosity_all_shells=num("shear_viscosity_all_shells"),
-            viscosity_all_shells_error=num("shear_viscosity_all_shells_error"),
-            viscosity_enskog=num("shear_viscosity_enskog"), D_mode_coupling=num("D_mode_coupling"),
-            D_mode_coupling_error=num("D_mode_coupling_error"), D_mode_coupling_enskog=num("D_mode_coupling_enskog"),
-            dominance=num("shear_mode_dominance"), state=str(res.get("shear_state", "no current pools")),
-            n_blocks=int(res.get("shear_mode_blocks") or 0))
-
-    def to_attrs(self) -> dict:
-        """As :meth:`to_json`, with ``shear_modes`` a dict of per-shell lists (HDF5 attributes)."""
-        out = self.to_json()
-        rows = out.pop("shear_modes")
-        keys = [k for k in ShearModeShell.__dataclass_fields__]
-        out["shear_modes"] = {k: [r[k] for r in rows] for k in keys} if rows else {}
-        return out
+from .results_text import ShearModeResults, ShearModeShell, _nan, format_shear_modes  # noqa: F401 (re-exported)
 
 
 def _pool(f, key):
@@ -253,14 +131,3 @@ def shear_mode_results(f: h5py.File) -> ShearModeResults:
         D_enskog=d_e, dominance=dominance, state=state, n_blocks=n_blocks)
 
 
-def format_shear_modes(res: ShearModeResults) -> str:
-    """Human-readable lines for ``granular analyze`` (one per shell)."""
-    lines = [(f"shear modes ({res.n_blocks} blocks, state: {res.state}); eta_eff* = {res.viscosity:.4g} "
-             f"± {res.viscosity_error:.2g} at k_min, {res.viscosity_all_shells:.4g} all shells "
-             f"(Enskog {res.viscosity_enskog:.4g}); D_MC** = {res.D_mode_coupling:.4g}"
-             f" ± {res.D_mode_coupling_error:.2g} (Enskog inputs {res.D_mode_coupling_enskog:.4g})")]
-    for s in res.shells:
-        lines.append(f"  |k| = {s.wavenumber:.4g}: Gamma = {s.decay_rate:.4g} ± {s.decay_rate_error:.2g} "
-                     f"(Enskog {s.decay_rate_enskog:.4g}), energy {s.mode_energy:.3g} x equipartition, "
-                     f"window [{s.window[0]:.3g}, {s.window[1]:.3g}] s*, chi2/dof {s.chi2_dof:.3g}")
-    return "\n".join(lines)

@@ -95,6 +95,7 @@ VOLATILE_ATTRIBUTES = frozenset({
     "created", "updated", "completed", "run_id", "resumes", "hostname",
     "wall_seconds", "engine_seconds", "analysis_seconds", "collisions_per_second",
     "analysis_seconds_per_block", "git_commit", "git_dirty", "resumed_with_git_commit",
+    "results_code",  # the fingerprint of the code that stored the results (granular.results_cache)
 })
 
 UNITS = {

@@ -239,3 +239,22 @@ def test_cli_sets_float64_before_jax(tmp_path):
     code = "import granular.cli, jax, jax.numpy as jnp; print(jax.config.jax_enable_x64, jnp.zeros(1).dtype)"
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
     assert out.stdout.split() == ["True", "float64"], out.stderr
+
+
+def test_analyze_of_a_finished_file_reads_its_results_without_jax(done):
+    """The stored results of this code are printed as recomputed ones would be, and JAX stays unloaded."""
+    import subprocess
+    import sys
+
+    path, _ = done
+    code = ("import sys\nfrom granular.cli import main\nsys.argv = ['granular', 'analyze', sys.argv[1], '--json']"
+            + "{}\ntry:\n    main()\nexcept SystemExit:\n    pass\nprint('jax' in sys.modules, file=sys.stderr)\n")
+    env = {**os.environ, "JAX_ENABLE_X64": "1"}
+    outs = {}
+    for label, extra in (("stored", ""), ("recomputed", " + ['--recompute']")):
+        out = subprocess.run([sys.executable, "-c", code.format(extra), path], env=env, capture_output=True,
+                             text=True, timeout=300)
+        assert out.returncode == 0, out.stderr[-2000:]
+        outs[label] = (out.stdout, out.stderr.strip().splitlines()[-1])
+    assert outs["stored"][1] == "False" and outs["recomputed"][1] == "True"
+    assert outs["stored"][0] == outs["recomputed"][0] and json.loads(outs["stored"][0])["D_green_kubo"] > 0

@@ -657,18 +657,22 @@ def test_info_complete_means_analyze_works(done):
 # ============================================================== warnings, JSON, timestamps
 def test_report_warnings_are_printed_one_line_each(runner, done, monkeypatch):
     path, _ = done
-    real = report.results
+    from granular import results_cache
 
-    def with_warnings(p, *a, **k):
-        return {**real(p, *a, **k), "warnings": ["block shorter than the VACF decay", "no full block"]}
+    def with_warnings(real):
+        def results(p, *a, **k):
+            return {**real(p, *a, **k), "warnings": ["block shorter than the VACF decay", "no full block"]}
+        return results
 
-    monkeypatch.setattr(report, "results", with_warnings)
-    for extra in ([], ["--json"]):
+    # both ways to the results: stored by this code (results_cache), recomputed (report)
+    monkeypatch.setattr(report, "results", with_warnings(report.results))
+    monkeypatch.setattr(results_cache, "results", with_warnings(results_cache.results))
+    for extra in ([], ["--json"], ["--recompute"]):
         res = runner.invoke(app, ["analyze", path, *extra])
         assert res.exit_code == 0, res.output
         warn = [ln for ln in res.stderr.splitlines() if ln.strip()]
         assert warn == ["granular: warning: block shorter than the VACF decay", "granular: warning: no full block"]
-    monkeypatch.setattr(report, "results", real)
+    monkeypatch.undo()
     res = runner.invoke(app, ["analyze", path])
     assert res.exit_code == 0 and "warning" not in res.stderr
 

@@ -75,6 +75,13 @@ def test_storage_only_stores():
                      allowed=SHARED) == []
 
 
+def test_stored_results_are_read_and_printed_without_the_analysis_stack():
+    loaded = loaded_after("granular.results_cache", "granular.results_text")
+    assert "h5py" in loaded and "granular.results_cache" in loaded
+    assert offending(loaded, ("jax", "jaxlib", "optax", "numba", "analysis", "granular.report",
+                              "granular.shear_report", "granular.run", "granular.engine"), allowed=SHARED) == []
+
+
 def test_the_probe_sees_a_layer_that_does_import_jax():
     # The run pipeline joins engine and analysis, so the same check on it must find JAX:
     # a probe that found nothing anywhere would pass the tests above vacuously.

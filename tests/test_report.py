@@ -179,3 +179,71 @@ def test_from_dict_round_trip(which, request):
     back = report.RunResults.from_dict(json.loads(report.to_json(d)))
     assert report.to_json(back.to_dict()) == report.to_json(d)
     assert back.green_kubo["raw"].ratio == d["D_over_D_enskog"]
+
+
+def test_stored_results_are_read_back_only_from_this_code(tiny, tmp_path, monkeypatch):
+    """A finished file's stored results are what a recomputation gives; they are used only while
+    the code fingerprint is today's (granular.results_cache)."""
+    import json
+
+    from granular import results_cache, results_text
+
+    stored, fresh = report.results(tiny), report.results(tiny, recompute=True)
+    assert results_text.to_json(stored) == results_text.to_json(fresh)
+    assert results_text.format_results(stored) == results_text.format_results(fresh)
+    _same({k: v for k, v in stored.items() if k != "memory_fit"}, {k: v for k, v in fresh.items() if k != "memory_fit"})
+
+    # a marked copy shows which path was taken
+    marked = tmp_path / "marked.h5"
+    shutil.copy(tiny, marked)
+    with h5py.File(marked, "r+") as f:
+        g = f["analysis/results"]
+        res = json.loads(g.attrs[results_cache.RESULTS_JSON])
+        res["D_green_kubo"] = -1.0
+        g.attrs[results_cache.RESULTS_JSON] = json.dumps(res)
+    assert report.results(marked)["D_green_kubo"] == -1.0  # read back, not recomputed
+    assert results_cache.results(marked)["D_green_kubo"] == -1.0
+    assert report.results(marked, recompute=True)["D_green_kubo"] == fresh["D_green_kubo"]
+    # the volatile numbers come from their own attributes, not from the string
+    assert json.loads(h5py.File(tiny, "r")["analysis/results"].attrs["results_json"])["collisions_per_second"] is None
+    assert stored["collisions_per_second"] == fresh["collisions_per_second"] > 0
+
+    # another library version (or other source) is another fingerprint: recomputed
+    real = importlib_version = results_cache.importlib.metadata.version
+    monkeypatch.setattr(results_cache.importlib.metadata, "version",
+                        lambda name: "0.0-other" if name == "numpy" else real(name))
+    results_cache.code_fingerprint.cache_clear()
+    try:
+        assert results_cache.results(marked) is None
+        assert report.results(marked)["D_green_kubo"] == fresh["D_green_kubo"]
+    finally:
+        monkeypatch.setattr(results_cache.importlib.metadata, "version", importlib_version)
+        results_cache.code_fingerprint.cache_clear()
+    assert results_cache.results(marked)["D_green_kubo"] == -1.0
+
+
+def test_code_fingerprint_follows_the_source(tmp_path, monkeypatch):
+    """One changed byte in a source file of the packages gives another fingerprint."""
+    from granular import results_cache
+
+    pkg = tmp_path / "granular"
+    shutil.copytree(granular_runs.__file__.rsplit("/tests/", 1)[0] + "/granular", pkg,
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    here = results_cache._package_sources
+
+    def sources(name):
+        if name != "granular":
+            return here(name)
+        return [(str(p.relative_to(pkg)), str(p)) for p in sorted(pkg.rglob("*.py"))]
+
+    monkeypatch.setattr(results_cache, "_package_sources", sources)
+    results_cache.code_fingerprint.cache_clear()
+    try:
+        before = results_cache.code_fingerprint()
+        assert before == results_cache.code_fingerprint()
+        with open(pkg / "report.py", "a") as fh:
+            fh.write("\n# one more line\n")
+        results_cache.code_fingerprint.cache_clear()
+        assert results_cache.code_fingerprint() != before
+    finally:
+        results_cache.code_fingerprint.cache_clear()
