@@ -7,8 +7,9 @@ Each command is run as a new process (as a user would), three ways, side by side
   memory-kernel fit, tracing are skipped);
 * ``off``: ``GRANULAR_JAX_CACHE=0`` (no persistent cache: every process compiles).
 
-Commands: ``granular info FILE``, ``granular analyze FILE --json``,
-``granular run --quick`` (N = 108, 5e4 + 2e5 + 2e5 collisions). FILE is made by
+Commands: ``granular info FILE``, ``granular analyze FILE --json`` (reads the results
+that ``run`` stored: granular.results_cache), ``granular analyze FILE --json --recompute``
+(recomputes them from the pools), ``granular run --quick`` (N = 108, 5e4 + 2e5 + 2e5 collisions). FILE is made by
 the first ``run --quick``. Numba's own cache (engine kernel) is warm in every
 case after the first call. Prints a table; ``--json`` writes it.
 
@@ -49,21 +50,22 @@ def main(argv=None):
     commands = {
         "run --quick": lambda: ["run", "--quick", "--no-progress", "--force", "--output", path],
         "analyze --json": lambda: ["analyze", path, "--json"],
+        "analyze --recompute": lambda: ["analyze", path, "--json", "--recompute"],
         "info": lambda: ["info", path],
     }
     print(f"fixed cost (s, whole processes), {os.cpu_count()} CPU threads, load {os.getloadavg()[0]:.1f}")
-    print(f"{'command':16s} {'cold':>7s} {'warm':>7s} {'off':>7s}")
+    print(f"{'command':20s} {'cold':>7s} {'warm':>7s} {'off':>7s}")
     table = {}
     env_off = {**base, "GRANULAR_JAX_CACHE": "0"}
     wall(["run", "--quick", "--no-progress", "--output", path], env_off)  # the file; Numba cache warm
     for name, cmd in commands.items():
         # a fresh cache folder per command: its cold call compiles everything it needs
-        env_cache = {**base, "GRANULAR_JAX_CACHE": os.path.join(work, "cache-" + name.split()[0])}
+        env_cache = {**base, "GRANULAR_JAX_CACHE": os.path.join(work, "cache-" + name.replace(" ", "").replace("-", ""))}
         cold = wall(cmd(), env_cache)
         warm = min(wall(cmd(), env_cache) for _ in range(args.repeat))
         off = min(wall(cmd(), env_off) for _ in range(args.repeat))
         table[name] = {"cold": cold, "warm": warm, "off": off}
-        print(f"{name:16s} {cold:7.2f} {warm:7.2f} {off:7.2f}", flush=True)
+        print(f"{name:20s} {cold:7.2f} {warm:7.2f} {off:7.2f}", flush=True)
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"load": os.getloadavg()[0], "cpus": os.cpu_count(), "seconds": table}, fh, indent=1)
