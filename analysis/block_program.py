@@ -132,7 +132,12 @@ class BlockView:
         c, s, sum_c, sum_s = self.modes[:4]
         n = self.velocity.shape[-2]
         re, im = (2.0 / n) * sum_c, -(2.0 / n) * sum_s  # û(k) = (2/N) Σ_i v_i e^{−ik·r_i}
-        u = jnp.einsum("...nk,...kd->...nd", c, re) - jnp.einsum("...nk,...kd->...nd", s, im)
+        # Σ_k Re[û(k) e^{ik·r_j}] = Σ_k (re cos − im sin), the d terms written out: one fused
+        # elementwise loop, where an einsum is a batch of nb (N × d)(d × d) products (1.1×
+        # the whole block program at N = 108 and 500, docs/performance.md)
+        u = 0.0
+        for k in range(c.shape[-1]):
+            u = u + (c[..., k:k + 1] * re[..., None, k, :] - s[..., k:k + 1] * im[..., None, k, :])
         return self.velocity - (u + jnp.mean(self.velocity, axis=-2, keepdims=True))
 
     @cached_property

@@ -112,7 +112,7 @@ def shell_wavenumbers(box: float, dimension: int, max_index_squared: int = MAX_I
     return 2.0 * np.pi / float(box) * np.sqrt(shells)
 
 
-#: Samples per step of the lax.map over a block (memory O(SAMPLE_BATCH·N·n_k)).
+#: Samples per step of the loop over a block (memory O(SAMPLE_BATCH·N·n_k)).
 SAMPLE_BATCH = 64
 
 
@@ -173,9 +173,10 @@ def _momentum_density(position_t, velocity_t, m, box, axis_phases=None):
 
     The per-axis factors are made once for the block, outside the loop: inside it
     XLA would fuse the cosine into every product and evaluate it again for each k.
-    lax.map over batches of :data:`SAMPLE_BATCH` samples bounds the memory at
-    O(SAMPLE_BATCH·N·n_k), whatever nb (the block is zero-padded to a whole number
-    of batches; zero velocities add nothing and the padding is cut off).
+    A fori_loop over batches of :data:`SAMPLE_BATCH` samples bounds the memory at
+    O(SAMPLE_BATCH·N·n_k), whatever nb; each step slices its batch out of the
+    (d, nb, N) arrays in place (the block is zero-padded to a whole number of
+    batches; zero velocities add nothing and the padding is cut off).
     """
     d, nb, n = velocity_t.shape
     cos_axis, sin_axis = axis_phase_factors(position_t, box) if axis_phases is None else axis_phases
@@ -187,16 +188,18 @@ def _momentum_density(position_t, velocity_t, m, box, axis_phases=None):
         cos_axis, sin_axis, velocity_t = (jnp.concatenate([x, zeros], axis=1)
                                           for x in (cos_axis, sin_axis, velocity_t))
 
-    def chunks(x):
-        return jnp.moveaxis(x.reshape(d, steps, batch, n), 1, 0)  # (steps, d, batch, N)
+    def step(i, out):
+        def batch_of(x):  # (d, batch, N), no transposed copy of the block
+            return jax.lax.dynamic_slice_in_dim(x, i * batch, batch, axis=1)
 
-    def one(csv):
-        c, s, v = csv  # (d, batch, N)
-        er, ei = _phase_products(c, s, m)  # (n_k, batch, N)
-        return jnp.einsum("ktn,dtn->tkd", er, v), jnp.einsum("ktn,dtn->tkd", ei, v)
+        er, ei = _phase_products(batch_of(cos_axis), batch_of(sin_axis), m)  # (n_k, batch, N)
+        v = batch_of(velocity_t)
+        return tuple(jax.lax.dynamic_update_slice_in_dim(o, jnp.einsum("ktn,dtn->tkd", e, v), i * batch, 0)
+                     for o, e in zip(out, (er, ei), strict=True))
 
-    re, im = jax.lax.map(one, (chunks(cos_axis), chunks(sin_axis), chunks(velocity_t)))
-    return re.reshape((-1,) + re.shape[2:])[:nb], im.reshape((-1,) + im.shape[2:])[:nb]
+    zeros = jnp.zeros((steps * batch, len(m), d))
+    re, im = jax.lax.fori_loop(0, steps, step, (zeros, zeros))
+    return re[:nb], im[:nb]
 
 
 def _time_correlation(re, im):
