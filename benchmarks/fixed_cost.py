@@ -60,7 +60,8 @@ def main(argv=None):
     wall(["run", "--quick", "--no-progress", "--output", path], env_off)  # the file; Numba cache warm
     for name, cmd in commands.items():
         # a fresh cache folder per command: its cold call compiles everything it needs
-        env_cache = {**base, "GRANULAR_JAX_CACHE": os.path.join(work, "cache-" + name.replace(" ", "").replace("-", ""))}
+        folder = "cache-" + name.replace(" ", "").replace("-", "")
+        env_cache = {**base, "GRANULAR_JAX_CACHE": os.path.join(work, folder)}
         cold = wall(cmd(), env_cache)
         warm = min(wall(cmd(), env_cache) for _ in range(args.repeat))
         off = min(wall(cmd(), env_off) for _ in range(args.repeat))
