@@ -700,6 +700,7 @@ class _Run:
         self._ensure_room(0, checkpoint=True)
         with storage.write_errors_raised(self.path):
             self.rf.flush()
+        self._last_write = time.monotonic()
         storage.fsync_path(self.path)  # the data the checkpoint points to is on disk first
         pos = self.rf.positions()
         names = sorted(pos)
