@@ -278,22 +278,24 @@ def analyse_block(time, position, unwrapped, velocity, box: float, origin, cells
     (series, rows, moments) : dicts of NumPy float64 arrays (one device-to-host transfer).
     """
     nb = int(np.shape(time)[0])
-    if pad_to is not None and not rows and nb < int(pad_to):
-        f = block_program(int(cells), str(projection), False, bool(fields), padded=True)
+    padded = pad_to is not None and not rows and nb < int(pad_to)
+    f = block_program(int(cells), str(projection), bool(rows), bool(fields), padded=padded)
+    valid = ()
+    if padded:
         extra = int(pad_to) - nb
 
         def pad(x):
             x = np.asarray(x, np.float64)
             return np.concatenate([x, np.repeat(x[-1:], extra, axis=0)])
 
-        out = f(pad(time), pad(position), pad(unwrapped), pad(velocity), np.float64(box),
-                jnp.asarray(origin, jnp.float64), np.int64(nb))
-        series, pool_rows, moments = jax.device_get(out)
-        moments = {k: (v[:nb] if k in FIELDS else v) for k, v in moments.items()}
-        return {k: v[:nb] for k, v in series.items()}, pool_rows, moments
-    f = block_program(int(cells), str(projection), bool(rows), bool(fields))
+        time, position, unwrapped, velocity = (pad(x) for x in (time, position, unwrapped, velocity))
+        valid = (np.int64(nb),)
     # np.float64, not jnp.float64: the same float64 argument without a conversion program
     out = f(jnp.asarray(time, jnp.float64), jnp.asarray(position, jnp.float64),
             jnp.asarray(unwrapped, jnp.float64),
-            jnp.asarray(velocity, jnp.float64), np.float64(box), jnp.asarray(origin, jnp.float64))
-    return jax.device_get(out)
+            jnp.asarray(velocity, jnp.float64), np.float64(box), jnp.asarray(origin, jnp.float64), *valid)
+    series, pool_rows, moments = jax.device_get(out)
+    if padded:  # the series and fields of the real samples only
+        series = {k: v[:nb] for k, v in series.items()}
+        moments = {k: (v[:nb] if k in FIELDS else v) for k, v in moments.items()}
+    return series, pool_rows, moments

@@ -321,7 +321,7 @@ def _analyze_one(path, recompute: bool = False) -> dict:
     from . import report
 
     try:
-        return report.results(path, recompute=recompute)
+        return report.results(path, recompute=True)  # nothing this code stored: recompute
     except storage.RunFileError:
         raise
     except (KeyError, ValueError, TypeError, OSError, RuntimeError) as exc:

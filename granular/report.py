@@ -870,10 +870,12 @@ def results(path, require_complete: bool = True, recompute: bool = False) -> dic
         elif st["resumable"]:
             hint = f"; resume it with `granular run --resume --output {path}`"
         raise storage.RunFileError(f"{path}: incomplete run ({st['state']}, status {st['status']}){hint}")
+    if not recompute:
+        stored = results_cache.results(path)  # complete files stored by this code only
+        if stored is not None:
+            return stored
     with storage.open_run_file(path) as f:
-        res = None if recompute or not complete else results_cache.stored_results(f)
-        if res is None:
-            res = compute_results(f)
+        res = compute_results(f)
         res["complete"] = storage.is_complete(f)
     res["path"] = os.fspath(path)
     return res

@@ -855,10 +855,8 @@ class RunFile:
 
     # ---------------------------------------------------------- appending
     @staticmethod
-    def _append(ds: h5py.Dataset, data) -> None:
-        data = np.asarray(data, dtype=ds.dtype)
-        if data.shape[0] == 0:
-            return
+    def _append(ds: h5py.Dataset, data: np.ndarray) -> None:
+        """Append rows (already of the dataset's dtype, see :meth:`_queue`) with one resize and one write."""
         n0 = ds.shape[0]
         ds.resize(n0 + data.shape[0], axis=0)
         ds[n0:] = data

@@ -209,7 +209,7 @@ def test_stored_results_are_read_back_only_from_this_code(tiny, tmp_path, monkey
     assert stored["collisions_per_second"] == fresh["collisions_per_second"] > 0
 
     # another library version (or other source) is another fingerprint: recomputed
-    real = importlib_version = results_cache.importlib.metadata.version
+    real = results_cache.importlib.metadata.version
     monkeypatch.setattr(results_cache.importlib.metadata, "version",
                         lambda name: "0.0-other" if name == "numpy" else real(name))
     results_cache.code_fingerprint.cache_clear()
@@ -217,7 +217,7 @@ def test_stored_results_are_read_back_only_from_this_code(tiny, tmp_path, monkey
         assert results_cache.results(marked) is None
         assert report.results(marked)["D_green_kubo"] == fresh["D_green_kubo"]
     finally:
-        monkeypatch.setattr(results_cache.importlib.metadata, "version", importlib_version)
+        monkeypatch.setattr(results_cache.importlib.metadata, "version", real)
         results_cache.code_fingerprint.cache_clear()
     assert results_cache.results(marked)["D_green_kubo"] == -1.0
 
