@@ -56,7 +56,8 @@ from .observables import velocity_moments
 
 require_x64()
 
-__all__ = ["BlockView", "SERIES", "ROWS", "FIELDS", "MOMENTS", "block_program", "analyse_block"]
+__all__ = ["BlockView", "SERIES", "ROWS", "FIELDS", "MOMENTS", "block_program", "prepare_block_program",
+           "analyse_block"]
 
 
 class BlockView:
@@ -256,6 +257,39 @@ def block_program(cells: int = 3, projection: str = "sum", rows: bool = True, fi
     return jax.jit(program)
 
 
+def _arguments(time, position, unwrapped, velocity, box, origin, valid=None) -> tuple:
+    """Return the program's arguments as :func:`analyse_block` passes them (one signature, one program)."""
+    # np.float64, not jnp.float64: the same float64 argument without a conversion program
+    valid = () if valid is None else (np.int64(valid),)
+    return (jnp.asarray(time, jnp.float64), jnp.asarray(position, jnp.float64), jnp.asarray(unwrapped, jnp.float64),
+            jnp.asarray(velocity, jnp.float64), np.float64(box), jnp.asarray(origin, jnp.float64), *valid)
+
+
+def prepare_block_program(nb: int, n: int, d: int, cells: int = 3, projection: str = "sum", rows: bool = True,
+                          fields: bool = False, padded: bool = False) -> None:
+    """Trace and compile :func:`block_program` for blocks of shape (nb, N, d) before the first block.
+
+    The first :func:`analyse_block` of that shape and configuration then runs the compiled
+    program at once: a run calls this in its analysis thread while the engine equilibrates,
+    so that the tracing, lowering and compilation (or the read from the persistent cache,
+    0.5-1 s) are off the critical path. Nothing is executed; the arguments are zeros of the
+    shapes and types that :func:`analyse_block` passes (placeholders without data would be
+    another signature, and the first call would compile again).
+
+    Parameters
+    ----------
+    nb, n, d : int
+        Samples per block, particles, dimension.
+    cells, projection, rows, fields, padded : see :func:`block_program` (a padded
+        program is prepared for blocks padded to nb samples).
+    """
+    nb, n, d = int(nb), int(n), int(d)
+    f = block_program(int(cells), str(projection), bool(rows), bool(fields), padded=bool(padded))
+    series = jnp.zeros((nb, n, d), jnp.float64)
+    f.lower(*_arguments(jnp.zeros(nb, jnp.float64), series, series, series, 1.0,
+                        jnp.zeros((n, d), jnp.float64), nb if padded else None)).compile()
+
+
 def analyse_block(time, position, unwrapped, velocity, box: float, origin, cells: int = 3,
                   projection: str = "sum", rows: bool = True, fields: bool = False,
                   pad_to: Optional[int] = None):
@@ -280,7 +314,7 @@ def analyse_block(time, position, unwrapped, velocity, box: float, origin, cells
     nb = int(np.shape(time)[0])
     padded = pad_to is not None and not rows and nb < int(pad_to)
     f = block_program(int(cells), str(projection), bool(rows), bool(fields), padded=padded)
-    valid = ()
+    valid = None
     if padded:
         extra = int(pad_to) - nb
 
@@ -289,11 +323,8 @@ def analyse_block(time, position, unwrapped, velocity, box: float, origin, cells
             return np.concatenate([x, np.repeat(x[-1:], extra, axis=0)])
 
         time, position, unwrapped, velocity = (pad(x) for x in (time, position, unwrapped, velocity))
-        valid = (np.int64(nb),)
-    # np.float64, not jnp.float64: the same float64 argument without a conversion program
-    out = f(jnp.asarray(time, jnp.float64), jnp.asarray(position, jnp.float64),
-            jnp.asarray(unwrapped, jnp.float64),
-            jnp.asarray(velocity, jnp.float64), np.float64(box), jnp.asarray(origin, jnp.float64), *valid)
+        valid = nb
+    out = f(*_arguments(time, position, unwrapped, velocity, box, origin, valid))
     series, pool_rows, moments = jax.device_get(out)
     if padded:  # the series and fields of the real samples only
         series = {k: v[:nb] for k, v in series.items()}

@@ -45,6 +45,9 @@ __all__ = [
 
 
 # ------------------------------------------------------------------ a2
+#: Leave-one-out means of VelocityMoments.a2_error computed at once (memory: 16 n bytes each).
+JACKKNIFE_BATCH = 256
+
 @jax.jit
 def velocity_moments(velocity):
     """(⟨v²⟩, ⟨v⁴⟩) over particles of each sample: (..., N, d) → two arrays (...)."""
@@ -155,7 +158,16 @@ class VelocityMoments:
         n = rows.shape[0]
         if n < 2:
             return float("nan")
-        loo = np.array([self._a2(np.delete(rows, i, 0), np.delete(w, i)) for i in range(n)])
+        # the leave-one-out means JACKKNIFE_BATCH at a time (row i of `keep`: every block but i, in
+        # order, so each mean is np.average's of np.delete's), then a2 of all of them in one call
+        j = np.arange(1, n)[None, :]
+        m = np.empty((n, 2))
+        for start in range(0, n, JACKKNIFE_BATCH):
+            keep = j - (j <= np.arange(start, min(start + JACKKNIFE_BATCH, n))[:, None])
+            others = rows[keep]
+            m[start:start + len(keep)] = np.average(others, axis=1,
+                                                    weights=np.broadcast_to(w[keep][..., None], others.shape))
+        loo = np.asarray(a2_from_moments(m[:, 0], m[:, 1], self.dimension))
         return float(np.sqrt((n - 1) / n * np.sum((loo - loo.mean()) ** 2)))
 
     def state(self) -> dict:

@@ -43,6 +43,7 @@ import sys
 import threading
 import time
 import traceback
+from collections import deque
 from dataclasses import dataclass
 from typing import NamedTuple, Optional
 
@@ -69,6 +70,12 @@ DEFAULT_CHECKPOINT_EVERY = 20
 #: per dataset every few seconds instead of some 18 each time.
 WRITE_SECONDS = 2.0
 WRITE_ENV = "GRANULAR_WRITE_SECONDS"
+#: Production blocks that may wait for the analysis worker, besides the one it analyses: up
+#: to PIPELINE_DEPTH, and at most PIPELINE_BYTES of samples. Where a block's analysis takes
+#: about as long as the engine's block (N ~ 100 on two cores), one block of slack made the
+#: engine wait at every slow block; a few absorb that jitter (docs/performance.md).
+PIPELINE_DEPTH = 4
+PIPELINE_BYTES = 64 << 20
 #: Bytes kept free on the disk (and below ``ulimit -f``) for the metadata of a clean
 #: stop: a run stops before a block would eat into them (docs/reliability.md).
 DISK_RESERVE = 1 << 20
@@ -102,6 +109,19 @@ class RunOptions:
         for name in ("progress", "compress"):
             if not isinstance(getattr(self, name), bool):
                 raise ParameterError(name, getattr(self, name), "must be True or False")
+
+
+def sample_block_bytes(params: RunParams, samples: int) -> int:
+    """Return the bytes of one block of ``samples`` samples as the engine hands it over.
+
+    That is its times, positions, images, velocities, T** and collision counts, 8 bytes each.
+    """
+    return int(samples) * 8 * (3 * params.n * params.dimension + 3)
+
+
+def pipeline_depth(params: RunParams, samples: int) -> int:
+    """Blocks of ``samples`` samples the engine may produce ahead of their analysis (1 to PIPELINE_DEPTH)."""
+    return int(max(1, min(PIPELINE_DEPTH, PIPELINE_BYTES // sample_block_bytes(params, samples))))
 
 
 def write_seconds() -> float:
@@ -339,8 +359,9 @@ def estimate(params: RunParams, options: Optional["RunOptions"] = None) -> RunEs
     correlator = choose_correlator(params)
     if correlator == "multitau":
         memory = float(multitau_bytes_per_particle(params)) * n + ENGINE_BYTES_PER_PARTICLE * n
-    else:
-        memory = float(block_bytes(params)) + ENGINE_BYTES_PER_PARTICLE * n
+    else:  # and the blocks that wait for the analysis (at most PIPELINE_BYTES beyond one)
+        memory = float(block_bytes(params)) + ENGINE_BYTES_PER_PARTICLE * n \
+            + (pipeline_depth(params, params.block) - 1) * sample_block_bytes(params, params.block)
     seconds = ((params.melt + params.equilibration + params.production) / COLLISIONS_PER_SECOND
                + samples * n * d * ANALYSIS_SECONDS_PER_COMPONENT)
     return RunEstimate(t_ss, rate, duration, samples, full_blocks, file_bytes, traj, ckpt, memory, seconds,
@@ -628,8 +649,15 @@ class _Run:
             raise
         rf.path = path
         storage.remove_checkpoint(path)  # the replaced run's, if any
-        eng = Engine(params)
-        return cls(params, path, options, rf, eng, StreamingAnalysis(params), w_star, "melt", {})
+        stream = StreamingAnalysis(params)
+        stream.start_worker()  # its warm-up overlaps the loading of the engine's kernels
+        try:
+            eng = Engine(params)
+        except BaseException:
+            stream.close()
+            rf.close()
+            raise
+        return cls(params, path, options, rf, eng, stream, w_star, "melt", {})
 
     @classmethod
     def resumed(cls, path, progress: bool = True) -> "_Run":
@@ -837,31 +865,37 @@ class _Run:
             return
         # blocks of params.block samples, or smaller chunks for a streamed correlator
         blocks = eng.sample(left, self.stream.chunk, progress=lambda k: bar.update(k), start=False)
-        # Block k is analysed (a second thread, StreamingAnalysis.submit) while the engine
-        # produces block k+1; its results are then written in order. Before a checkpoint the
-        # analysis is awaited first, so the checkpointed engine state ends with that block.
-        pending = None
+        # Blocks are analysed (a second thread, StreamingAnalysis.submit) while the engine produces
+        # the next ones, up to `depth` of them waiting, and their results are written in order.
+        # Before a checkpoint every block is stored first, so the checkpointed engine state ends
+        # with the last of them.
+        depth = pipeline_depth(self.params, self.stream.chunk)
+        pending: deque = deque()
+
+        def store_all():
+            while pending:
+                self._store(*pending.popleft(), bar)
+
         try:
             while True:
-                if pending is not None and self._checkpoint_due(self.blocks + 1):
-                    self._store(*pending, bar)
-                    pending = None
+                if pending and self._checkpoint_due(self.blocks + len(pending)):
+                    store_all()
                 t0 = time.perf_counter()
                 c0 = eng.collisions
                 try:
                     block = next(blocks, None)
-                except BaseException:  # e.g. collapse: block k's results are still written
-                    if pending is not None:
-                        self._store(*pending, bar)
+                except BaseException:  # e.g. collapse: the results of the blocks before are still written
+                    store_all()
                     raise
                 self.engine_seconds += time.perf_counter() - t0
                 self.engine_collisions += eng.collisions - c0
-                if pending is not None:
-                    self._store(*pending, bar)
-                    pending = None
                 if block is None:
+                    store_all()
                     break
-                pending = (block, self.stream.submit(block))
+                # the oldest is awaited only when `depth` blocks wait; finished ones are written at once
+                while pending and (len(pending) >= depth or pending[0][1].done()):
+                    self._store(*pending.popleft(), bar)
+                pending.append((block, self.stream.submit(block)))
         finally:
             self.stream.close()
 

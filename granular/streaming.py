@@ -18,6 +18,7 @@ run's time goes", has the measurements.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import time
@@ -27,7 +28,7 @@ from typing import Optional
 
 import numpy as np
 
-from analysis.block_program import analyse_block
+from analysis.block_program import analyse_block, prepare_block_program
 from analysis.currents import CURRENT_POOL_PATHS
 from analysis.diffusion import SingleOriginMSD
 from analysis.multitau import MultiTauCorrelator, levels_for, to_uniform_grid
@@ -402,9 +403,33 @@ class StreamingAnalysis:
         return pool
 
     def start_worker(self) -> None:
-        """Start the analysis process now if this run uses one, so it warms up while the engine runs."""
-        if self._mode() == "process":
+        """Start this run's analysis worker now, so that it warms up while the engine runs.
+
+        A worker process is started; the worker thread first prepares (traces and
+        compiles) the block programs of this run's blocks, :meth:`_prepare_programs`.
+        Inline, nothing happens. Calling it again does nothing more.
+        """
+        mode = self._mode()
+        if mode == "process":
             self._worker_process().start()
+        elif mode == "thread" and self._executor is None:
+            self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="granular-analysis")
+            self._executor.submit(self._prepare_programs)
+
+    def _prepare_programs(self) -> None:
+        """Compile the block programs a full and a short block of this run will call (the thread's warm-up).
+
+        Only a head start: should it fail, the first block of each shape compiles its
+        program itself, as without it, and raises whatever error there is.
+        """
+        n, d = self.params.n, self.params.dimension
+        if self.correlator == "multitau":  # (samples, rows, fields, padded): every chunk, the last one
+            programs = ((self.chunk, False, True, False), (self.chunk, False, True, True))
+        else:  # a full block, the run's short last block
+            programs = ((self.block_size, True, False, False), (self.chunk, False, False, True))
+        for nb, rows, fields, padded in programs:
+            with contextlib.suppress(Exception):
+                prepare_block_program(nb, n, d, LOCAL_FLOW_CELLS, FOURIER_PROJECTION, rows, fields, padded)
 
     def _mode(self) -> str:
         """'inline', 'thread' or 'process' (:attr:`overlap`, else $GRANULAR_ANALYSIS_THREAD, once per run)."""

@@ -3,7 +3,7 @@ analysis thread changes nothing in the run file (analysis.block_program, granula
 import numpy as np
 import pytest
 
-from analysis.block_program import ROWS, SERIES, analyse_block, block_program
+from analysis.block_program import ROWS, SERIES, BlockView, analyse_block, block_program, prepare_block_program
 from analysis.correlation import block_vacf_components
 from analysis.diffusion import SingleOriginMSD, block_msd_fft, msd_from_origin
 from analysis.local_flow import (
@@ -98,6 +98,58 @@ def test_short_blocks_of_any_length_share_one_padded_program():
     assert program._cache_size() == 1  # traced and compiled once, for the padded length
     with pytest.raises(ValueError, match="rows=False"):
         block_program(3, "sum", True, False, padded=True)
+
+
+def _count_traces(monkeypatch) -> list:
+    """Record every trace of a block program (each builds one BlockView)."""
+    traces = []
+    init = BlockView.__init__
+
+    def counted(self, *args, **kwargs):
+        traces.append(np.shape(args[1]))
+        init(self, *args, **kwargs)
+
+    monkeypatch.setattr(BlockView, "__init__", counted)
+    return traces
+
+
+def test_a_prepared_program_is_not_traced_again(monkeypatch):
+    """prepare_block_program compiles the program that analyse_block then calls: no second trace."""
+    traces = _count_traces(monkeypatch)
+    nb, n, box = 19, 41, 5.0  # a shape no other test compiles
+    prepare_block_program(nb, n, 3, rows=True)
+    prepare_block_program(nb, n, 3, rows=False, padded=True)
+    assert traces == [(nb, n, 3)] * 2
+    b = _block(nb=nb, n=n, box=box, seed=11)
+    q = b.unwrapped(box)
+    analyse_block(b.time, b.position, q, b.velocity, box, q[0])
+    analyse_block(b.time[:7], b.position[:7], q[:7], b.velocity[:7], box, q[0], rows=False, pad_to=nb)
+    assert len(traces) == 2
+
+
+def test_the_analysis_thread_prepares_its_programs_before_the_first_block(monkeypatch):
+    """start_worker's warm-up traces the full and the padded program once; the blocks then reuse
+    them, and give the same results as inline."""
+    p = tiny_params(block=16, n=44)  # a particle number no other test compiles
+    blocks = [_block(nb=16, n=p.n, box=p.box, seed=s, t0=0.8 * s) for s in range(2)]
+    blocks.append(_block(nb=5, n=p.n, box=p.box, seed=9, t0=1.6))  # a short last block
+    traces = _count_traces(monkeypatch)
+    st = StreamingAnalysis(p)
+    st.overlap = True
+    st.start_worker()
+    st.start_worker()  # a second call does nothing more
+    threaded = [st.submit(b).result()[0] for b in blocks]
+    st.close()
+    assert sorted(traces) == [(16, p.n, 3)] * 2
+    inline = StreamingAnalysis(p)
+    for b, (per, rows) in zip(blocks, threaded, strict=True):
+        ref_per, ref_rows = inline.submit(b, overlap=False).result()[0]
+        assert set(rows) == set(ref_rows)
+        for k in ref_rows:
+            np.testing.assert_array_equal(rows[k], ref_rows[k])
+        for k in ref_per:
+            np.testing.assert_array_equal(per[k], ref_per[k])
+    assert len(traces) == 2
 
 
 @pytest.mark.parametrize("overlap", [True, "process"])

@@ -29,6 +29,23 @@ def test_a2_gaussian_zero_within_error():
     assert mom.temperature == pytest.approx(0.64, rel=0.01)
 
 
+@pytest.mark.parametrize("n_blocks", [2, 5, 300])  # 300: more than one batch of leave-one-out means
+def test_a2_error_is_the_leave_one_out_jackknife(n_blocks):
+    """The batched jackknife equals the textbook one (each block deleted in turn), bit for bit."""
+    rng = np.random.default_rng(34)
+    m2 = 1.2 + 0.02 * rng.normal(size=n_blocks)
+    m4 = 5.0 / 3.0 * m2**2 * (1.0 + 0.03 * rng.normal(size=n_blocks))
+    w = rng.integers(1, 1025, n_blocks).astype(float)
+    mom = VelocityMoments.from_state({"dimension": 3, "pool": np.stack([m2, m4], 1), "weights": w})
+    loo = []
+    for i in range(n_blocks):
+        m = np.average(np.delete(mom.pool, i, 0), axis=0, weights=np.delete(w, i))
+        loo.append(3.0 / 5.0 * m[1] / m[0] ** 2 - 1.0)
+    loo = np.array(loo)
+    expected = np.sqrt((n_blocks - 1) / n_blocks * np.sum((loo - loo.mean()) ** 2))
+    assert mom.a2_error == pytest.approx(expected, rel=1e-12)
+
+
 @pytest.mark.parametrize("d", [2, 3])
 def test_a2_exact_for_constant_speed(d):
     rng = np.random.default_rng(31)

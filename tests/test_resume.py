@@ -86,7 +86,7 @@ def _alive(pid):
         return False
 
 
-@pytest.mark.parametrize("analysis", ["0", "process"])
+@pytest.mark.parametrize("analysis", ["0", "1", "process"])
 def test_sigkill_in_production_then_resume_is_bit_identical(tmp_path, reference, analysis):
     path = tmp_path / "killed.h5"
     proc = subprocess.Popen(GRANULAR + ["run", *PROD_ARGS, "--output", str(path)],
