@@ -971,14 +971,30 @@ class _Run:
         }
         rf.write_group("/analysis/engine", attrs={**obs, **cnt, **wall, "w_star": self.w_star,
                                                    "samples": self.samples, "blocks": self.blocks})
-        res = report.compute_results(rf.f)
-        report.store_results(rf.f, res)
-        rf.set_status("complete", complete=True, completed=storage.utc_now())
-        if "error" in rf.f.attrs:
-            del rf.f.attrs["error"]
-        rf.flush()
-        rf.close()
-        if self.options.compress:
+        beside = None
+        if self.options.compress and self.stream.overlap_mode() != "inline":
+            # a core is free: the compressed copy is made by a second process while the results
+            # are computed; nothing is written to the file until it has read it
+            with storage.write_errors_raised(self.path):
+                rf.flush()
+            beside = storage.RepackBeside(self.path).start()
+        try:
+            res = report.compute_results(rf.f)
+            if beside is not None:
+                beside.wait()
+            report.store_results(rf.f, res)
+            rf.set_status("complete", complete=True, completed=storage.utc_now())
+            if "error" in rf.f.attrs:
+                del rf.f.attrs["error"]
+            rf.flush()
+            rf.close()
+        except BaseException:
+            if beside is not None:
+                beside.abandon()  # the file stays uncompressed and incomplete, resumable as before
+            raise
+        if beside is not None:
+            beside.finish(groups=("analysis/results",))
+        elif self.options.compress:
             storage.repack(self.path)
         storage.remove_checkpoint(self.path)
         return res

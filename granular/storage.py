@@ -73,6 +73,7 @@ import glob
 import json
 import math
 import os
+import posixpath
 import re
 import subprocess
 import sys
@@ -1212,44 +1213,134 @@ def repack(path, compression: str = "gzip", level: int = 4) -> None:
 
 
 def _repack_copy(src_path, tmp, compression, level) -> None:
+    with h5py.File(src_path, "r", locking=False) as src, h5py.File(tmp, "w") as dst:
+        _copy_attrs(src, dst)
+        _copy_group(src, dst, compression, level, {})
+
+
+def _copy_attrs(a, b) -> None:
+    for k, v in a.attrs.items():
+        b.attrs[k] = v
+
+
+def _copy_group(gs, gd, compression, level, seen: dict) -> None:
+    """Copy the members of group ``gs`` into ``gd``, chunked datasets compressed; ``seen``: hard links."""
     budget = 1 << 26  # bytes copied at a time
-    with h5py.File(src_path, "r") as src, h5py.File(tmp, "w") as dst:
-        seen: Dict[Any, str] = {}
+    for name, obj in gs.items():
+        if isinstance(obj, h5py.Group):
+            _copy_group(obj, gd.create_group(name), compression, level, seen)
+            _copy_attrs(obj, gd[name])
+            continue
+        key = obj.id
+        if key in seen:
+            gd[name] = gd.file[seen[key]]
+            continue
+        kw = {}
+        if obj.chunks is not None:
+            kw = dict(chunks=obj.chunks, maxshape=obj.maxshape, compression=compression,
+                      compression_opts=level, shuffle=True, fletcher32=True)
+        d = gd.create_dataset(name, shape=obj.shape, dtype=obj.dtype, **kw)
+        if obj.shape and obj.size:
+            row = max(1, int(obj.size // obj.shape[0]) * obj.dtype.itemsize)
+            step = max(1, budget // row)
+            if obj.chunks is not None:
+                step = max(obj.chunks[0], step // obj.chunks[0] * obj.chunks[0])
+            for i in range(0, obj.shape[0], step):
+                d[i:i + step] = obj[i:i + step]
+        elif not obj.shape:
+            d[()] = obj[()]
+        _copy_attrs(obj, d)
+        seen[key] = d.name
 
-        def copy_attrs(a, b):
-            for k, v in a.attrs.items():
-                b.attrs[k] = v
 
-        copy_attrs(src, dst)
+class RepackBeside:
+    """The repack of a run file in a second process while this one finishes the file.
 
-        def walk(gs, gd):
-            for name, obj in gs.items():
-                if isinstance(obj, h5py.Group):
-                    walk(obj, gd.create_group(name))
-                    copy_attrs(obj, gd[name])
-                    continue
-                key = obj.id
-                if key in seen:
-                    gd[name] = dst[seen[key]]
-                    continue
-                kw = {}
-                if obj.chunks is not None:
-                    kw = dict(chunks=obj.chunks, maxshape=obj.maxshape, compression=compression,
-                              compression_opts=level, shuffle=True, fletcher32=True)
-                d = gd.create_dataset(name, shape=obj.shape, dtype=obj.dtype, **kw)
-                if obj.shape and obj.size:
-                    row = max(1, int(obj.size // obj.shape[0]) * obj.dtype.itemsize)
-                    step = max(1, budget // row)
-                    if obj.chunks is not None:
-                        step = max(obj.chunks[0], step // obj.chunks[0] * obj.chunks[0])
-                    for i in range(0, obj.shape[0], step):
-                        d[i:i + step] = obj[i:i + step]
-                elif not obj.shape:
-                    d[()] = obj[()]
-                copy_attrs(obj, d)
-                seen[key] = d.name
+    :meth:`start` copies the file as it is on disk (flushed; nothing may be written to
+    it until :meth:`wait` returns) to :func:`repack_path`, compressed as :func:`repack`
+    does, in a child process; meanwhile the caller reads the file (the results step).
+    After :meth:`wait` the caller writes its last groups and attributes and closes the
+    file; :meth:`finish` then copies those (``groups``, and the root attributes) into
+    the copy and moves it over the file, as :func:`repack` would have left it. The file
+    is the same as :func:`repack`'s, bit for bit (``tests/test_storage.py``); with two
+    cores the copy costs the run no wall time.
 
-        walk(src, dst)
+    Parameters
+    ----------
+    path : the run file; compression, level : as :func:`repack`.
+    """
+
+    def __init__(self, path, compression: str = "gzip", level: int = 4):
+        self.path = os.fspath(path)
+        self.tmp = repack_path(self.path)
+        self.compression, self.level = compression, int(level)
+        self._child: Optional[subprocess.Popen] = None
+        self._error = ""
+
+    def start(self) -> "RepackBeside":
+        """Start the child process; returns self."""
+        code = "import sys; from granular.storage import _repack_copy; _repack_copy(*sys.argv[1:4], int(sys.argv[4]))"
+        here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # this granular, wherever it runs from
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (here, os.environ.get("PYTHONPATH")) if p)}
+        self._child = subprocess.Popen([sys.executable, "-c", code, self.path, self.tmp, self.compression,
+                                        str(self.level)], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                       stderr=subprocess.PIPE, text=True, env=env)
+        return self
+
+    def wait(self) -> bool:
+        """Wait for the copy; returns whether it succeeded (if not, the copy is removed)."""
+        if self._child is None:
+            return False
+        _, err = self._child.communicate()
+        ok = self._child.returncode == 0
+        self._child = None
+        if not ok:
+            self._error = err.strip().splitlines()[-1] if err.strip() else "the repack process failed"
+            discard(self.tmp)
+        return ok
+
+    def abandon(self) -> None:
+        """Stop the child if it runs and remove its copy (the file stays as it is)."""
+        if self._child is not None:
+            with contextlib.suppress(OSError):
+                self._child.kill()
+            self._child.wait()
+            self._child = None
+        discard(self.tmp)
+
+    def finish(self, groups=("analysis/results",)) -> None:
+        """Bring the copy up to date with the closed file, then move it over the file.
+
+        ``groups`` (written after :meth:`start`) replace theirs in the copy, and the
+        root attributes are the file's. Without a good copy (the child failed) the
+        file is repacked here instead, as :func:`repack` does (a full disk leaves it
+        uncompressed).
+        """
+        if not os.path.exists(self.tmp):
+            repack(self.path, self.compression, self.level)
+            return
+        try:
+            with h5py.File(self.path, "r", locking=False) as src, h5py.File(self.tmp, "r+") as dst:
+                for k in list(dst.attrs):
+                    if k not in src.attrs:
+                        del dst.attrs[k]
+                _copy_attrs(src, dst)
+                for name in groups:
+                    if name in dst:
+                        del dst[name]
+                    if name in src:
+                        parent = dst.require_group(posixpath.dirname(name) or "/")
+                        g = parent.create_group(posixpath.basename(name))
+                        _copy_attrs(src[name], g)
+                        _copy_group(src[name], g, self.compression, self.level, {})
+            fsync_path(self.tmp)
+        except (OSError, RuntimeError) as exc:
+            discard(self.tmp)
+            if is_no_space(exc):
+                return
+            raise
+        os.replace(self.tmp, self.path)
+        _fsync_dir(self.path)
 
 
 # ------------------------------------------------------------------ comparison

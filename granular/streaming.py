@@ -431,6 +431,10 @@ class StreamingAnalysis:
             with contextlib.suppress(Exception):
                 prepare_block_program(nb, n, d, LOCAL_FLOW_CELLS, FOURIER_PROJECTION, rows, fields, padded)
 
+    def overlap_mode(self) -> str:
+        """'inline', 'thread' or 'process': how this run analyses its blocks (a core is free unless inline)."""
+        return self._mode()
+
     def _mode(self) -> str:
         """'inline', 'thread' or 'process' (:attr:`overlap`, else $GRANULAR_ANALYSIS_THREAD, once per run)."""
         if self.overlap is None:

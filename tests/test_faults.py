@@ -349,23 +349,24 @@ def test_small_tmpfs_fills_during_production_then_resume_is_bit_identical(tmp_pa
         subprocess.run(["umount", str(mnt)], capture_output=True, timeout=30)
 
 
-def _kill_during_repack_script(path):
+def _kill_during_repack_script(path, patched="storage._repack_copy"):
     return (
         "import os, signal\n"
         "os.environ.setdefault('JAX_ENABLE_X64', '1')\n"
         "from granular import run as R, storage\n"
         "from granular_runs import tiny_params\n"
-        "real = storage._repack_copy\n"
+        f"real = {patched}\n"
         "def copy_then_die(*a, **k):\n"
         "    real(*a, **k)\n"
         "    os.kill(os.getpid(), signal.SIGKILL)\n"
-        "storage._repack_copy = copy_then_die\n"
+        f"{patched} = copy_then_die\n"
         f"R.run(tiny_params(), {str(path)!r}, R.RunOptions(progress=False, **{OPTS!r}))\n")
 
 
 def test_sigkill_during_the_final_repack_is_finished_by_the_next_command(runner, tmp_path, reference):
     path = tmp_path / "repack.h5md"
-    env = {**ENV, "PYTHONPATH": os.pathsep.join([os.path.dirname(__file__), ENV.get("PYTHONPATH", "")])}
+    env = {**ENV, "PYTHONPATH": os.pathsep.join([os.path.dirname(__file__), ENV.get("PYTHONPATH", "")]),
+           "GRANULAR_ANALYSIS_THREAD": "0"}  # inline: the repack runs in this process, after the results
     out = subprocess.run([sys.executable, "-c", _kill_during_repack_script(path)], env=env,
                          capture_output=True, text=True, timeout=600)
     assert out.returncode == -signal.SIGKILL, out.stderr[-3000:]
@@ -377,6 +378,31 @@ def test_sigkill_during_the_final_repack_is_finished_by_the_next_command(runner,
     assert sorted(os.listdir(tmp_path)) == ["repack.h5md"]
     with h5py.File(path, "r") as f:
         assert f["observables/temperature/value"].compression == "gzip"
+        assert f["observables/temperature/value"].fletcher32
+    assert storage.compare_files(reference, path) == []
+
+
+def test_sigkill_while_the_repack_runs_beside_the_results_step_leaves_a_resumable_run(runner, tmp_path, reference):
+    """With the analysis thread the compressed copy is made by a second process during the results
+    step. Killed once that copy exists (before the file is complete): the next command removes
+    the copy, and the run resumes to the uninterrupted file, compressed."""
+    path = tmp_path / "beside.h5md"
+    env = {**ENV, "PYTHONPATH": os.pathsep.join([os.path.dirname(__file__), ENV.get("PYTHONPATH", "")]),
+           "GRANULAR_ANALYSIS_THREAD": "1"}
+    out = subprocess.run([sys.executable, "-c", _kill_during_repack_script(path, "storage.RepackBeside.wait")],
+                         env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == -signal.SIGKILL, out.stderr[-3000:]
+    assert os.path.exists(storage.repack_path(path)) and os.path.exists(storage.checkpoint_path(path))
+    with h5py.File(path, "r", locking=False) as f:
+        assert not f.attrs["complete"] and f["observables/temperature/value"].compression is None
+    res = runner.invoke(app, ["info", str(path)])
+    assert res.exit_code == 2 and "interrupted-resumable" in res.stdout, res.output  # 2: not complete
+    assert not os.path.exists(storage.repack_path(path))
+    assert storage.file_state(path)["state"] == "interrupted-resumable"
+    R.resume(path, progress=False)
+    assert sorted(os.listdir(tmp_path)) == ["beside.h5md"]
+    with h5py.File(path, "r") as f:
+        assert f.attrs["complete"] and f["observables/temperature/value"].compression == "gzip"
         assert f["observables/temperature/value"].fletcher32
     assert storage.compare_files(reference, path) == []
 

@@ -242,6 +242,60 @@ def test_appended_rows_wait_in_memory_until_a_flush(tmp_path, monkeypatch):
         rf.close()
 
 
+def _before_results(src, dst):
+    """A copy of a finished run file as it is before its results step (no results, still running)."""
+    import shutil
+
+    shutil.copy(src, dst)
+    with h5py.File(dst, "r+") as f:
+        del f["analysis/results"]
+        f.attrs["status"], f.attrs["complete"] = "running", False
+
+
+def _finish_like_a_run(path, done):
+    """Write the results and the root attributes of the finished file ``done`` into ``path``."""
+    with h5py.File(done, "r") as src, h5py.File(path, "r+") as dst:
+        src.copy(src["analysis/results"], dst["analysis"], "results")
+        for k, v in src.attrs.items():
+            dst.attrs[k] = v
+
+
+@pytest.mark.parametrize("child_fails", [False, True])
+def test_repack_beside_gives_the_file_repack_gives(traj, tmp_path, child_fails):
+    """The copy made by a second process while the file stays open, then brought up to date with
+    the results written meanwhile, equals the repack of the finished file; without a copy (a
+    failed child) the file is repacked in place."""
+    done, _ = traj
+    seq, beside = tmp_path / "seq.h5", tmp_path / "beside.h5"
+    for p in (seq, beside):
+        _before_results(done, p)
+    _finish_like_a_run(seq, done)
+    storage.repack(seq)
+    writer = h5py.File(beside, "r+")  # the run keeps its file open for writing meanwhile
+    job = storage.RepackBeside(beside).start()
+    assert job.wait() and os.path.exists(storage.repack_path(beside))
+    if child_fails:
+        os.remove(storage.repack_path(beside))
+    writer.close()
+    _finish_like_a_run(beside, done)
+    job.finish()
+    assert not os.path.exists(storage.repack_path(beside))
+    assert storage.compare_files(seq, beside) == []
+    with h5py.File(beside, "r") as f:
+        ds = f["observables/temperature/value"]
+        assert ds.compression == "gzip" and ds.fletcher32 and f.attrs["complete"]
+
+
+def test_repack_beside_abandoned_leaves_the_file(traj, tmp_path):
+    done, _ = traj
+    path = tmp_path / "a.h5"
+    _before_results(done, path)
+    before = open(path, "rb").read()
+    job = storage.RepackBeside(path).start()
+    job.abandon()
+    assert not os.path.exists(storage.repack_path(path)) and open(path, "rb").read() == before
+
+
 def test_compare_files_sees_one_changed_value(traj, tmp_path):
     path, _ = traj
     import shutil
