@@ -19,6 +19,9 @@ from . import require_x64
 
 require_x64()
 
+#: Fewest rows a pool is padded to (:func:`padded_row_count`).
+MIN_PADDED_ROWS = 8
+
 __all__ = [
     "fft_length",
     "mean_power_autocorrelation",
@@ -26,6 +29,12 @@ __all__ = [
     "particle_mean_autocorrelation",
     "split_blocks",
     "PoolStatistics",
+    "MIN_PADDED_ROWS",
+    "padded_row_count",
+    "pad_rows",
+    "row_mask",
+    "masked_mean_error",
+    "masked_normalized_mean_error",
     "pool_mean_error",
     "normalized_vacf",
 ]
@@ -153,12 +162,82 @@ class PoolStatistics(NamedTuple):
     n_blocks: int
 
 
+def padded_row_count(n_rows: int) -> int:
+    """Rows a pool of ``n_rows`` is padded to: the next power of two, at least :data:`MIN_PADDED_ROWS`.
+
+    The pool reductions compile one program per padded shape; the ladder keeps a run's block
+    count from being a new program (0.2–1.2 s of XLA compilation each) in every run and at
+    every point of a sweep, for at most twice the (millisecond) arithmetic.
+    """
+    return max(MIN_PADDED_ROWS, 1 << max(int(n_rows) - 1, 0).bit_length())
+
+
+def pad_rows(pool):
+    """Pad a pool with zero rows to :func:`padded_row_count` rows; return it and its true row count.
+
+    NumPy and concrete JAX arrays are padded on the host (no XLA program per shape); under a
+    JAX transformation the pool is padded with ``jnp.pad``. The reductions below leave the
+    padding out with :func:`row_mask`.
+
+    Parameters
+    ----------
+    pool : (n_rows, ...) array
+
+    Returns
+    -------
+    padded : (padded_row_count(n_rows), ...) float64 array
+    n_rows : int
+    """
+    if isinstance(pool, jax.core.Tracer):
+        n = pool.shape[0]
+        width = [(0, padded_row_count(n) - n)] + [(0, 0)] * (pool.ndim - 1)
+        return jnp.pad(jnp.asarray(pool, jnp.float64), width), n
+    p = np.asarray(pool, np.float64)
+    n = p.shape[0]
+    padded = np.zeros((padded_row_count(n),) + p.shape[1:])
+    padded[:n] = p
+    return padded, n
+
+
+def row_mask(padded, n_rows):
+    """Return True for the first ``n_rows`` rows of ``padded``, shaped to broadcast against it."""
+    rows = jnp.arange(padded.shape[0]).reshape((-1,) + (1,) * (padded.ndim - 1))
+    return rows < n_rows
+
+
+def masked_mean_error(padded, n_rows):
+    """Mean over the first ``n_rows`` rows and its standard error std(ddof=1)/√n_rows (NaN if n_rows < 2).
+
+    The padded form of :func:`pool_mean_error` (traceable; ``n_rows`` may be traced).
+    """
+    mask = row_mask(padded, n_rows)
+    n = jnp.asarray(n_rows, jnp.float64)
+    mean = jnp.sum(jnp.where(mask, padded, 0.0), axis=0) / n
+    sq = jnp.sum(jnp.where(mask, (padded - mean) ** 2, 0.0), axis=0)
+    error = jnp.sqrt(sq / jnp.maximum(n - 1.0, 1.0)) / jnp.sqrt(n)
+    return mean, jnp.where(n >= 2.0, error, jnp.nan)
+
+
+def masked_normalized_mean_error(padded, n_rows):
+    """C_vv*(s) and its delta-method error over the first ``n_rows`` rows (see :func:`normalized_vacf`)."""
+    mask = row_mask(padded, n_rows)
+    n = jnp.asarray(n_rows, jnp.float64)
+    mean = jnp.sum(jnp.where(mask, padded, 0.0), axis=0) / n
+    c = mean / mean[..., :1]
+    r = (padded - c * padded[..., :1]) / mean[..., :1]
+    r_mean = jnp.sum(jnp.where(mask, r, 0.0), axis=0) / n
+    sq = jnp.sum(jnp.where(mask, (r - r_mean) ** 2, 0.0), axis=0)
+    error = jnp.sqrt(sq / jnp.maximum(n - 1.0, 1.0)) / jnp.sqrt(n)
+    return c, jnp.where(n >= 2.0, error, jnp.nan)
+
+
 def pool_mean_error(pool) -> PoolStatistics:
     """Mean and standard error over the leading (block) axis of a pool (n_blocks, ...).
 
     The blocks are treated as independent: true when a block (N_Δ Δ** ≈ 51 s* for the
     paper's protocol) is much longer than the correlation time. With one block the
-    error is NaN.
+    error is NaN. The pool is padded to :func:`padded_row_count` rows, so pools of
+    nearby block counts share one compiled program.
 
     Parameters
     ----------
@@ -168,18 +247,13 @@ def pool_mean_error(pool) -> PoolStatistics:
     -------
     PoolStatistics
     """
-    p = jnp.asarray(pool, dtype=jnp.float64)
-    return PoolStatistics(*_mean_error(p), p.shape[0])
+    padded, n = pad_rows(pool)
+    return PoolStatistics(*_masked_mean_error(padded, n), n)
 
 
-@jax.jit
-def _mean_error(p):
-    # one compiled program instead of one per primitive (each costs a compilation per process)
-    n = p.shape[0]
-    mean = jnp.mean(p, axis=0)
-    if n < 2:
-        return mean, jnp.full_like(mean, jnp.nan)
-    return mean, jnp.std(p, axis=0, ddof=1) / jnp.sqrt(n)
+#: one compiled program per padded shape instead of one per primitive (each costs a compilation per process)
+_masked_mean_error = jax.jit(masked_mean_error)
+_masked_normalized_mean_error = jax.jit(masked_normalized_mean_error)
 
 
 def normalized_vacf(pool) -> PoolStatistics:
@@ -187,7 +261,7 @@ def normalized_vacf(pool) -> PoolStatistics:
 
     The ratio of pooled means; its error uses the delta method on the pool rows,
     δC = (δtrace(s) − C(s) δtrace(0))/trace(0), so the (small) uncertainty of
-    the initial value is included.
+    the initial value is included. Padded like :func:`pool_mean_error`.
 
     Parameters
     ----------
@@ -199,16 +273,5 @@ def normalized_vacf(pool) -> PoolStatistics:
     PoolStatistics
         C_vv*(s) (dimensionless) and its standard error.
     """
-    p = jnp.asarray(pool, dtype=jnp.float64)
-    return PoolStatistics(*_normalized_mean_error(p), p.shape[0])
-
-
-@jax.jit
-def _normalized_mean_error(p):
-    n = p.shape[0]
-    mean = jnp.mean(p, axis=0)
-    c = mean / mean[..., :1]
-    if n < 2:
-        return c, jnp.full_like(c, jnp.nan)
-    r = (p - c * p[..., :1]) / mean[..., :1]
-    return c, jnp.std(r, axis=0, ddof=1) / jnp.sqrt(n)
+    padded, n = pad_rows(pool)
+    return PoolStatistics(*_masked_normalized_mean_error(padded, n), n)

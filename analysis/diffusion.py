@@ -45,7 +45,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import require_x64
-from .blocks import normalized_vacf, particle_mean_autocorrelation, split_blocks
+from .blocks import (masked_mean_error, masked_normalized_mean_error, pad_rows,
+                     particle_mean_autocorrelation, split_blocks)
 from .constants import LOG_CUT
 
 require_x64()
@@ -157,10 +158,12 @@ def _first_true(mask: jnp.ndarray) -> jnp.ndarray:
     return jnp.where(jnp.any(mask, axis=-1), jnp.argmax(mask, axis=-1), n - 1)
 
 
-@partial(jax.jit, static_argnames=("dimension",))
 def green_kubo(pool, dt: float, dimension: int = 3, noise_k: float = 2.0,
                log_cut: float = LOG_CUT) -> GreenKubo:
     """Green–Kubo D** from a VACF pool (n_blocks, n_lag) of ⟨v(s)·v(0)⟩ (trace, v**²).
+
+    The pool is padded to :func:`analysis.blocks.padded_row_count` rows and the padding is
+    left out of every mean, so runs whose block counts differ share one compiled program.
 
     Parameters
     ----------
@@ -170,44 +173,29 @@ def green_kubo(pool, dt: float, dimension: int = 3, noise_k: float = 2.0,
     noise_k : the whole-integral cut is the first lag with C < noise_k·σ_C.
     log_cut : the truncated cut is the first lag with ln C < log_cut (paper: −4).
     """
-    p = jnp.asarray(pool, dtype=jnp.float64)
-    if p.ndim != 2:
-        raise ValueError(f"pool must be (n_blocks, n_lag), got {p.shape}")
-    n = p.shape[0]
-    n_lag = p.shape[1]
-    rows = cumulative_simpson(p, dt) / dimension  # (n_blocks, n_lag)
-    running = jnp.mean(rows, axis=0)
-    if n >= 2:
-        running_err = jnp.std(rows, axis=0, ddof=1) / jnp.sqrt(n)
-    else:
-        running_err = jnp.full_like(running, jnp.nan)
-    c = normalized_vacf(p)
+    if jnp.ndim(pool) != 2:
+        raise ValueError(f"pool must be (n_blocks, n_lag), got {jnp.shape(pool)}")
+    padded, n = pad_rows(pool)
+    return GreenKubo(*_green_kubo(padded, n, dt, dimension, noise_k, log_cut), n_blocks=n)
+
+
+@partial(jax.jit, static_argnames=("dimension",))
+def _green_kubo(padded, n_blocks, dt, dimension, noise_k, log_cut):
+    """:func:`green_kubo` of the first ``n_blocks`` rows of a padded pool: the fields before ``n_blocks``."""
+    n_lag = padded.shape[1]
+    rows = cumulative_simpson(padded, dt) / dimension  # (padded rows, n_lag); zero rows integrate to zero
+    running, running_err = masked_mean_error(rows, n_blocks)
+    c_mean, c_error = masked_normalized_mean_error(padded, n_blocks)
     # truncated cut: first lag with C < e^{log_cut}
-    below = c.mean < jnp.exp(log_cut)
+    below = c_mean < jnp.exp(log_cut)
     t_lag = _first_true(below)
     reached = jnp.any(below)
-    # whole cut: first lag where C is not significantly above zero
-    if n >= 2:
-        lost = c.mean < noise_k * c.error
-    else:
-        lost = c.mean <= 0.0
+    # whole cut: first lag where C is not significantly above zero (with one block: C ≤ 0)
+    lost = jnp.where(n_blocks >= 2, c_mean < noise_k * c_error, c_mean <= 0.0)
     lost = lost.at[0].set(False)
     w_lag = _first_true(lost)
-    return GreenKubo(
-        time=dt * jnp.arange(n_lag, dtype=jnp.float64),
-        running=running,
-        running_error=running_err,
-        normalized=c.mean,
-        normalized_error=c.error,
-        D_whole=running[w_lag],
-        D_whole_error=running_err[w_lag],
-        whole_lag=w_lag,
-        D_truncated=running[t_lag],
-        D_truncated_error=running_err[t_lag],
-        truncated_lag=t_lag,
-        truncated_reached=reached,
-        n_blocks=n,
-    )
+    return (dt * jnp.arange(n_lag, dtype=jnp.float64), running, running_err, c_mean, c_error,
+            running[w_lag], running_err[w_lag], w_lag, running[t_lag], running_err[t_lag], t_lag, reached)
 
 
 # --------------------------------------------------------------------------- MSD: pure functions
@@ -312,8 +300,9 @@ def einstein_from_pool(pool, dt: float, dimension: int = 3, fit_window=None) -> 
     sel = (t >= fit_window[0] - 1e-12 * dt) & (t <= fit_window[1] + 1e-12 * dt)
     if sel.sum() < 2:
         raise ValueError(f"fit window {fit_window} holds fewer than two lags")
-    slopes, icpt = line_fit(t[sel], p[:, sel])
-    d_rows = np.asarray(slopes) / (2.0 * dimension)
+    # the rows padded (one compiled line fit for nearby block counts), the padding cut off on the host
+    slopes, icpt = (np.asarray(x)[:n] for x in line_fit(t[sel], pad_rows(p[:, sel])[0]))
+    d_rows = slopes / (2.0 * dimension)
     err = np.std(d_rows, ddof=1) / np.sqrt(n) if n >= 2 else np.nan
     return EinsteinFit(float(d_rows.mean()), float(err), float(np.mean(slopes)),
                        float(np.mean(icpt)), tuple(fit_window), n)

@@ -54,6 +54,7 @@ __all__ = [
     "transverse_mode_terms",
     "mode_coupling_excess",
     "mode_coupling_excess_measured",
+    "mode_coupling_excess_measured_gradient",
 ]
 
 #: ξ of the simple cubic lattice, (1/V)Σ_{k≠0}4π/k² − ∫d³k/(2π)³ 4π/k² = −ξ/L
@@ -211,3 +212,23 @@ def mode_coupling_excess_measured(viscosity, cooling_rate, diffusion, temperatur
     hcs = pref * (others + jnp.sum(mult * measured))
     el = finite_size_correction(viscosity, diffusion, temperature, n, box, dimension)
     return hcs + el, hcs, el
+
+
+@partial(jax.jit, static_argnames=("dimension", "max_index"))
+def mode_coupling_excess_measured_gradient(viscosity, cooling_rate, diffusion, temperature, n, box,
+                                           index_squared, rate, energy, dimension: int = 3,
+                                           max_index: int = DEFAULT_MAX_INDEX):
+    """Differentiate :func:`mode_coupling_excess_measured`'s total by the measured ``rate`` and ``energy``.
+
+    Forward-mode, for the linear propagation of the shells' errors. Every input is traced, so
+    one compiled program serves every state point with the same number of shells.
+
+    Returns
+    -------
+    d_rate, d_energy : (n_shells,) arrays, ∂ΔD**/∂Γ_k** (ℓ²) and ∂ΔD**/∂(C_⊥(k, 0)/T) (ℓ²/s*).
+    """
+    def total(r, e):
+        return mode_coupling_excess_measured(viscosity, cooling_rate, diffusion, temperature, n, box,
+                                             index_squared, r, e, dimension, max_index)[0]
+
+    return jax.jacfwd(total, argnums=(0, 1))(rate, energy)

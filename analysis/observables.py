@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import require_x64
+from .blocks import padded_row_count
 
 require_x64()
 
@@ -167,7 +168,9 @@ class VelocityMoments:
             others = rows[keep]
             m[start:start + len(keep)] = np.average(others, axis=1,
                                                     weights=np.broadcast_to(w[keep][..., None], others.shape))
-        loo = np.asarray(a2_from_moments(m[:, 0], m[:, 1], self.dimension))
+        # padded with copies of the first mean: one compiled a2 for nearby block counts
+        m = np.concatenate([m, np.broadcast_to(m[:1], (padded_row_count(n) - n, 2))])
+        loo = np.asarray(a2_from_moments(m[:, 0], m[:, 1], self.dimension))[:n]
         return float(np.sqrt((n - 1) / n * np.sum((loo - loo.mean()) ** 2)))
 
     def state(self) -> dict:

@@ -34,12 +34,11 @@ from __future__ import annotations
 import math
 
 import h5py
-import jax
 import numpy as np
 
 from analysis import theory
 from analysis.currents import CURRENT_POOL_PATHS, current_wavevectors
-from analysis.mode_coupling import mode_coupling_excess_measured
+from analysis.mode_coupling import mode_coupling_excess_measured, mode_coupling_excess_measured_gradient
 from analysis.shear_modes import effective_viscosity, fit_decay_rate
 
 from . import storage
@@ -110,13 +109,11 @@ def shear_mode_results(f: h5py.File) -> ShearModeResults:
     if d == 3:
         eta2 = eta_e * math.sqrt(2.0 * T)
 
-        def total(r, e):
-            return mode_coupling_excess_measured(eta2, w, d_e, T, n, box, index_squared.astype(float), r, e)[0]
-
-        val = float(total(rate, energy))
+        inputs = (eta2, w, d_e, T, n, box, index_squared.astype(float))
+        val = float(mode_coupling_excess_measured(*inputs, rate, energy)[0])
         dmc = d_e + val
         if np.isfinite(val):
-            jr, je = jax.jit(jax.jacfwd(total, argnums=(0, 1)))(rate, energy)  # one compilation
+            jr, je = mode_coupling_excess_measured_gradient(*inputs, rate, energy)
             var = np.nansum((np.asarray(jr) * rate_err) ** 2 + (np.asarray(je) * energy_err) ** 2)
             dmc_err = float(math.sqrt(var))
         dmc_e = d_e * float(theory.mode_coupling_enhancement(rho, alpha, n, d))

@@ -1,11 +1,14 @@
 """Diffusion constants: Simpson, Green–Kubo (Eq. 12), Einstein (Eq. 11), single- and multi-origin."""
+import jax
 import numpy as np
 import pytest
 from scipy.signal import lfilter
 
+from analysis.blocks import normalized_vacf, padded_row_count, pool_mean_error
 from analysis.correlation import VACF, vacf_pool
 from analysis.diffusion import (
     MSD,
+    _green_kubo,
     SingleOriginMSD,
     block_msd_direct,
     block_msd_fft,
@@ -104,6 +107,50 @@ def test_green_kubo_single_block_uses_zero_crossing():
     assert np.isnan(float(gk.D_whole_error))
     c = np.asarray(gk.normalized)
     assert c[int(gk.whole_lag)] <= 0 < c[int(gk.whole_lag) - 1]
+
+
+def test_pools_of_nearby_block_counts_share_one_program_and_equal_the_numpy_oracle():
+    """green_kubo and the pool statistics pad the rows: 9..16 blocks are one program, the padding left out."""
+    rng = np.random.default_rng(4)
+    dt, n_lag = 0.05, 40
+    s = dt * np.arange(n_lag)
+    before = _green_kubo._cache_size()
+    for n in (9, 12, 16):
+        pool = 1.5 * np.exp(-s)[None, :] * (1.0 + 0.1 * rng.standard_normal((n, 1))) \
+            + 0.02 * rng.standard_normal((n, n_lag))
+        gk = green_kubo(pool, dt, 3)
+        rows = np.asarray(cumulative_simpson(pool, dt)) / 3
+        np.testing.assert_allclose(np.asarray(gk.running), rows.mean(axis=0), rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(np.asarray(gk.running_error)[1:],
+                                   (rows.std(axis=0, ddof=1) / np.sqrt(n))[1:], rtol=1e-12)
+        stats = pool_mean_error(pool)
+        np.testing.assert_allclose(np.asarray(stats.mean), pool.mean(axis=0), rtol=1e-13)
+        np.testing.assert_allclose(np.asarray(stats.error), pool.std(axis=0, ddof=1) / np.sqrt(n), rtol=1e-12)
+        c = normalized_vacf(pool)
+        mean = pool.mean(axis=0)
+        r = (pool - (mean / mean[0]) * pool[:, :1]) / mean[0]
+        np.testing.assert_allclose(np.asarray(c.mean), mean / mean[0], rtol=1e-13)
+        np.testing.assert_allclose(np.asarray(c.error)[1:], (r.std(axis=0, ddof=1) / np.sqrt(n))[1:], rtol=1e-11)
+        assert gk.n_blocks == stats.n_blocks == c.n_blocks == n
+        # the traced path (under jit) pads with jnp.pad and gives the same numbers
+        traced = jax.jit(lambda p: green_kubo(p, dt, 3).running)(pool)
+        np.testing.assert_allclose(np.asarray(traced), np.asarray(gk.running), rtol=1e-14, atol=1e-16)
+    assert _green_kubo._cache_size() - before <= 1
+    assert [padded_row_count(n) for n in (0, 1, 8, 9, 16, 17, 641)] == [8, 8, 8, 16, 16, 32, 1024]
+
+
+def test_einstein_from_pool_of_padded_rows_is_the_polyfit_oracle():
+    """The line fit of a padded pool, cut back to its rows, is np.polyfit's row by row."""
+    rng = np.random.default_rng(5)
+    dt, n_lag, n = 0.1, 64, 11
+    t = dt * np.arange(n_lag)
+    pool = 6 * 0.3 * t[None, :] * (1 + 0.05 * rng.standard_normal((n, 1))) + 0.01 * rng.standard_normal((n, n_lag))
+    fit = einstein_from_pool(pool, dt, 3)
+    sel = (t >= fit.fit_window[0] - 1e-12) & (t <= fit.fit_window[1] + 1e-12)
+    slopes = np.array([np.polyfit(t[sel], row[sel], 1)[0] for row in pool])
+    assert fit.D == pytest.approx(slopes.mean() / 6, rel=1e-12)
+    assert fit.D_error == pytest.approx(slopes.std(ddof=1) / np.sqrt(n) / 6, rel=1e-10)
+    assert fit.n == n
 
 
 # ---------------------------------------------------------------- MSD

@@ -13,6 +13,7 @@ from analysis.mode_coupling import (
     lattice_shells,
     mode_coupling_excess,
     mode_coupling_excess_measured,
+    mode_coupling_excess_measured_gradient,
 )
 
 
@@ -113,6 +114,29 @@ def test_measured_inputs_equal_to_enskog_reproduce_the_enskog_sum():
     assert float(slower[0]) > float(ref[0])
     bad = mode_coupling_excess_measured(eta, zeta, dd, T, n, box, m2, rate - 10.0, energy)
     assert np.isinf(float(bad[0]))
+
+
+def test_the_gradient_by_the_measured_shells_is_the_finite_difference():
+    """mode_coupling_excess_measured_gradient against central differences of the total, shell by shell."""
+    eta, zeta, dd, T, n, box = 0.2, 0.3, 0.1, 0.5, 500, 5.0
+    m2 = np.array([1.0, 2.0, 3.0, 4.0])
+    k2 = (2 * math.pi / box) ** 2 * m2
+    rate = 1.3 * (eta * k2 - zeta / 2)
+    energy = 0.9 * eta * k2 / (eta * k2 - zeta / 2)
+    d_rate, d_energy = (np.asarray(x) for x in
+                        mode_coupling_excess_measured_gradient(eta, zeta, dd, T, n, box, m2, rate, energy))
+
+    def total(r, e):
+        return float(mode_coupling_excess_measured(eta, zeta, dd, T, n, box, m2, r, e)[0])
+
+    for i in range(len(m2)):
+        step = np.zeros_like(m2)
+        step[i] = 1e-6
+        fd_rate = (total(rate + step, energy) - total(rate - step, energy)) / 2e-6
+        fd_energy = (total(rate, energy + step) - total(rate, energy - step)) / 2e-6
+        assert d_rate[i] == pytest.approx(fd_rate, rel=1e-6)
+        assert d_energy[i] == pytest.approx(fd_energy, rel=1e-6)
+    assert np.all(d_rate < 0) and np.all(d_energy > 0)  # a faster mode lowers D, more energy raises it
 
 
 def test_shear_mode_rate_changes_sign_exactly_at_the_critical_length():
