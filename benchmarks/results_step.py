@@ -66,9 +66,11 @@ def make_run(path: str, production: str) -> None:
     subprocess.run(cmd, check=True, capture_output=True, env={**os.environ, "PYTHONPATH": _root})
 
 
-def time_code(code: str, files) -> dict:
+def time_code(code: str, files, cwd: str) -> dict:
     env = {**os.environ, "PYTHONPATH": os.path.abspath(code), "GRANULAR_JAX_CACHE": "0", "JAX_ENABLE_X64": "1"}
-    res = subprocess.run([sys.executable, "-c", _CHILD, *files], check=True, capture_output=True, text=True, env=env)
+    # run away from any checkout: `python -c` puts the working folder first on sys.path
+    res = subprocess.run([sys.executable, "-c", _CHILD, *files], check=True, capture_output=True, text=True,
+                         env=env, cwd=cwd)
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
@@ -98,7 +100,7 @@ def main(argv=None):
     table = {c: [] for c in codes}
     for r in range(args.rounds):
         for code in codes:
-            t = time_code(code, files)
+            t = time_code(code, files, work)
             table[code].append(t)
             print(f"round {r + 1} {code}: total {sum(t['files']):6.2f} s over {len(files)} files; first "
                   f"{t['files'][0]:.2f} s, rest {' '.join(f'{x:.2f}' for x in t['files'][1:])}", flush=True)
