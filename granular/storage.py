@@ -1279,7 +1279,10 @@ class RepackBeside:
 
     def start(self) -> "RepackBeside":
         """Start the child process; returns self."""
-        code = "import sys; from granular.storage import _repack_copy; _repack_copy(*sys.argv[1:4], int(sys.argv[4]))"
+        # `python -c` puts the working folder first on sys.path: drop it, so that this granular is imported
+        # even from a folder holding another one
+        code = ("import sys; del sys.path[0]; from granular.storage import _repack_copy; "
+                "_repack_copy(*sys.argv[1:4], int(sys.argv[4]))")
         here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # this granular, wherever it runs from
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (here, os.environ.get("PYTHONPATH")) if p)}
         self._child = subprocess.Popen([sys.executable, "-c", code, self.path, self.tmp, self.compression,

@@ -286,6 +286,21 @@ def test_repack_beside_gives_the_file_repack_gives(traj, tmp_path, child_fails):
         assert ds.compression == "gzip" and ds.fletcher32 and f.attrs["complete"]
 
 
+def test_repack_beside_imports_this_granular_from_a_folder_holding_another(traj, tmp_path, monkeypatch):
+    """The child process runs this package's copy even where the working folder has a `granular` of its own."""
+    done, _ = traj
+    decoy = tmp_path / "elsewhere"
+    (decoy / "granular").mkdir(parents=True)
+    (decoy / "granular" / "__init__.py").write_text("raise ImportError('the decoy granular was imported')\n")
+    path = tmp_path / "a.h5"
+    _before_results(done, path)
+    monkeypatch.chdir(decoy)
+    job = storage.RepackBeside(path).start()
+    assert job.wait(), job._error
+    assert os.path.exists(storage.repack_path(path))
+    job.abandon()
+
+
 def test_repack_beside_abandoned_leaves_the_file(traj, tmp_path):
     done, _ = traj
     path = tmp_path / "a.h5"
