@@ -220,15 +220,10 @@ def masked_mean_error(padded, n_rows):
 
 def masked_normalized_mean_error(padded, n_rows):
     """C_vv*(s) and its delta-method error over the first ``n_rows`` rows (see :func:`normalized_vacf`)."""
-    mask = row_mask(padded, n_rows)
-    n = jnp.asarray(n_rows, jnp.float64)
-    mean = jnp.sum(jnp.where(mask, padded, 0.0), axis=0) / n
+    mean = jnp.sum(jnp.where(row_mask(padded, n_rows), padded, 0.0), axis=0) / jnp.asarray(n_rows, jnp.float64)
     c = mean / mean[..., :1]
-    r = (padded - c * padded[..., :1]) / mean[..., :1]
-    r_mean = jnp.sum(jnp.where(mask, r, 0.0), axis=0) / n
-    sq = jnp.sum(jnp.where(mask, (r - r_mean) ** 2, 0.0), axis=0)
-    error = jnp.sqrt(sq / jnp.maximum(n - 1.0, 1.0)) / jnp.sqrt(n)
-    return c, jnp.where(n >= 2.0, error, jnp.nan)
+    _, error = masked_mean_error((padded - c * padded[..., :1]) / mean[..., :1], n_rows)
+    return c, error
 
 
 def pool_mean_error(pool) -> PoolStatistics:
