@@ -112,8 +112,28 @@ def shell_wavenumbers(box: float, dimension: int, max_index_squared: int = MAX_I
     return 2.0 * np.pi / float(box) * np.sqrt(shells)
 
 
-#: Samples per step of the loop over a block (memory O(SAMPLE_BATCH·N·n_k)).
+#: Most samples per step of the loop over a block.
 SAMPLE_BATCH = 64
+
+#: Bytes of phase factors e^{−ik·r_i} (real and imaginary parts, n_k·N per sample) one step
+#: of the loop may hold: the batch is cut so that they stay in a core's L2 cache
+#: (:func:`sample_batch`; docs/performance.md, "Cache-sized batches of the currents").
+PHASE_BATCH_BYTES = 1 << 18
+
+
+def sample_batch(nb: int, n: int, n_k: int) -> int:
+    """Return the samples per step of the momentum-density loop: at most :data:`SAMPLE_BATCH`, at least 1.
+
+    At most as many as keep the step's phase factors, 16·n_k·N bytes a sample, within
+    :data:`PHASE_BATCH_BYTES`, and no more than the block's nb; a divisor of nb not
+    below half that limit where there is one, so that the block needs no padded copy.
+    """
+    nb = int(nb)
+    limit = max(1, min(SAMPLE_BATCH, nb, PHASE_BATCH_BYTES // max(16 * int(n_k) * int(n), 1)))
+    for b in range(limit, (limit + 1) // 2 - 1, -1):
+        if nb % b == 0:
+            return b
+    return limit
 
 
 def axis_phase_factors(position_t, box):
@@ -173,14 +193,15 @@ def _momentum_density(position_t, velocity_t, m, box, axis_phases=None):
 
     The per-axis factors are made once for the block, outside the loop: inside it
     XLA would fuse the cosine into every product and evaluate it again for each k.
-    A fori_loop over batches of :data:`SAMPLE_BATCH` samples bounds the memory at
-    O(SAMPLE_BATCH·N·n_k), whatever nb; each step slices its batch out of the
-    (d, nb, N) arrays in place (the block is zero-padded to a whole number of
+    A fori_loop over batches of :func:`sample_batch` samples keeps each step's phase
+    factors within :data:`PHASE_BATCH_BYTES`, in cache, whatever nb and N (down to one
+    sample a step); each step slices its batch out of the (d, nb, N) arrays in place
+    (where the batch does not divide nb the block is zero-padded to a whole number of
     batches; zero velocities add nothing and the padding is cut off).
     """
     d, nb, n = velocity_t.shape
     cos_axis, sin_axis = axis_phase_factors(position_t, box) if axis_phases is None else axis_phases
-    batch = min(SAMPLE_BATCH, nb)
+    batch = sample_batch(nb, n, len(m))
     steps = -(-nb // batch)
     pad = steps * batch - nb
     if pad:

@@ -127,3 +127,36 @@ def test_phase_products_equal_the_trigonometry_of_k_dot_r(d, max_index_squared):
     tolerance = 50 * np.finfo(float).eps * max(1.0, np.abs(phase).max())
     np.testing.assert_allclose(np.asarray(re), np.cos(phase), rtol=0, atol=tolerance)
     np.testing.assert_allclose(np.asarray(im), -np.sin(phase), rtol=0, atol=tolerance)
+
+
+def test_sample_batch_fits_the_budget_and_divides_the_block():
+    from analysis.currents import PHASE_BATCH_BYTES, SAMPLE_BATCH, sample_batch
+
+    n_k = len(current_wavevectors(3)[0])
+    for nb in (1, 5, 64, 1000, 1021, 1024):
+        for n in (2, 32, 108, 500, 4000, 10**6):
+            b = sample_batch(nb, n, n_k)
+            assert 1 <= b <= min(SAMPLE_BATCH, nb)
+            assert b == 1 or 16 * n_k * n * b <= PHASE_BATCH_BYTES
+    assert sample_batch(1024, 108, n_k) == 8  # the limit, 9, does not divide 1024: its divisor 8
+    assert sample_batch(1024, 500, n_k) == 2 and sample_batch(1024, 4000, n_k) == 1
+    assert sample_batch(1021, 108, n_k) == 9  # a prime block: no divisor near the limit, padded
+
+
+@pytest.mark.parametrize("budget", [1, 16 * 16 * 40 * 3])
+def test_small_and_padded_batches_equal_the_direct_amplitudes(monkeypatch, budget):
+    # one sample a step (budget 1), and 3 samples a step over a 31-sample block (padded to 33)
+    import jax
+
+    from analysis import currents
+
+    monkeypatch.setattr(currents, "PHASE_BATCH_BYTES", budget)
+    rng = np.random.default_rng(3)
+    box = 4.0
+    x, v = _random_block(rng, nb=31, n=40, box=box)
+    assert currents.sample_batch(31, 40, 16) == (1 if budget == 1 else 3)
+    m, shell, _ = current_wavevectors(3)
+    re, im = jax.jit(lambda p, u: currents._momentum_density(p, u, m, box))(np.moveaxis(x, -1, 0),
+                                                                           np.moveaxis(v, -1, 0))
+    direct = np.stack([mode_amplitudes(x[t], v[t], box, 3) for t in range(31)])  # (nb, n_k, d)
+    np.testing.assert_allclose(np.asarray(re) + 1j * np.asarray(im), direct, rtol=1e-11, atol=1e-12)
