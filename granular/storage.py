@@ -45,8 +45,9 @@ stored only when a trajectory is asked for.
     /analysis/results                       attrs: the report's numbers (subgroup memory_fit)
 
 Every growing dataset is chunked and resizable along its first axis, written
-uncompressed while the run goes (crash safety: see RunFile._series) and compressed
-(gzip + shuffle) when the finished file is repacked (:func:`repack`). The rows of
+uncompressed while the run goes (crash safety: see RunFile._series) and, where gzip
+pays (:func:`compression_pays`), compressed (gzip + shuffle) when the finished file
+is repacked (:func:`repack`). The rows of
 finished blocks wait in memory and are written, one append per dataset, at every
 checkpoint, at the end, and at least every ``run.WRITE_SECONDS`` (then the file is
 flushed), so it can be read at any time, a few seconds behind the run (open it with
@@ -78,6 +79,7 @@ import re
 import subprocess
 import sys
 import uuid
+import zlib
 from typing import Any, Dict, Iterable, Optional
 
 import h5py
@@ -677,8 +679,9 @@ def repair_truncated(path) -> bool:
 
 
 def _is_compressed(f: h5py.File) -> bool:
+    # every chunked dataset of a repacked file carries a checksum, compressed or not
     ds = f.get("observables/temperature/value")
-    return isinstance(ds, h5py.Dataset) and ds.compression is not None
+    return isinstance(ds, h5py.Dataset) and bool(ds.fletcher32)
 
 
 def _fsync_dir(path) -> None:
@@ -1189,10 +1192,12 @@ def remove_checkpoint(path) -> None:
 
 # ------------------------------------------------------------------ repacking
 def repack(path, compression: str = "gzip", level: int = 4) -> None:
-    """Rewrite a finished run file with every chunked dataset compressed (gzip + shuffle).
+    """Rewrite a finished run file with its chunked datasets compressed (gzip + shuffle) where that pays.
 
     Contents (datasets, attributes, hard links between step/time datasets) are
-    unchanged; every compressed dataset also gets a Fletcher-32 checksum, so that a
+    unchanged. A dataset is compressed when gzip saves at least
+    :data:`COMPRESSION_MIN_SAVING` of a sample of it (:func:`compression_pays`);
+    every chunked dataset, compressed or not, gets a Fletcher-32 checksum, so that a
     flipped byte is an error on reading, not a wrong number. The copy is written
     to :func:`repack_path`, fsync'ed and moved over ``path`` with os.replace, so a
     crash leaves the old or the new file (and :func:`tidy` redoes the repack).
@@ -1218,6 +1223,32 @@ def _repack_copy(src_path, tmp, compression, level) -> None:
         _copy_group(src, dst, compression, level, {})
 
 
+#: gzip must save at least this fraction of a dataset's sample for the dataset to be compressed.
+COMPRESSION_MIN_SAVING = 0.15
+
+#: Bytes of a dataset (its first rows) compressed on trial by :func:`compression_pays`.
+COMPRESSION_SAMPLE_BYTES = 1 << 16
+
+
+def compression_pays(ds: h5py.Dataset, level: int = 4) -> bool:
+    """Return whether gzip + shuffle saves at least :data:`COMPRESSION_MIN_SAVING` of ``ds``.
+
+    The trial is zlib at ``level`` (HDF5's deflate) over the byte-shuffled first rows
+    of ``ds``, :data:`COMPRESSION_SAMPLE_BYTES` of them. Series of times, steps and
+    counts shrink to a tenth or less, T** and the MSD by 20-25 %; the block pools of
+    the VACFs and current correlations and the per-sample shear-mode ratios, float
+    noise in every mantissa bit, by 11-14 %, at ten times the cost of storing them
+    as they are (docs/performance.md, "The repack"). Empty datasets and datasets of
+    strings or objects are compressed, as before.
+    """
+    if ds.size == 0 or ds.dtype.kind in "OSUV" or not ds.shape:
+        return True
+    row_bytes = max(1, int(ds.size // ds.shape[0]) * ds.dtype.itemsize)
+    a = np.ascontiguousarray(ds[:max(1, COMPRESSION_SAMPLE_BYTES // row_bytes)])
+    shuffled = a.view(np.uint8).reshape(-1, a.dtype.itemsize).T.tobytes()  # HDF5's shuffle filter
+    return len(zlib.compress(shuffled, int(level))) <= (1.0 - COMPRESSION_MIN_SAVING) * len(shuffled)
+
+
 def _copy_attrs(a, b) -> None:
     for k, v in a.attrs.items():
         b.attrs[k] = v
@@ -1237,8 +1268,9 @@ def _copy_group(gs, gd, compression, level, seen: dict) -> None:
             continue
         kw = {}
         if obj.chunks is not None:
-            kw = dict(chunks=obj.chunks, maxshape=obj.maxshape, compression=compression,
-                      compression_opts=level, shuffle=True, fletcher32=True)
+            kw = dict(chunks=obj.chunks, maxshape=obj.maxshape, fletcher32=True)
+            if compression != "gzip" or compression_pays(obj, level):
+                kw.update(compression=compression, compression_opts=level, shuffle=True)
         d = gd.create_dataset(name, shape=obj.shape, dtype=obj.dtype, **kw)
         if obj.shape and obj.size:
             row = max(1, int(obj.size // obj.shape[0]) * obj.dtype.itemsize)

@@ -95,7 +95,7 @@ def test_h5md_layout_against_the_spec(traj):
         assert a["moments/pool"].shape[1] == 2
         assert f.attrs["complete"] and f.attrs["status"] == "complete"
         assert "results" in a and "memory_fit" in a["results"]
-        # the finished file is compressed
+        # the finished file is compressed where gzip pays (T** and the lattice-started positions do)
         assert f["observables/temperature/value"].compression == "gzip"
         assert f["particles/all/position/value"].compression == "gzip"
         assert f["observables/temperature/value"].fletcher32  # a flipped byte is an error, not a number
@@ -324,3 +324,44 @@ def test_compare_files_sees_one_changed_value(traj, tmp_path):
     with h5py.File(other, "r+") as f:
         f["observables/temperature/value"][3] += 1e-15
     assert storage.compare_files(path, other) == ["/observables/temperature/value: data differ"]
+
+
+def test_repack_compresses_where_gzip_pays_and_checksums_every_dataset(tmp_path):
+    """Float noise is stored as it is, with its checksum; a series of times is compressed; the values are
+    the same bit for bit."""
+    rng = np.random.default_rng(5)
+    data = {"noise": rng.normal(size=(3000, 8)), "times": 0.05 * np.arange(24000.0),
+            "steps": np.arange(24000, dtype=np.int64), "empty": np.zeros((0, 4))}
+    path = tmp_path / "r.h5"
+    with h5py.File(path, "w") as f:
+        for k, v in data.items():
+            f.create_dataset(k, data=v, chunks=(512,) + v.shape[1:], maxshape=(None,) + v.shape[1:])
+    with h5py.File(path, "r") as f:
+        assert not storage.compression_pays(f["noise"]) and storage.compression_pays(f["times"])
+    storage.repack(path)
+    with h5py.File(path, "r") as f:
+        assert f["noise"].compression is None
+        assert {f[k].compression for k in ("times", "steps", "empty")} == {"gzip"}
+        assert all(f[k].fletcher32 for k in data)
+        for k, v in data.items():
+            np.testing.assert_array_equal(f[k][()], v)
+
+
+def test_tidy_takes_a_repacked_file_with_uncompressed_series_as_repacked(traj, tmp_path):
+    """The repack's mark is the checksum: a file whose T** series is stored uncompressed is not repacked
+    again by every later command."""
+    import shutil
+
+    done, _ = traj
+    path = tmp_path / "t.h5"
+    shutil.copy(done, path)
+    with h5py.File(path, "r+") as f:  # as a run leaves it before its repack: chunked, uncompressed, noise
+        g = f["observables/temperature"]
+        n = g["value"].shape[0]
+        del g["value"]
+        g.create_dataset("value", data=np.random.default_rng(6).normal(size=n), chunks=(64,), maxshape=(None,))
+    assert any("finished the repack" in x for x in storage.tidy(path))
+    with h5py.File(path, "r") as f:
+        ds = f["observables/temperature/value"]
+        assert ds.compression is None and ds.fletcher32
+    assert storage.tidy(path) == []
