@@ -34,7 +34,7 @@ from analysis.diffusion import SingleOriginMSD
 from analysis.multitau import MultiTauCorrelator, levels_for, to_uniform_grid
 from analysis.observables import VelocityMoments
 
-from . import _malloc
+from . import _malloc, cpu_load
 from .engine import SampleBlock
 from .params import RunParams
 
@@ -79,6 +79,8 @@ MULTITAU_CORRELATORS = {
 _INLINE_VALUES = ("", "0", "off", "false", "no", "inline")
 _THREAD_VALUES = ("1", "on", "true", "yes", "thread")
 ANALYSIS_ENV = "GRANULAR_ANALYSIS_THREAD"
+#: Idle core time beside this process's own (in cores) from which 'auto' takes the thread.
+FREE_CORE = 0.5
 #: $GRANULAR_CORRELATOR values.
 _CORRELATORS = ("auto", "block", "multitau")
 
@@ -112,9 +114,11 @@ def _correlator_setting() -> str:
 def _overlap_default():
     """GRANULAR_ANALYSIS_THREAD: 'auto' or unset, 1 (thread), 'process', or 0 (inline).
 
-    'auto' (the default) runs the analysis in a second thread when the CPUs this
-    process may use exceed the 1-minute load average by a whole core, and inline
-    otherwise: since the block program's trigonometry became vectorised and its
+    'auto' (the default) runs the analysis in a second thread when at least
+    :data:`FREE_CORE` of a core is idle beside this process's own, measured over
+    the seconds before (:func:`granular.cpu_load.free_cores`; where that cannot be
+    measured, when the CPUs exceed the 1-minute load average by a whole core), and
+    inline otherwise: since the block program's trigonometry became vectorised and its
     phase factors shared, the thread overlaps the engine (paper protocol, N = 108:
     wall 1.44 × engine against 2.01 inline and 1.53 with the process,
     docs/performance.md). 'process' analyses full blocks in a second process
@@ -128,15 +132,14 @@ def _overlap_default():
         return "thread"
     if value == "process":
         return "process"
-    try:
-        cpus = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        cpus = os.cpu_count() or 1
-    try:
-        load = os.getloadavg()[0]
-    except (AttributeError, OSError):
-        load = 0.0
-    return "thread" if cpus - load >= 1.0 else False
+    free = cpu_load.free_cores()
+    if free is None:
+        try:
+            load = os.getloadavg()[0]
+        except (AttributeError, OSError):
+            load = 0.0
+        return "thread" if len(cpu_load.usable_cpus()) - load >= 1.0 else False
+    return "thread" if free >= FREE_CORE else False
 
 
 def check_environment() -> None:
