@@ -44,7 +44,7 @@ import numpy as np
 
 from . import require_x64
 from .correlation import block_vacf_components
-from .currents import axis_phase_factors, block_current_correlations
+from .currents import axis_phase_factors, block_current_correlations, block_momentum_density, unit_vector_indices
 from .diffusion import block_msd_fft
 from .local_flow import (
     cell_relative_velocity,
@@ -112,18 +112,32 @@ class BlockView:
         return axis_phase_factors(jnp.moveaxis(self.position, -1, 0), self.box)
 
     @cached_property
+    def momentum_density(self):
+        """j(k) = Σ_i v_i e^{−ik·r_i} of the current correlations' wave vectors, (re, im) each (nb, n_k, d).
+
+        One cache-sized loop (analysis.currents.block_momentum_density) for the current
+        correlations, the Fourier flow of Eq. (18) and the shear-mode ratios.
+        """
+        d = self.velocity.shape[-1]
+        return block_momentum_density(jnp.moveaxis(self.position, -1, 0), jnp.moveaxis(self.velocity, -1, 0),
+                                      self.box, d, axis_phases=self.axis_phases)
+
+    @cached_property
     def modes(self):
         """Momentum density of the smallest wave vectors, shared by Eq. (18) and the shear modes.
 
         Returns (cos k·r_i, sin k·r_i) of shape (nb, N, n_k), and Σ_i v_i cos k·r_i,
         Σ_i v_i sin k·r_i of shape (nb, n_k, d), for K₊ = (2π/L)ê_a; one pass of
         trigonometry (:attr:`axis_phases`) for analysis.local_flow.fourier_flow,
-        shear_mode_ratios and the current correlations.
+        shear_mode_ratios and the current correlations, whose momentum density
+        (:attr:`momentum_density`) holds the two sums: j(ê_a) = Σ v cos − i Σ v sin.
         """
-        kvec = smallest_wavevectors(self.velocity.shape[-1], self.box)
+        d = self.velocity.shape[-1]
+        kvec = smallest_wavevectors(d, self.box)
         c, s = (jnp.moveaxis(x, 0, -1) for x in self.axis_phases)
-        return (c, s, jnp.einsum("...nk,...nd->...kd", c, self.velocity),
-                jnp.einsum("...nk,...nd->...kd", s, self.velocity), kvec)
+        unit = unit_vector_indices(d)
+        re, im = self.momentum_density
+        return c, s, re[:, unit, :], -im[:, unit, :], kvec
 
     @cached_property
     def v_fourier(self):
@@ -158,7 +172,7 @@ class BlockView:
     def currents(self):
         """Current correlations C_⊥(k, lag), C_∥(k, lag) of the smallest |k| shells (analysis.currents)."""
         return block_current_correlations(self.position, self.velocity, self.box, self.velocity.shape[-1],
-                                          axis_phases=self.axis_phases)
+                                          axis_phases=self.axis_phases, momentum_density=self.momentum_density)
 
     @cached_property
     def square_displacement(self):

@@ -60,6 +60,8 @@ __all__ = [
     "current_wavevectors",
     "shell_wavenumbers",
     "block_current_correlations",
+    "block_momentum_density",
+    "unit_vector_indices",
     "current_pool_rows",
     "mode_amplitudes",
 ]
@@ -238,13 +240,43 @@ def _time_correlation(re, im):
     return acf / origins[:, None]  # (nb, n_k)
 
 
+def unit_vector_indices(dimension: int, max_index_squared: int = MAX_INDEX_SQUARED) -> np.ndarray:
+    """Index, among :func:`current_wavevectors`, of m = ê_a for a = 0 … d−1 (the wave vectors K₊ of Eq. 18)."""
+    m, _, _ = current_wavevectors(dimension, max_index_squared)
+    return np.array([int(np.nonzero(np.all(m == e, axis=1))[0][0]) for e in np.eye(dimension, dtype=np.int64)])
+
+
+def block_momentum_density(position_t, velocity_t, box, dimension: int, max_index_squared: int = MAX_INDEX_SQUARED,
+                           axis_phases=None):
+    """j(k, t) = Σ_i v_i e^{−ik·r_i} of every vector of :func:`current_wavevectors`, traceable.
+
+    Parameters
+    ----------
+    position_t, velocity_t : (d, nb, N) positions in ℓ and velocities v**, particle axis last.
+    box : L/ℓ.
+    dimension, max_index_squared : static, as :func:`block_current_correlations`.
+    axis_phases : optional (cos θ_a, sin θ_a), each (d, nb, N) (:func:`axis_phase_factors`).
+
+    Returns
+    -------
+    (re, im), each (nb, n_k, d), in v**: the real and imaginary parts. For m = ê_a
+    (:func:`unit_vector_indices`) these are Σ_i v_i cos k·r_i and −Σ_i v_i sin k·r_i, the
+    momentum density of the local flow's Eq. (18), which the block program takes from here.
+    """
+    m, _, _ = current_wavevectors(dimension, max_index_squared)
+    return _momentum_density(position_t, velocity_t, m, box, axis_phases)
+
+
 @partial(jax.jit, static_argnames=("dimension", "max_index_squared"))
-def _block_currents(position_t, velocity_t, box, dimension, max_index_squared, axis_phases=None):
+def _block_currents(position_t, velocity_t, box, dimension, max_index_squared, axis_phases=None,
+                    momentum_density=None):
     m, shell, shells = current_wavevectors(dimension, max_index_squared)
     n_shells = len(shells)
     n = velocity_t.shape[-1]
     khat = jnp.asarray(m / np.linalg.norm(m, axis=1, keepdims=True), jnp.float64)
-    re, im = _momentum_density(position_t, velocity_t, m, box, axis_phases)  # (nb, n_k, d)
+    if momentum_density is None:
+        momentum_density = _momentum_density(position_t, velocity_t, m, box, axis_phases)
+    re, im = momentum_density  # (nb, n_k, d)
     par_re = jnp.sum(re * khat, axis=-1, keepdims=True)
     par_im = jnp.sum(im * khat, axis=-1, keepdims=True)
     trans = _time_correlation(re - par_re * khat, im - par_im * khat) / ((dimension - 1) * n)
@@ -261,7 +293,8 @@ def _block_currents(position_t, velocity_t, box, dimension, max_index_squared, a
 
 
 def block_current_correlations(position, velocity, box, dimension: int,
-                               max_index_squared: int = MAX_INDEX_SQUARED, axis_phases=None) -> dict:
+                               max_index_squared: int = MAX_INDEX_SQUARED, axis_phases=None,
+                               momentum_density=None) -> dict:
     """One pool row of each current correlation of a block (module docstring).
 
     Parameters
@@ -274,6 +307,9 @@ def block_current_correlations(position, velocity, box, dimension: int,
     axis_phases : optional (cos θ_a, sin θ_a), θ_a = 2πx_a/L, each (d, nb, N) as
         :func:`axis_phase_factors` makes them from the positions (particle axis
         last), for a caller that has them already; made from ``position`` otherwise.
+    momentum_density : optional (re, im) of :func:`block_momentum_density` for these
+        positions and velocities, for a caller that has it already (the block program
+        shares it with the local flow of Eq. 18); made here otherwise.
 
     Returns
     -------
@@ -290,7 +326,7 @@ def block_current_correlations(position, velocity, box, dimension: int,
     # particle axis last: XLA:CPU vectorises elementwise work along the minor axis;
     # traceable, so it can sit inside a caller's jit
     return _block_currents(jnp.moveaxis(pos, -1, 0), jnp.moveaxis(vel, -1, 0), jnp.asarray(box, jnp.float64),
-                           int(dimension), int(max_index_squared), axis_phases)
+                           int(dimension), int(max_index_squared), axis_phases, momentum_density)
 
 
 def current_pool_rows(position, velocity, box, dimension: int) -> dict:

@@ -160,3 +160,31 @@ def test_small_and_padded_batches_equal_the_direct_amplitudes(monkeypatch, budge
                                                                            np.moveaxis(v, -1, 0))
     direct = np.stack([mode_amplitudes(x[t], v[t], box, 3) for t in range(31)])  # (nb, n_k, d)
     np.testing.assert_allclose(np.asarray(re) + 1j * np.asarray(im), direct, rtol=1e-11, atol=1e-12)
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_unit_vector_indices_pick_the_wave_vectors_of_eq_18(d):
+    from analysis.currents import unit_vector_indices
+
+    m, shell, _ = current_wavevectors(d)
+    idx = unit_vector_indices(d)
+    np.testing.assert_array_equal(m[idx], np.eye(d, dtype=np.int64))
+    assert np.all(shell[idx] == 0)
+
+
+def test_momentum_density_of_the_unit_vectors_is_the_local_flows_sums():
+    # the block program takes Sum v cos k.r and Sum v sin k.r of Eq. (18) from the currents' j(k)
+    import jax.numpy as jnp
+
+    from analysis.currents import block_momentum_density, unit_vector_indices
+
+    rng = np.random.default_rng(4)
+    box = 4.5
+    x, v = _random_block(rng, nb=16, n=30, box=box)
+    re, im = block_momentum_density(jnp.moveaxis(x, -1, 0), jnp.moveaxis(v, -1, 0), box, 3)
+    idx = unit_vector_indices(3)
+    phase = 2 * np.pi / box * x  # (nb, N, d): k.r for k = (2 pi / L) e_a
+    np.testing.assert_allclose(np.asarray(re)[:, idx, :], np.einsum("tna,tnd->tad", np.cos(phase), v), rtol=1e-12,
+                               atol=1e-12)
+    np.testing.assert_allclose(-np.asarray(im)[:, idx, :], np.einsum("tna,tnd->tad", np.sin(phase), v), rtol=1e-12,
+                               atol=1e-12)
