@@ -36,6 +36,7 @@ Public API (what ``granular sweep`` builds on): :func:`run`, :func:`resume`,
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import os
 import signal
@@ -634,9 +635,7 @@ class _Run:
         if os.path.exists(path) and storage.locked_by_writer(path):
             raise storage.RunFileError(f"{path} is being written by another process; it was not touched")
         w_star, source = resolve_w_star(params)
-        settings = {"local_flow_cells": LOCAL_FLOW_CELLS, "fourier_projection": FOURIER_PROJECTION,
-                    "fourier_include_uniform": True, "vacf_block": params.block,
-                    "msd_mode": "fft", "initial_temperature": INITIAL_TEMPERATURE}
+        settings = _run_settings(params)
         tmp = storage.new_file_path(path)
         rf = storage.RunFile.create(tmp, params, w_star, source, options.trajectory_every,
                                     options.checkpoint_every, settings, compress=options.compress)
@@ -650,7 +649,7 @@ class _Run:
         rf.path = path
         storage.remove_checkpoint(path)  # the replaced run's, if any
         stream = StreamingAnalysis(params)
-        stream.start_worker()  # its warm-up overlaps the loading of the engine's kernels
+        stream.start_worker(_results_warmup(params, w_star, source, settings, stream))  # beside the kernels' loading
         try:
             eng = Engine(params)
         except BaseException:
@@ -770,8 +769,11 @@ class _Run:
         bar = _Progress(self.options.progress, total, done, self.phase)
         try:
             with _sigterm_as_interrupt():
-                if self.phase != "done":
-                    self.stream.start_worker()  # a worker process warms up during melt/equilibration
+                if self.phase != "done":  # a worker warms up during melt/equilibration
+                    source = str(storage._py(self.rf.f["parameters"].attrs.get("w_star_source", "")))
+                    left = max(0, p.melt + p.equilibration - self.eng.collisions) if self.phase != "production" else 0
+                    self.stream.start_worker(_results_warmup(p, self.w_star, source, _run_settings(p), self.stream,
+                                                             left))
                 if self.phase == "melt":
                     bar.phase("melt")
                     self._advance(p.melt, bar)
@@ -998,6 +1000,40 @@ class _Run:
             storage.repack(self.path)
         storage.remove_checkpoint(self.path)
         return res
+
+
+def _run_settings(params: RunParams) -> dict:
+    """Return the analysis settings a run file records in /parameters."""
+    return {"local_flow_cells": LOCAL_FLOW_CELLS, "fourier_projection": FOURIER_PROJECTION,
+            "fourier_include_uniform": True, "vacf_block": params.block,
+            "msd_mode": "fft", "initial_temperature": INITIAL_TEMPERATURE}
+
+
+#: Engine seconds (at :data:`COLLISIONS_PER_SECOND`) of melt and equilibration still to come, below
+#: which the analysis thread does not prepare the results step ahead: a short run would wait for it.
+WARMUP_MIN_SECONDS = 10.0
+
+
+def _results_warmup(params: RunParams, w_star: float, source: str, settings: dict, stream,
+                    collisions_before_production: Optional[int] = None):
+    """Return the results step prepared ahead in the analysis thread (granular.results_warmup), or None.
+
+    Only with the block correlator, production to come, and at least
+    :data:`WARMUP_MIN_SECONDS` of melt and equilibration left to hide it in
+    (``collisions_before_production``, default all of them); the stand-in's pools
+    take the expected number of full blocks (:func:`estimate`).
+    """
+    if collisions_before_production is None:
+        collisions_before_production = params.melt + params.equilibration
+    if stream.correlator != "block" or params.production <= 0 \
+            or collisions_before_production < WARMUP_MIN_SECONDS * COLLISIONS_PER_SECOND:
+        return None
+    blocks = estimate(params).full_blocks
+    if not (math.isfinite(blocks) and blocks >= 2):
+        return None
+    from . import results_warmup
+
+    return functools.partial(results_warmup.prepare_results, params, w_star, source, settings, int(blocks))
 
 
 # ====================================================================== API

@@ -740,15 +740,18 @@ class RunFile:
     @classmethod
     def create(cls, path, params: RunParams, w_star: float, w_star_source: str,
                trajectory_every: int = 0, checkpoint_every: int = 0,
-               settings: Optional[dict] = None, compress: bool = False) -> "RunFile":
+               settings: Optional[dict] = None, compress: bool = False, in_memory: bool = False) -> "RunFile":
         """Create a new run file at ``path`` and return it open for writing.
 
         An existing file is replaced: the caller builds it under
         :func:`new_file_path` and moves it into place with :func:`publish`.
 
         ``compress`` is stored in /parameters so that a resumed run repacks too.
+        ``in_memory``: the file is held in memory only and never written (HDF5's core
+        driver without a backing store; ``path`` is only its name).
         """
-        f = h5py.File(os.fspath(path), "w")
+        f = h5py.File(os.fspath(path), "w", driver="core", backing_store=False) if in_memory \
+            else h5py.File(os.fspath(path), "w")
         self = cls(f)
         n, d = params.n, params.dimension
         f.attrs["granular_format"] = FORMAT_VERSION

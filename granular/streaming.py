@@ -159,6 +159,12 @@ def _mode_of(overlap) -> str:
     return "thread" if overlap else "inline"
 
 
+def _quietly(fn) -> None:
+    """Call ``fn()``, dropping any exception (a head start that failed costs nothing but its time)."""
+    with contextlib.suppress(Exception):
+        fn()
+
+
 class _OrderedResult:
     """Future-like handle of a block analysed by the worker process (StreamingAnalysis.submit).
 
@@ -405,12 +411,14 @@ class StreamingAnalysis:
             pool[name] = grid.sum(axis=-1) if name == "msd" else grid
         return pool
 
-    def start_worker(self) -> None:
+    def start_worker(self, then=None) -> None:
         """Start this run's analysis worker now, so that it warms up while the engine runs.
 
         A worker process is started; the worker thread first prepares (traces and
-        compiles) the block programs of this run's blocks, :meth:`_prepare_programs`.
-        Inline, nothing happens. Calling it again does nothing more.
+        compiles) the block programs of this run's blocks, :meth:`_prepare_programs`,
+        then calls ``then()`` if given (the run's results step prepared ahead,
+        granular.results_warmup; an exception there is dropped). Inline, nothing
+        happens. Calling it again does nothing more.
         """
         mode = self._mode()
         if mode == "process":
@@ -418,6 +426,8 @@ class StreamingAnalysis:
         elif mode == "thread" and self._executor is None:
             self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="granular-analysis")
             self._executor.submit(self._prepare_programs)
+            if then is not None:
+                self._executor.submit(_quietly, then)
 
     def _prepare_programs(self) -> None:
         """Compile the block programs a full and a short block of this run will call (the thread's warm-up).
@@ -512,7 +522,7 @@ class StreamingAnalysis:
     def close(self) -> None:
         """Stop the worker thread or process (waits for a block in progress)."""
         if self._executor is not None:
-            self._executor.shutdown(wait=True)
+            self._executor.shutdown(wait=True, cancel_futures=True)  # a warm-up not yet begun is dropped
             self._executor = None
         if self._process is not None:
             self._in_order.clear()
