@@ -649,13 +649,14 @@ class _Run:
         rf.path = path
         storage.remove_checkpoint(path)  # the replaced run's, if any
         stream = StreamingAnalysis(params)
-        stream.start_worker(_results_warmup(params, w_star, source, settings, stream))  # beside the kernels' loading
         try:
             eng = Engine(params)
         except BaseException:
-            stream.close()
             rf.close()
             raise
+        # after the engine's kernels are loaded: both hold the GIL, and the warm-ups have the melt and
+        # the equilibration, where the engine's loop releases it, to run in
+        stream.start_worker(_results_warmup(params, w_star, source, settings, stream))
         return cls(params, path, options, rf, eng, stream, w_star, "melt", {})
 
     @classmethod
