@@ -619,6 +619,7 @@ class _Run:
         self._checkpoint_bytes = estimate(params, options).checkpoint_bytes
         self._write_seconds = write_seconds()
         self._last_write = time.monotonic()
+        self._beside: Optional[storage.RepackBeside] = None  # the repack's child, spawned ahead
 
     # ----------------------------------------------------------- construction
     @classmethod
@@ -822,6 +823,9 @@ class _Run:
             raise
         finally:
             self.stream.close()
+            if self._beside is not None:  # a child still waiting (the run ended early) leaves
+                self._beside.abandon()
+                self._beside = None
             bar.close()
             with contextlib.suppress(OSError, RuntimeError):
                 self.rf.close()
@@ -867,6 +871,8 @@ class _Run:
         if left <= 0:
             return
         # blocks of params.block samples, or smaller chunks for a streamed correlator
+        if self.options.compress and self.stream.overlap_mode() != "inline":
+            self._beside = storage.RepackBeside(self.path).spawn()  # its imports beside production
         blocks = eng.sample(left, self.stream.chunk, progress=lambda k: bar.update(k), start=False)
         # Blocks are analysed (a second thread, StreamingAnalysis.submit) while the engine produces
         # the next ones, up to `depth` of them waiting, and their results are written in order.
@@ -980,7 +986,7 @@ class _Run:
             # are computed; nothing is written to the file until it has read it
             with storage.write_errors_raised(self.path):
                 rf.flush()
-            beside = storage.RepackBeside(self.path).start()
+            beside = (self._beside or storage.RepackBeside(self.path)).start()
         try:
             res = report.compute_results(rf.f)
             if beside is not None:

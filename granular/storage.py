@@ -1312,17 +1312,33 @@ class RepackBeside:
         self._child: Optional[subprocess.Popen] = None
         self._error = ""
 
-    def start(self) -> "RepackBeside":
-        """Start the child process; returns self."""
+    def spawn(self) -> "RepackBeside":
+        """Start the child process ahead, to import and then wait for :meth:`start`; returns self.
+
+        A child whose parent ends without :meth:`start` (killed, or :meth:`abandon`) reads
+        the end of its input and leaves without touching anything.
+        """
+        if self._child is not None:
+            return self
         # `python -c` puts the working folder first on sys.path: drop it, so that this granular is imported
         # even from a folder holding another one
         code = ("import sys; del sys.path[0]; from granular.storage import _repack_copy; "
-                "_repack_copy(*sys.argv[1:4], int(sys.argv[4]))")
+                "sys.stdin.readline().strip() == 'go' and _repack_copy(*sys.argv[1:4], int(sys.argv[4]))")
         here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # this granular, wherever it runs from
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (here, os.environ.get("PYTHONPATH")) if p)}
         self._child = subprocess.Popen([sys.executable, "-c", code, self.path, self.tmp, self.compression,
-                                        str(self.level)], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                        str(self.level)], stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                                        stderr=subprocess.PIPE, text=True, env=env)
+        return self
+
+    def start(self) -> "RepackBeside":
+        """Let the child (spawned now if :meth:`spawn` was not called) copy the file; returns self."""
+        self.spawn()
+        try:
+            self._child.stdin.write("go\n")
+            self._child.stdin.flush()
+        except (BrokenPipeError, OSError):  # the child is gone: wait() reports it, finish() repacks here
+            pass
         return self
 
     def wait(self) -> bool:

@@ -365,3 +365,23 @@ def test_tidy_takes_a_repacked_file_with_uncompressed_series_as_repacked(traj, t
         ds = f["observables/temperature/value"]
         assert ds.compression is None and ds.fletcher32
     assert storage.tidy(path) == []
+
+
+def test_a_repack_child_spawned_ahead_waits_for_its_start_and_leaves_when_not_started(traj, tmp_path):
+    """Spawned ahead, the child copies nothing until start(); left without it (its parent gone: the end of
+    its input), it leaves and writes nothing; started, it makes the same copy as one started at once."""
+    done, _ = traj
+    path = tmp_path / "s.h5"
+    _before_results(done, path)
+    job = storage.RepackBeside(path).spawn()
+    job._child.stdin.close()  # as when the parent is killed
+    assert job._child.wait(timeout=120) == 0
+    assert not os.path.exists(storage.repack_path(path))
+    early = storage.RepackBeside(path).spawn()
+    assert early._child.poll() is None and not os.path.exists(storage.repack_path(path))  # waiting
+    early.start()
+    assert early.wait(), early._error
+    with h5py.File(storage.repack_path(path), "r") as f:
+        assert f["observables/temperature/value"].fletcher32
+    early.abandon()
+    assert not os.path.exists(storage.repack_path(path))
