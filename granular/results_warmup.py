@@ -55,13 +55,15 @@ def synthetic_block(params: RunParams, temperature: float, decay_rate: float, se
                        np.arange(nb, dtype=np.int64) * n)
 
 
-def prepare_results(params: RunParams, w_star: float, w_star_source: str, settings: dict, blocks: int) -> None:
+def prepare_results(params: RunParams, w_star: float, w_star_source: str, settings: dict, blocks: int,
+                    temperature: float) -> None:
     """Run the results step once on a synthetic finished run of ``blocks`` full blocks (module docstring).
 
     Parameters
     ----------
     params : the run's parameters; w_star, w_star_source, settings : as the run file holds them.
     blocks : full blocks the run is expected to have (at least 2).
+    temperature : the steady T** expected (:func:`granular.run.estimate`), the stand-in's.
     """
     from analysis import theory
 
@@ -69,10 +71,7 @@ def prepare_results(params: RunParams, w_star: float, w_star_source: str, settin
     from .streaming import StreamingAnalysis
 
     blocks = max(2, int(blocks))
-    t_ss = 0.5
-    zeta = float(theory.enskog_cooling_rate(params.density, params.restitution, params.dimension))
-    if params.restitution < 1.0 and zeta > 0 and w_star > 0:
-        t_ss = w_star * w_star / (2.0 * zeta * zeta)
+    t_ss = float(temperature)
     rate = float(theory.vacf_decay_rate(params.density, params.restitution, t_ss, params.dimension))
     block = synthetic_block(params, t_ss, rate if math.isfinite(rate) else 1.0)
     stream = StreamingAnalysis(params, correlator="block")

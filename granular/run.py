@@ -1035,12 +1035,13 @@ def _results_warmup(params: RunParams, w_star: float, source: str, settings: dic
     if stream.correlator != "block" or params.production <= 0 \
             or collisions_before_production < WARMUP_MIN_SECONDS * COLLISIONS_PER_SECOND:
         return None
-    blocks = estimate(params).full_blocks
-    if not (math.isfinite(blocks) and blocks >= 2):
+    est = estimate(params)
+    if not (math.isfinite(est.full_blocks) and est.full_blocks >= 2 and 0 < est.steady_temperature < math.inf):
         return None
     from . import results_warmup
 
-    return functools.partial(results_warmup.prepare_results, params, w_star, source, settings, int(blocks))
+    return functools.partial(results_warmup.prepare_results, params, w_star, source, settings,
+                             int(est.full_blocks), est.steady_temperature)
 
 
 # ====================================================================== API

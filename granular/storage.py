@@ -626,7 +626,7 @@ def tidy(path) -> list:
         with open_run_file(p) as f:
             complete = is_complete(f)
             compress = bool(_py(f["parameters"].attrs.get("compress", False)))
-            compressed = _is_compressed(f)
+            repacked = _is_repacked(f)
     except RunFileError:
         return done
     tmp = repack_path(p)
@@ -634,7 +634,7 @@ def tidy(path) -> list:
         os.remove(tmp)
         done.append(f"removed {tmp}")
     if complete:
-        if compress and not compressed:
+        if compress and not repacked:
             repack(p)
             done.append(f"finished the repack of {p}")
         ck = checkpoint_path(p)
@@ -678,7 +678,7 @@ def repair_truncated(path) -> bool:
         return False
 
 
-def _is_compressed(f: h5py.File) -> bool:
+def _is_repacked(f: h5py.File) -> bool:
     # every chunked dataset of a repacked file carries a checksum, compressed or not
     ds = f.get("observables/temperature/value")
     return isinstance(ds, h5py.Dataset) and bool(ds.fletcher32)
@@ -1246,10 +1246,14 @@ def compression_pays(ds: h5py.Dataset, level: int = 4) -> bool:
     """
     if ds.size == 0 or ds.dtype.kind in "OSUV" or not ds.shape:
         return True
-    row_bytes = max(1, int(ds.size // ds.shape[0]) * ds.dtype.itemsize)
-    a = np.ascontiguousarray(ds[:max(1, COMPRESSION_SAMPLE_BYTES // row_bytes)])
+    a = np.ascontiguousarray(ds[:max(1, COMPRESSION_SAMPLE_BYTES // _row_bytes(ds))])
     shuffled = a.view(np.uint8).reshape(-1, a.dtype.itemsize).T.tobytes()  # HDF5's shuffle filter
     return len(zlib.compress(shuffled, int(level))) <= (1.0 - COMPRESSION_MIN_SAVING) * len(shuffled)
+
+
+def _row_bytes(ds: h5py.Dataset) -> int:
+    """Bytes of one row (along the first axis) of a non-empty dataset, at least 1."""
+    return max(1, int(ds.size // ds.shape[0]) * ds.dtype.itemsize)
 
 
 def _copy_attrs(a, b) -> None:
@@ -1276,8 +1280,7 @@ def _copy_group(gs, gd, compression, level, seen: dict) -> None:
                 kw.update(compression=compression, compression_opts=level, shuffle=True)
         d = gd.create_dataset(name, shape=obj.shape, dtype=obj.dtype, **kw)
         if obj.shape and obj.size:
-            row = max(1, int(obj.size // obj.shape[0]) * obj.dtype.itemsize)
-            step = max(1, budget // row)
+            step = max(1, budget // _row_bytes(obj))
             if obj.chunks is not None:
                 step = max(obj.chunks[0], step // obj.chunks[0] * obj.chunks[0])
             for i in range(0, obj.shape[0], step):

@@ -29,7 +29,8 @@ with h5py.File(path, "r") as f:
     w, src = float(f["parameters"].attrs["w_star"]), str(f["parameters"].attrs["w_star_source"])
     blocks = f["analysis/vacf_raw/pool_components"].shape[0]
 if warm:
-    results_warmup.prepare_results(params, w, src, R._run_settings(params), blocks)
+    t_ss = R.estimate(params).steady_temperature
+    results_warmup.prepare_results(params, w, src, R._run_settings(params), blocks, t_ss)
 lowered = []
 handler = logging.Handler()
 handler.emit = lambda rec: lowered.append(rec.getMessage()) if rec.getMessage().startswith("Compiling") else None
@@ -78,7 +79,8 @@ def test_only_runs_with_time_to_hide_it_prepare_the_results(monkeypatch):
     long = tiny_params(equilibration=int(2 * R.WARMUP_MIN_SECONDS * R.COLLISIONS_PER_SECOND))
     stream = StreamingAnalysis(long, correlator="block")
     fn = R._results_warmup(long, 0.1, "enskog", R._run_settings(long), stream)
-    assert fn is not None and fn.args[-1] == int(R.estimate(long).full_blocks)
+    est = R.estimate(long)
+    assert fn is not None and fn.args[-2:] == (int(est.full_blocks), est.steady_temperature)
     assert R._results_warmup(tiny_params(), 0.1, "enskog", {}, stream) is None  # equilibration too short
     assert R._results_warmup(long, 0.1, "enskog", {}, stream, collisions_before_production=0) is None
     assert R._results_warmup(long, 0.1, "enskog", {}, StreamingAnalysis(long, correlator="multitau")) is None
@@ -93,7 +95,7 @@ def test_a_run_that_prepares_its_results_writes_the_file_of_one_that_does_not(tm
     monkeypatch.setattr(R, "WARMUP_MIN_SECONDS", 0.0)
     monkeypatch.setattr(StreamingAnalysis, "overlap", "thread")
     R.run(p, tmp_path / "warm.h5", opts)
-    assert len(calls) == 1 and calls[0][-1] == int(R.estimate(p).full_blocks)
+    assert len(calls) == 1 and calls[0][-2] == int(R.estimate(p).full_blocks)
     monkeypatch.setattr(StreamingAnalysis, "overlap", False)
     R.run(p, tmp_path / "plain.h5", opts)
     assert storage.compare_files(tmp_path / "warm.h5", tmp_path / "plain.h5") == []
@@ -104,4 +106,4 @@ def test_a_run_that_prepares_its_results_writes_the_file_of_one_that_does_not(tm
 @pytest.mark.parametrize("blocks", [2, 9])
 def test_prepare_results_runs_the_results_step_of_the_stand_in(blocks):
     p = tiny_params()
-    results_warmup.prepare_results(p, 0.1, "enskog", R._run_settings(p), blocks)  # raises if the stand-in is bad
+    results_warmup.prepare_results(p, 0.1, "enskog", R._run_settings(p), blocks, 0.5)  # raises if the stand-in is bad
