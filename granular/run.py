@@ -689,7 +689,12 @@ class _Run:
             eng = Engine.from_state(params, state, tree.get("driver"))
             stream = StreamingAnalysis.from_checkpoint(params, tree["accumulators"], rf.f)
             run = tree["run"]
-            return cls(params, path, options, rf, eng, stream, float(pa["w_star"]), str(run["phase"]), run)
+            phase = str(run["phase"])
+            if phase != "done":  # a worker warms up during what is left of the melt and equilibration
+                left = max(0, params.melt + params.equilibration - eng.collisions) if phase != "production" else 0
+                stream.start_worker(_results_warmup(params, float(pa["w_star"]), str(storage._py(pa["w_star_source"])),
+                                                    _run_settings(params), stream, left))
+            return cls(params, path, options, rf, eng, stream, float(pa["w_star"]), phase, run)
         except storage.RunFileError:
             rf.close()
             raise
@@ -771,11 +776,6 @@ class _Run:
         bar = _Progress(self.options.progress, total, done, self.phase)
         try:
             with _sigterm_as_interrupt():
-                if self.phase != "done":  # a worker warms up during melt/equilibration
-                    source = str(storage._py(self.rf.f["parameters"].attrs.get("w_star_source", "")))
-                    left = max(0, p.melt + p.equilibration - self.eng.collisions) if self.phase != "production" else 0
-                    self.stream.start_worker(_results_warmup(p, self.w_star, source, _run_settings(p), self.stream,
-                                                             left))
                 if self.phase == "melt":
                     bar.phase("melt")
                     self._advance(p.melt, bar)
