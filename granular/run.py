@@ -604,6 +604,25 @@ class _Progress:
             self.bar.close()
 
 
+class _EngineSnapshot(NamedTuple):
+    """The engine's side of a checkpoint, taken when it is due (:meth:`_Run._defer_checkpoint`).
+
+    ``blocks`` production blocks are behind it; ``engine`` and ``driver`` are copies of
+    the engine's State arrays and driver state; ``accumulators`` the stream's state after
+    the same blocks, a Future of the analysis thread's copy (None: the stream's state is
+    read when the checkpoint is written, the engine being at the same block).
+    """
+
+    blocks: int
+    engine: dict
+    driver: dict
+    collisions: int
+    production_collisions: int
+    engine_seconds: float
+    engine_collisions: int
+    accumulators: object
+
+
 class _Run:
     """One run in progress (fresh or resumed)."""
 
@@ -620,6 +639,7 @@ class _Run:
         self._write_seconds = write_seconds()
         self._last_write = time.monotonic()
         self._beside: Optional[storage.RepackBeside] = None  # the repack's child, spawned ahead
+        self._deferred: deque = deque()  # _EngineSnapshot of checkpoints waiting for their blocks
 
     # ----------------------------------------------------------- construction
     @classmethod
@@ -728,7 +748,39 @@ class _Run:
         if free < need:
             raise storage.DiskFullError(self.path, f"{human_bytes(free)} left, {human_bytes(need)} needed")
 
-    def checkpoint(self) -> None:
+    def _engine_snapshot(self, blocks: int, copy: bool = True) -> _EngineSnapshot:
+        """Return the engine's side of a checkpoint now, after ``blocks`` production blocks (copies by default)."""
+        take = np.array if copy else np.asarray
+        return _EngineSnapshot(
+            blocks=int(blocks),
+            engine={k: take(v) for k, v in zip(State._fields, self.eng.state, strict=True)},
+            driver=dict(self.eng.driver_state()),
+            collisions=int(self.eng.collisions),
+            production_collisions=(int(self.eng.state.counter[K.PROD_COLLISIONS])
+                                   if self.phase == "production" else 0),
+            engine_seconds=float(self.engine_seconds), engine_collisions=int(self.engine_collisions),
+            accumulators=None)
+
+    def _defer_checkpoint(self, blocks: int) -> bool:
+        """Take the engine's side of a checkpoint due after ``blocks`` blocks, to write once they are stored.
+
+        The engine then goes on producing while the blocks before the checkpoint are still
+        being analysed, instead of waiting for them (docs/performance.md, "Checkpoints
+        without a drain"). Returns False where the stream cannot give its accumulators'
+        state as of these blocks (the caller then stores every block first, as before).
+        """
+        accumulators = self.stream.checkpoint_state_after_submitted()
+        if accumulators is None:
+            return False
+        self._deferred.append(self._engine_snapshot(blocks)._replace(accumulators=accumulators))
+        return True
+
+    def checkpoint(self, snapshot: Optional[_EngineSnapshot] = None) -> None:
+        """Write a checkpoint: the engine now, or a deferred ``snapshot`` (:meth:`_defer_checkpoint`).
+
+        Either way the run file holds exactly the blocks before it (``self.blocks``) when this
+        is called, and the stream's accumulators are at the same block.
+        """
         if self.options.checkpoint_every <= 0:
             return
         self._ensure_room(0, checkpoint=True)
@@ -736,22 +788,27 @@ class _Run:
             self.rf.flush()
         self._last_write = time.monotonic()
         storage.fsync_path(self.path)  # the data the checkpoint points to is on disk first
+        if snapshot is None:
+            snapshot = self._engine_snapshot(self.blocks, copy=False)
+        if snapshot.accumulators is None:
+            accumulators = self.stream.checkpoint_state()
+        else:  # the analysis thread's copy, taken after the snapshot's last block
+            accumulators = snapshot.accumulators.result()
         pos = self.rf.positions()
         names = sorted(pos)
         tree = {
-            "engine": {k: np.asarray(v) for k, v in zip(State._fields, self.eng.state, strict=True)},
-            "driver": self.eng.driver_state(),
-            "accumulators": self.stream.checkpoint_state(),
+            "engine": snapshot.engine,
+            "driver": snapshot.driver,
+            "accumulators": accumulators,
             "positions": {"names": np.array(names, dtype=object).astype("S"),
                           "lengths": np.array([pos[n] for n in names], np.int64)},
             "run": {"phase": self.phase, "samples": self.samples, "blocks": self.blocks,
-                    "engine_seconds": self.engine_seconds, "engine_collisions": self.engine_collisions,
+                    "engine_seconds": snapshot.engine_seconds, "engine_collisions": snapshot.engine_collisions,
                     "analysis_seconds": self.analysis_seconds, "analysis_blocks": self.analysis_blocks},
         }
         meta = {"run_id": str(self.rf.f.attrs["run_id"]), "phase": self.phase,
-                "collisions": self.eng.collisions,
-                "production_collisions": (int(self.eng.state.counter[K.PROD_COLLISIONS])
-                                          if self.phase == "production" else 0),
+                "collisions": snapshot.collisions,
+                "production_collisions": snapshot.production_collisions,
                 "samples": self.samples, "blocks": self.blocks, "written": storage.utc_now()}
         storage.write_checkpoint(self.path, tree, meta)
         self._checkpoint_bytes = os.path.getsize(storage.checkpoint_path(self.path))
@@ -876,8 +933,8 @@ class _Run:
         blocks = eng.sample(left, self.stream.chunk, progress=lambda k: bar.update(k), start=False)
         # Blocks are analysed (a second thread, StreamingAnalysis.submit) while the engine produces
         # the next ones, up to `depth` of them waiting, and their results are written in order.
-        # Before a checkpoint every block is stored first, so the checkpointed engine state ends
-        # with the last of them.
+        # A checkpoint holds the engine as it was after the last block stored before it: taken when
+        # it falls due and written once its blocks are stored (the thread), or after storing them.
         depth = pipeline_depth(self.params, self.stream.chunk)
         pending: deque = deque()
 
@@ -887,7 +944,10 @@ class _Run:
 
         try:
             while True:
-                if pending and self._checkpoint_due(self.blocks + len(pending)):
+                # a checkpoint due with blocks still in analysis: the engine's side is taken now and
+                # written once they are stored (where the stream allows; else they are stored first)
+                if pending and self._checkpoint_due(self.blocks + len(pending)) \
+                        and not self._defer_checkpoint(self.blocks + len(pending)):
                     store_all()
                 t0 = time.perf_counter()
                 c0 = eng.collisions
@@ -942,7 +1002,9 @@ class _Run:
         self.samples += nb
         self.blocks += 1
         bar.update(0, float(np.mean(block.temperature)))
-        if self._checkpoint_due(self.blocks):
+        if self._deferred and self._deferred[0].blocks == self.blocks:
+            self.checkpoint(self._deferred.popleft())
+        elif self._checkpoint_due(self.blocks):  # the engine is at this block (nothing in analysis)
             self.checkpoint()
 
     def _block_bytes(self, nb: int, series: dict, rows: dict) -> float:

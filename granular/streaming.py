@@ -19,6 +19,7 @@ run's time goes", has the measurements.
 from __future__ import annotations
 
 import contextlib
+import copy
 import functools
 import os
 import time
@@ -530,6 +531,20 @@ class StreamingAnalysis:
             self._process = None
 
     # ------------------------------------------------------------ persistence
+    def checkpoint_state_after_submitted(self) -> Optional[Future]:
+        """Return a Future of the accumulators' :meth:`checkpoint_state` as of the blocks submitted so far.
+
+        In the worker thread, which takes a copy of it after the last submitted block and
+        before the next, so that a checkpoint can be written once those blocks are stored
+        while the engine goes on. None otherwise: inline every block is analysed when it is
+        submitted; the worker process hands its results to the accumulators when they are
+        taken, and a run's short last block takes the earlier ones at once; the multiple-tau
+        correlators are not copied. The caller then stores every block before the checkpoint.
+        """
+        if self.correlator == "multitau" or self._mode() != "thread" or self._executor is None:
+            return None
+        return self._executor.submit(lambda: copy.deepcopy(self.checkpoint_state()))
+
     def checkpoint_state(self) -> dict:
         """Every accumulator's state(), less the arrays stored in the run file."""
         out = {}

@@ -7,6 +7,7 @@ import sys
 import time
 
 import h5py
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -192,3 +193,64 @@ def test_resume_refusals(tmp_path, reference):
     # --resume with parameters that differ from the stored ones
     res = CliRunner().invoke(app, ["run", "--resume", "--output", str(reference), "--n", "40"])
     assert res.exit_code == 2 and "other parameters" in res.stderr and "n=32" in res.stderr
+
+
+def _checkpoints_of_run(tmp_path, monkeypatch, name, analysis, slow_seconds):
+    """Every production checkpoint a run writes (tree and meta), and how many were deferred."""
+    monkeypatch.setenv("GRANULAR_ANALYSIS_THREAD", analysis)
+    written, deferred = [], []
+    write, defer, compute = storage.write_checkpoint, R._Run._defer_checkpoint, R.StreamingAnalysis.compute
+
+    def record(path, tree, meta):
+        if meta["phase"] == "production":
+            written.append(({k: {kk: np.array(vv, copy=True) if isinstance(vv, np.ndarray) else vv
+                                 for kk, vv in v.items()} for k, v in tree.items()}, dict(meta)))
+        return write(path, tree, meta)
+
+    def counted(self, blocks):
+        taken = defer(self, blocks)
+        deferred.append(taken)
+        return taken
+
+    def slow(self, block):  # analysis slower than the engine: blocks wait when checkpoints fall due
+        time.sleep(slow_seconds)
+        return compute(self, block)
+
+    monkeypatch.setattr(storage, "write_checkpoint", record)
+    monkeypatch.setattr(R._Run, "_defer_checkpoint", counted)
+    monkeypatch.setattr(R.StreamingAnalysis, "compute", slow)
+    path = tmp_path / f"{name}.h5"
+    R.run(tiny_params(production=60000), path, R.RunOptions(progress=False, trajectory_every=7, checkpoint_every=1))
+    monkeypatch.undo()
+    return path, written, deferred
+
+
+def _same_tree(a, b, where=""):
+    assert a.keys() == b.keys(), where
+    for k in a:
+        if isinstance(a[k], dict):
+            _same_tree(a[k], b[k], f"{where}/{k}")
+        elif isinstance(a[k], np.ndarray):
+            assert np.array_equal(a[k], b[k]), f"{where}/{k}"
+        else:
+            assert a[k] == b[k], f"{where}/{k}"
+
+
+def test_deferred_checkpoints_equal_those_written_after_a_drain(tmp_path, monkeypatch):
+    """With the analysis thread behind the engine, a checkpoint's engine side is taken when it falls
+    due and written once its blocks are stored: every checkpoint then holds what the inline run's
+    does at the same block (engine state, accumulators, file positions, counters), bit for bit."""
+    inline_path, inline, inline_deferred = _checkpoints_of_run(tmp_path, monkeypatch, "inline", "0", 0.0)
+    thread_path, thread, thread_deferred = _checkpoints_of_run(tmp_path, monkeypatch, "thread", "1", 0.03)
+    assert inline_deferred and not any(inline_deferred)  # inline: every block stored first, as before
+    assert sum(thread_deferred) >= 3  # the engine went on past checkpoints with blocks in analysis
+    assert len(thread) == len(inline) >= 5
+    timing = {"engine_seconds", "analysis_seconds"}
+    for (tree_a, meta_a), (tree_b, meta_b) in zip(inline, thread, strict=True):
+        for part in ("engine", "driver", "accumulators", "positions"):
+            _same_tree(tree_a[part], tree_b[part], part)
+        assert {k: v for k, v in tree_a["run"].items() if k not in timing} \
+            == {k: v for k, v in tree_b["run"].items() if k not in timing}
+        assert {k: v for k, v in meta_a.items() if k not in ("written", "run_id")} \
+            == {k: v for k, v in meta_b.items() if k not in ("written", "run_id")}
+    assert storage.compare_files(inline_path, thread_path) == []
