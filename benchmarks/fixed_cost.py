@@ -26,7 +26,7 @@ import tempfile
 import time
 
 _root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-GRANULAR = [sys.executable, "-c", "from granular.cli import main; main()"]
+GRANULAR = [sys.executable, "-c", "from granular.cli import command; command()"]
 
 
 def wall(args, env) -> float:

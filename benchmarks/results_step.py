@@ -61,7 +61,7 @@ def cut_copy(source: str, target: str, blocks: int) -> None:
 
 
 def make_run(path: str, production: str) -> None:
-    cmd = [sys.executable, "-c", "from granular.cli import main; main()", "run", "--n", "108", "--melt", "1e5",
+    cmd = [sys.executable, "-c", "from granular.cli import command; command()", "run", "--n", "108", "--melt", "1e5",
            "--equilibration", "1e5", "--production", production, "--no-progress", "--force", "--output", path]
     subprocess.run(cmd, check=True, capture_output=True, env={**os.environ, "PYTHONPATH": _root})
 

@@ -31,7 +31,7 @@ import time
 import h5py
 
 _root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-GRANULAR = [sys.executable, "-c", "from granular.cli import main; main()"]
+GRANULAR = [sys.executable, "-c", "from granular.cli import command; command()"]
 
 
 MODES = ("process", "1", "0")

@@ -6,9 +6,13 @@ JAX is configured (float64, persistent compilation cache) once, by
 """
 from __future__ import annotations
 
+import atexit
+import contextlib
+import gc
 import math
 import os
 import sys
+import threading
 from pathlib import Path
 from typing import List, Optional
 
@@ -385,8 +389,36 @@ _register_sweep(app)
 _EXIT = {"without_hdf5_cleanup": False}
 
 
+def _nothing_left_open() -> bool:
+    """Return whether the process holds no HDF5 object and runs no Python thread but this one."""
+    if threading.active_count() != 1:
+        return False
+    h5py = sys.modules.get("h5py")
+    if h5py is None:
+        return True
+    gc.collect()  # File objects of finished commands that only a reference cycle kept
+    try:
+        return not h5py.h5f.get_obj_ids(h5py.h5f.OBJ_ALL, h5py.h5f.OBJ_FILE)  # an open file, anywhere
+    except Exception:  # an h5py without it: the ordinary exit
+        return False
+
+
+def _leave(code: int) -> None:
+    """End the process with ``code`` after the atexit handlers, without the interpreter's teardown.
+
+    Tearing down the modules of JAX and Numba (their compiled objects, XLA's client,
+    LLVM) takes 0.4-0.6 s after a command that used them (docs/performance.md, "Fixed
+    costs"); nothing in it writes anything once every file is closed.
+    """
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(code)
+
+
 def main() -> None:
-    """Run the ``granular`` command (and exit at once after a failed HDF5 write)."""
+    """Run the ``granular`` command; raises SystemExit with its exit code (at once after a failed HDF5 write)."""
     _configure_jax()
     try:
         app()
@@ -398,5 +430,22 @@ def main() -> None:
         raise
 
 
+def command() -> None:
+    """The ``granular`` console script: :func:`main`, then the process ends without the interpreter's teardown.
+
+    Where the command leaves no file open and no thread but the main one, the process
+    runs its atexit handlers and ends with the command's exit code (:func:`_leave`),
+    0.4-0.6 s sooner after a command that used JAX and Numba; otherwise it exits as
+    usual. Call :func:`main` instead from a program that goes on afterwards.
+    """
+    try:
+        main()
+    except SystemExit as exc:
+        code = exc.code
+        if (code is None or isinstance(code, int)) and _nothing_left_open():
+            _leave(int(code or 0))
+        raise
+
+
 if __name__ == "__main__":  # pragma: no cover
-    main()
+    command()

@@ -258,3 +258,51 @@ def test_analyze_of_a_finished_file_reads_its_results_without_jax(done):
         outs[label] = (out.stdout, out.stderr.strip().splitlines()[-1])
     assert outs["stored"][1] == "False" and outs["recomputed"][1] == "True"
     assert outs["stored"][0] == outs["recomputed"][0] and json.loads(outs["stored"][0])["D_green_kubo"] > 0
+
+
+def test_command_leaves_with_the_exit_code_after_the_atexit_handlers(done, tmp_path):
+    """The console script ends without the interpreter's teardown: the exit code, the output and the
+    atexit handlers are those of an ordinary exit, for a command that succeeds and one that fails."""
+    import subprocess
+    import sys
+
+    path, _ = done
+    code = ("import atexit, sys\natexit.register(lambda: print('atexit ran', file=sys.stderr))\n"
+            "from granular.cli import command\nsys.argv = ['granular'] + sys.argv[1:]\ncommand()\n"
+            "print('not reached', file=sys.stderr)\n")
+    env = {**os.environ, "JAX_ENABLE_X64": "1"}
+    ok = subprocess.run([sys.executable, "-c", code, "analyze", path, "--json"], env=env, capture_output=True,
+                        text=True, timeout=300)
+    assert ok.returncode == 0, ok.stderr[-2000:]
+    assert json.loads(ok.stdout)["D_green_kubo"] > 0
+    assert ok.stderr.strip().splitlines()[-1] == "atexit ran" and "not reached" not in ok.stderr
+    bad = subprocess.run([sys.executable, "-c", code, "info", str(tmp_path / "missing.h5")], env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 2
+    assert bad.stderr.strip().splitlines() == [f"granular: error: {tmp_path / 'missing.h5'}: no such file",
+                                               "atexit ran"]
+
+
+def test_the_quick_exit_waits_for_open_files_and_threads(tmp_path):
+    import threading
+
+    import h5py
+
+    from granular import cli
+
+    if threading.active_count() != 1:
+        pytest.skip("another thread runs in this test process")
+    assert cli._nothing_left_open()
+    f = h5py.File(tmp_path / "open.h5", "w")
+    assert not cli._nothing_left_open()
+    f.close()
+    assert cli._nothing_left_open()
+    release = threading.Event()
+    worker = threading.Thread(target=release.wait)
+    worker.start()
+    try:
+        assert not cli._nothing_left_open()
+    finally:
+        release.set()
+        worker.join()
+    assert cli._nothing_left_open()
