@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import require_x64
+from . import _executables, require_x64
 
 require_x64()
 
@@ -247,8 +247,8 @@ def pool_mean_error(pool) -> PoolStatistics:
 
 
 #: one compiled program per padded shape instead of one per primitive (each costs a compilation per process)
-_masked_mean_error = jax.jit(masked_mean_error)
-_masked_normalized_mean_error = jax.jit(masked_normalized_mean_error)
+_masked_mean_error = _executables.jit(masked_mean_error)
+_masked_normalized_mean_error = _executables.jit(masked_normalized_mean_error)
 
 
 def normalized_vacf(pool) -> PoolStatistics:

@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import require_x64
+from . import _executables, require_x64
 from .blocks import (  # noqa: F401  (fft_length, PoolStatistics: re-exported, public since 0.1)
     PoolStatistics,
     fft_length,
@@ -62,7 +62,7 @@ __all__ = [
 ]
 
 
-@jax.jit
+@_executables.jit
 def block_vacf_components(velocity: jnp.ndarray) -> jnp.ndarray:
     """Diagonal VACF ⟨v_a(s)v_a(0)⟩ of one block, Eq. (13) with α = β, by FFT.
 
@@ -82,13 +82,13 @@ def block_vacf_components(velocity: jnp.ndarray) -> jnp.ndarray:
     return jnp.moveaxis(acf / origins, -1, -2)
 
 
-@jax.jit
+@_executables.jit
 def block_vacf(velocity: jnp.ndarray) -> jnp.ndarray:
     """Trace VACF ⟨v(s)·v(0)⟩ of one block (Eq. 13 summed over α = β), shape (..., nb), in v**²."""
     return jnp.sum(block_vacf_components(velocity), axis=-1)
 
 
-@partial(jax.jit, static_argnames=("max_lag",))
+@partial(_executables.jit, static_argnames=("max_lag",))
 def vacf_direct_components(velocity: jnp.ndarray, max_lag: int | None = None) -> jnp.ndarray:
     """Direct O(nb²) evaluation of Eq. (13) (diagonal), the reference for the FFT route.
 

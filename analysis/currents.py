@@ -48,7 +48,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import require_x64
+from . import _executables, require_x64
 from .correlation import fft_length
 from .trig import sincos_turns
 
@@ -267,7 +267,7 @@ def block_momentum_density(position_t, velocity_t, box, dimension: int, max_inde
     return _momentum_density(position_t, velocity_t, m, box, axis_phases)
 
 
-@partial(jax.jit, static_argnames=("dimension", "max_index_squared"))
+@partial(_executables.jit, static_argnames=("dimension", "max_index_squared"))
 def _block_currents(position_t, velocity_t, box, dimension, max_index_squared, axis_phases=None,
                     momentum_density=None):
     m, shell, shells = current_wavevectors(dimension, max_index_squared)
@@ -339,7 +339,7 @@ def current_pool_rows(position, velocity, box, dimension: int) -> dict:
     return {CURRENT_POOL_PATHS[k]: np.asarray(v)[None] for k, v in out.items()}
 
 
-@partial(jax.jit, static_argnames=("dimension", "max_index_squared"))
+@partial(_executables.jit, static_argnames=("dimension", "max_index_squared"))
 def _amplitudes(position, velocity, box, dimension, max_index_squared):
     m, _, _ = current_wavevectors(dimension, max_index_squared)
     kvec = (2.0 * jnp.pi / box) * jnp.asarray(m, jnp.float64)

@@ -44,7 +44,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import require_x64
+from . import _executables, require_x64
 from .blocks import (masked_mean_error, masked_normalized_mean_error, pad_rows,
                      particle_mean_autocorrelation, split_blocks)
 from .constants import LOG_CUT
@@ -179,7 +179,7 @@ def green_kubo(pool, dt: float, dimension: int = 3, noise_k: float = 2.0,
     return GreenKubo(*_green_kubo(padded, n, dt, dimension, noise_k, log_cut), n_blocks=n)
 
 
-@partial(jax.jit, static_argnames=("dimension",))
+@partial(_executables.jit, static_argnames=("dimension",))
 def _green_kubo(padded, n_blocks, dt, dimension, noise_k, log_cut):
     """:func:`green_kubo` of the first ``n_blocks`` rows of a padded pool: the fields before ``n_blocks``."""
     n_lag = padded.shape[1]
@@ -210,7 +210,7 @@ def msd_from_origin(unwrapped, origin) -> jnp.ndarray:
     return jnp.mean(jnp.sum(dq * dq, axis=-1), axis=-1)
 
 
-@jax.jit
+@_executables.jit
 def block_msd_fft(unwrapped: jnp.ndarray) -> jnp.ndarray:
     """Multi-origin MSD of one block, by FFT: (..., nb, N, d) → (..., nb), in ℓ².
 
@@ -240,7 +240,7 @@ def block_msd_fft(unwrapped: jnp.ndarray) -> jnp.ndarray:
     return jnp.mean(s1, axis=-1) - 2.0 * s2
 
 
-@partial(jax.jit, static_argnames=("max_lag",))
+@partial(_executables.jit, static_argnames=("max_lag",))
 def block_msd_direct(unwrapped: jnp.ndarray, max_lag: int | None = None) -> jnp.ndarray:
     """Multi-origin MSD of one block by the direct O(nb²) sum: (nb, N, d) → (n_lag,), in ℓ²."""
     q = jnp.asarray(unwrapped, jnp.float64)
@@ -262,7 +262,7 @@ def line_fit(x, y):
     return _line_fit(jnp.asarray(x, jnp.float64), jnp.asarray(y, jnp.float64))
 
 
-@jax.jit
+@_executables.jit
 def _line_fit(x, y):
     xm = jnp.mean(x)
     ym = jnp.mean(y, axis=-1)

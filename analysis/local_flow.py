@@ -69,7 +69,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from . import require_x64
+from . import _executables, require_x64
 
 require_x64()
 
@@ -120,7 +120,7 @@ def _cell_flow_one(position, velocity, box, m: int):
     return mean[flat]
 
 
-@partial(jax.jit, static_argnames=("m",))
+@partial(_executables.jit, static_argnames=("m",))
 def _cell_flow(position, velocity, box, m: int):
     return _over_samples(_cell_flow_one, position, velocity, box, m)
 
@@ -165,7 +165,7 @@ def _fourier_lstsq(position, velocity, kvec, include_uniform: bool):
     return jnp.einsum("...nb,...bd->...nd", phi, coef)
 
 
-@partial(jax.jit, static_argnames=("include_uniform", "projection"))
+@partial(_executables.jit, static_argnames=("include_uniform", "projection"))
 def _fourier_flow(position, velocity, kvec, include_uniform: bool, projection: str):
     position = jnp.broadcast_to(position, velocity.shape)
     one = _fourier_sum if projection == "sum" else _fourier_lstsq
@@ -231,7 +231,7 @@ def _shear_one(position, velocity, kvec):
     return jnp.sum(jt.real**2 + jt.imag**2, axis=-1)  # (n_k,)
 
 
-@jax.jit
+@_executables.jit
 def _shear(position, velocity, kvec):
     return _over_samples(_shear_one, position, velocity, kvec)
 

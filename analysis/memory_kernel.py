@@ -35,7 +35,7 @@ import jax.scipy.linalg as jsl
 import numpy as np
 from jax import lax
 
-from . import _exported, require_x64
+from . import _executables, _exported, require_x64
 from .constants import LOG_CUT
 
 require_x64()
@@ -62,13 +62,13 @@ def _f64(x):
 # ---------------------------------------------------------------- the model
 
 
-@jax.jit
+@_executables.jit
 def memory_function(s, memory_amplitude, memory_decay_rate):
     """Evaluate the ansatz M(s*) = M(0)e^{−λs*} below Eq. (15); units of ω₁², s*⁻²."""
     return _f64(memory_amplitude) * jnp.exp(-_f64(memory_decay_rate) * _f64(s))
 
 
-@jax.jit
+@_executables.jit
 def gammas_from_kernel(m, l):
     """γ± (Eq. 16) from the reduced kernel m = M(0)/ω₁², l = λ/ω₁.
 
@@ -81,7 +81,7 @@ def gammas_from_kernel(m, l):
     return half_sum + root, half_sum - root
 
 
-@jax.jit
+@_executables.jit
 def kernel_from_gammas(gamma_plus, gamma_minus):
     """Inverse of ``gammas_from_kernel``: (m, l) with l = γ₊ + γ₋ − 1, m = γ₊γ₋ − l.
 
@@ -125,7 +125,7 @@ def _vacf_reduced(x, half_sum, disc):
     return jnp.where(near, c_near, jnp.where(above, c_above, c_below))
 
 
-@jax.jit
+@_executables.jit
 def vacf_model(s, omega, gamma_plus, gamma_minus):
     """Evaluate the normalized VACF of the exponential-memory model, Eq. (16).
 
@@ -139,14 +139,14 @@ def vacf_model(s, omega, gamma_plus, gamma_minus):
     return _vacf_reduced(_f64(omega) * _f64(s), _f64(half_sum), _f64(disc))
 
 
-@jax.jit
+@_executables.jit
 def vacf_model_from_kernel(s, omega, m, l):
     """Eq. (16) written with the reduced kernel m = M(0)/ω₁², l = λ/ω₁ (broadcasts)."""
     m, l = _f64(m), _f64(l)
     return _vacf_reduced(_f64(omega) * _f64(s), 0.5 * (1.0 + l), 0.25 * (1.0 - l) ** 2 - m)
 
 
-@jax.jit
+@_executables.jit
 def model_integral(omega, gamma_plus, gamma_minus):
     """∫₀^∞ C ds* = (γ₊ + γ₋ − 1)/(ω₁γ₊γ₋) (Laplace transform at p = 0). Units s*.
 
@@ -156,14 +156,14 @@ def model_integral(omega, gamma_plus, gamma_minus):
     return num / (_f64(omega) * jnp.real(gamma_plus * gamma_minus))
 
 
-@jax.jit
+@_executables.jit
 def model_integral_from_kernel(omega, m, l):
     """∫₀^∞ C ds* = l/(ω₁(l + m)) = λ/(ω₁λ + M(0)). Units s*."""
     l = _f64(l)
     return l / (_f64(omega) * (l + _f64(m)))
 
 
-@functools.partial(jax.jit, static_argnames=())
+@functools.partial(_executables.jit, static_argnames=())
 def truncation_mask(C, log_cut=LOG_CUT):
     """Return the paper's fit window: points before the first one with ln C ≤ ``log_cut``.
 
@@ -325,7 +325,7 @@ def _fit_one(s, curve, omega, mask, whiten, absolute_sigma, max_steps, gtol):
     )
 
 
-@functools.partial(jax.jit, static_argnames=("max_steps",))
+@functools.partial(_executables.jit, static_argnames=("max_steps",))
 def _fit_batch_diagonal(s, curves, omega, mask, weight, absolute_sigma, max_steps, gtol):
     """(B, n) curves with independent noise: residuals times ``weight`` = 1/σ."""
 
@@ -335,7 +335,7 @@ def _fit_batch_diagonal(s, curves, omega, mask, weight, absolute_sigma, max_step
     return jax.vmap(one)(curves, omega, mask, weight)
 
 
-@functools.partial(jax.jit, static_argnames=("max_steps",))
+@functools.partial(_executables.jit, static_argnames=("max_steps",))
 def _fit_batch_covariance(s, curves, omega, mask, covariance, max_steps, gtol):
     """(B, n) curves with correlated noise: residuals whitened by chol(Σ)⁻¹."""
 
@@ -354,6 +354,18 @@ def _fit_batch_covariance(s, curves, omega, mask, covariance, max_steps, gtol):
         return _fit_one(s, curve, om, mk, whiten, True, max_steps, gtol)
 
     return jax.vmap(one)(curves, omega, mask, covariance)
+
+
+def _traced_once(jitted, args: tuple, static: dict, name: str):
+    """Return ``jitted(*args, **static)``, traced only by the first process: tracing the L-BFGS loop takes seconds.
+
+    Through the stored executable (analysis._executables) where there is a store; else
+    through a serialized traced program (analysis._exported), still lowered and compiled
+    (or read from the compilation cache) in each process.
+    """
+    if _executables.folder() is not None:
+        return jitted(*args, **static)
+    return _exported.call(jitted, args, static, name)
 
 
 def fit_memory_kernel(
@@ -401,7 +413,7 @@ def fit_memory_kernel(
 
     if covariance is not None:
         cov = xp.broadcast_to(xp.asarray(covariance, dtype=xp.float64), batch_shape + (n, n)).reshape(flat, n, n)
-        result = _exported.call(
+        result = _traced_once(
             _fit_batch_covariance, (s, curves, omega, mask.reshape(flat, n), cov),
             {"max_steps": int(max_steps), "gtol": float(gtol)}, "fit_batch_covariance",
         )
@@ -412,9 +424,7 @@ def fit_memory_kernel(
             sig = xp.broadcast_to(xp.asarray(sigma, dtype=xp.float64), C.shape)
             mask = mask & (sig > 0.0) & xp.isfinite(sig)
         weight = xp.where(mask, 1.0 / xp.where(mask, sig, 1.0), 0.0)
-        # Through a serialized traced program (analysis._exported): tracing the L-BFGS
-        # loop under vmap costs seconds in every new process otherwise.
-        result = _exported.call(
+        result = _traced_once(
             _fit_batch_diagonal,
             (s, curves, omega, mask.reshape(flat, n), weight.reshape(flat, n)),
             {"absolute_sigma": sigma is not None, "max_steps": int(max_steps), "gtol": float(gtol)},

@@ -40,7 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.scipy.special import erfc
 
-from . import require_x64
+from . import _executables, require_x64
 
 require_x64()
 
@@ -169,7 +169,7 @@ def _hcs_sum(viscosity, cooling_rate, diffusion, box, max_index, dimension):
                                                    dimension)
 
 
-@partial(jax.jit, static_argnames=("dimension", "max_index"))
+@partial(_executables.jit, static_argnames=("dimension", "max_index"))
 def mode_coupling_excess(viscosity, cooling_rate, diffusion, temperature, n, box, dimension: int = 3,
                          max_index: int = DEFAULT_MAX_INDEX):
     """ΔD of the HCS box over the infinite elastic fluid, Eq. M4 (units of ``diffusion``).
@@ -185,7 +185,7 @@ def mode_coupling_excess(viscosity, cooling_rate, diffusion, temperature, n, box
     return hcs + el, hcs, el
 
 
-@partial(jax.jit, static_argnames=("dimension", "max_index"))
+@partial(_executables.jit, static_argnames=("dimension", "max_index"))
 def mode_coupling_excess_measured(viscosity, cooling_rate, diffusion, temperature, n, box,
                                   index_squared, rate, energy, dimension: int = 3,
                                   max_index: int = DEFAULT_MAX_INDEX):
@@ -214,7 +214,7 @@ def mode_coupling_excess_measured(viscosity, cooling_rate, diffusion, temperatur
     return hcs + el, hcs, el
 
 
-@partial(jax.jit, static_argnames=("dimension", "max_index"))
+@partial(_executables.jit, static_argnames=("dimension", "max_index"))
 def mode_coupling_excess_measured_gradient(viscosity, cooling_rate, diffusion, temperature, n, box,
                                            index_squared, rate, energy, dimension: int = 3,
                                            max_index: int = DEFAULT_MAX_INDEX):

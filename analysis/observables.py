@@ -19,11 +19,10 @@ from __future__ import annotations
 import warnings
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import require_x64
+from . import _executables, require_x64
 from .blocks import padded_row_count
 
 require_x64()
@@ -49,7 +48,7 @@ __all__ = [
 #: Leave-one-out means of VelocityMoments.a2_error computed at once (memory: 16 n bytes each).
 JACKKNIFE_BATCH = 256
 
-@jax.jit
+@_executables.jit
 def velocity_moments(velocity):
     """(⟨v²⟩, ⟨v⁴⟩) over particles of each sample: (..., N, d) → two arrays (...)."""
     v = jnp.asarray(velocity, jnp.float64)
@@ -62,7 +61,7 @@ def a2_from_moments(m2, m4, dimension: int = 3):
     return _a2(jnp.asarray(m2, jnp.float64), jnp.asarray(m4, jnp.float64), float(dimension))
 
 
-@jax.jit
+@_executables.jit
 def _a2(m2, m4, dimension):
     return dimension / (dimension + 2.0) * m4 / m2**2 - 1.0
 

@@ -35,7 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import require_x64
+from . import _executables, require_x64
 
 require_x64()
 
@@ -148,7 +148,7 @@ def _fit_one(c, err, deleted, valid, dt, n_sigma, start_drop, log_cut, max_fract
     return (rate, rate_error, jnp.exp(a), c[0], err[0], dt * start, dt * stop, n_points, chi2_dof, ok)
 
 
-@jax.jit
+@_executables.jit
 def _fit(mean, err, deleted, valid, dt, n_sigma, start_drop, log_cut, max_fraction):
     # mean, err (n_curves, n_lag); deleted (G, n_curves, n_lag): one vmap over the curves
     return jax.vmap(lambda c, e, dl: _fit_one(c, e, dl, valid, dt, n_sigma, start_drop, log_cut, max_fraction),
@@ -227,7 +227,7 @@ class EffectiveViscosity(NamedTuple):
     per_shell_error: jnp.ndarray
 
 
-@jax.jit
+@_executables.jit
 def effective_viscosity(wavenumber, rate, rate_error, w_star, temperature) -> EffectiveViscosity:
     """Effective shear viscosity η_eff* (paper units) from measured decay rates.
 

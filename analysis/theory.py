@@ -21,11 +21,10 @@ import functools
 import math
 import warnings
 
-import jax
 import jax.numpy as jnp
 from jax import lax
 
-from . import require_x64
+from . import _executables, require_x64
 from .constants import INITIAL_TEMPERATURE
 from . import mode_coupling as _mode_coupling  # no cycle: it imports nothing of theory
 
@@ -55,7 +54,7 @@ __all__ = [
     "finite_size_shift",
 ]
 
-_jit_d = functools.partial(jax.jit, static_argnames=("dimension",))
+_jit_d = functools.partial(_executables.jit, static_argnames=("dimension",))
 
 
 def _check_dimension(dimension) -> int:
@@ -187,7 +186,7 @@ def compressibility_enskog(density, restitution, dimension):
 # ------------------------------------------------------- cooling and transient
 
 
-@functools.partial(jax.jit, static_argnames=("dimension", "sonine"))
+@functools.partial(_executables.jit, static_argnames=("dimension", "sonine"))
 def enskog_cooling_rate(density, restitution, dimension, sonine=False):
     """Enskog cooling rate ζ_E* = ℓζ/v(t), paper * units (T* = ½).
 
@@ -258,7 +257,7 @@ def default_w_star(density, restitution, dimension, temperature=INITIAL_TEMPERAT
     return enskog_cooling_rate(density, restitution, dimension) * jnp.sqrt(2.0 * _f64(temperature))
 
 
-@jax.jit
+@_executables.jit
 def temperature_transient(s, w_star, cooling_rate_star, temperature0):
     """T**(s*) of Eq. (10), the solution of (A10) (∂_{s*} − w*)T** = −√2 ζ* T**^{3/2}.
 
@@ -293,7 +292,7 @@ def temperature_transient(s, w_star, cooling_rate_star, temperature0):
     return 1.0 / inv_sqrt_t**2
 
 
-@jax.jit
+@_executables.jit
 def star_to_double_star(value_star, temperature):
     """Convert a frequency or a diffusion coefficient from * to ** units.
 
@@ -318,7 +317,7 @@ def star_to_double_star(value_star, temperature):
 # ------------------------------------------------------ tagged-particle rates
 
 
-@functools.partial(jax.jit, static_argnames=("dimension", "sonine"))
+@functools.partial(_executables.jit, static_argnames=("dimension", "sonine"))
 def collision_frequency(density, temperature, dimension, restitution=1.0, sonine=False):
     """Enskog collision frequency per particle per unit s*, ** units.
 
@@ -352,7 +351,7 @@ def collision_frequency(density, temperature, dimension, restitution=1.0, sonine
     return rate
 
 
-@functools.partial(jax.jit, static_argnames=("dimension", "sonine"))
+@functools.partial(_executables.jit, static_argnames=("dimension", "sonine"))
 def velocity_relaxation_rate(density, restitution, temperature, dimension, sonine=False):
     """Tagged-particle friction ν_D of the linearized Enskog–Lorentz operator, ** units.
 
@@ -387,7 +386,7 @@ def velocity_relaxation_rate(density, restitution, temperature, dimension, sonin
     return rate
 
 
-@functools.partial(jax.jit, static_argnames=("dimension", "sonine"))
+@functools.partial(_executables.jit, static_argnames=("dimension", "sonine"))
 def vacf_decay_rate(density, restitution, temperature, dimension, sonine=False):
     """Enskog VACF decay rate ω₁** = ν_D** − ζ_E**/2, Eq. (14), ** units (per s*).
 
@@ -540,7 +539,7 @@ def shear_viscosity(density, restitution, dimension=3):
     return eta * _gd99_to_paper(d)
 
 
-@functools.partial(jax.jit, static_argnames=("dimension", "sonine"))
+@functools.partial(_executables.jit, static_argnames=("dimension", "sonine"))
 def critical_length(density, restitution, dimension=3, sonine=True, cooling_rate_star=None):
     """Critical box side of the shear instability, L_c/ℓ = 2π√(2η*/ζ*).
 
@@ -604,7 +603,7 @@ def box_length(n, density, dimension):
     return rho * (_f64(n) / rho) ** (1.0 / d)
 
 
-@functools.partial(jax.jit, static_argnames=("dimension", "sonine"))
+@functools.partial(_executables.jit, static_argnames=("dimension", "sonine"))
 def box_over_critical(n, density, restitution, dimension=3, sonine=True):
     """L/L_c for ``n`` particles; > 1 means the Enskog shear mode is unstable.
 
@@ -633,7 +632,7 @@ def box_over_critical(n, density, restitution, dimension=3, sonine=True):
 
 
 @functools.partial(
-    jax.jit, static_argnames=("dimension", "sonine", "iterations")
+    _executables.jit, static_argnames=("dimension", "sonine", "iterations")
 )
 def critical_restitution(
     n, density, dimension=3, sonine=True, lowest_restitution=0.3, iterations=64
@@ -691,7 +690,7 @@ def critical_restitution(
 CUBIC_HYDRODYNAMIC_XI = _mode_coupling.HYDRODYNAMIC_XI
 
 
-@jax.jit
+@_executables.jit
 def finite_size_shift(n, density):
     """Hydrodynamic finite-size shift of the elastic D, (D_∞ − D_N)/D_E, d = 3.
 
@@ -732,7 +731,7 @@ def finite_size_shift(n, density):
 __all__ += ["shear_mode_decay_rate_enskog", "mode_coupling_enhancement", "mode_coupling_terms"]
 
 
-@functools.partial(jax.jit, static_argnames=("dimension",))
+@functools.partial(_executables.jit, static_argnames=("dimension",))
 def shear_mode_decay_rate_enskog(k, density, restitution, temperature, dimension=3, cooling_rate_star=None):
     """Enskog decay rate of the transverse current, Γ_E** = (η*k² − ζ*/2)√(2T**), per s*.
 
@@ -753,7 +752,7 @@ def shear_mode_decay_rate_enskog(k, density, restitution, temperature, dimension
     return (eta * _f64(k) ** 2 - 0.5 * zeta) * jnp.sqrt(2.0 * _f64(temperature))
 
 
-@functools.partial(jax.jit, static_argnames=("dimension", "max_index"))
+@functools.partial(_executables.jit, static_argnames=("dimension", "max_index"))
 def mode_coupling_terms(density, restitution, n, dimension=3, max_index=_mode_coupling.DEFAULT_MAX_INDEX):
     """(D/D_E, ΔD_HCS/D_E, ΔD_elastic/D_E) of Eq. M4 from Enskog inputs alone (* units).
 

@@ -431,7 +431,7 @@ def main() -> None:
 
 
 def command() -> None:
-    """The ``granular`` console script: :func:`main`, then the process ends without the interpreter's teardown.
+    """Run the ``granular`` console script: :func:`main`, then end the process without the interpreter's teardown.
 
     Where the command leaves no file open and no thread but the main one, the process
     runs its atexit handlers and ends with the command's exit code (:func:`_leave`),

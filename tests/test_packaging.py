@@ -58,7 +58,7 @@ def test_dependencies_and_extras():
     assert any(d.startswith("jax[cuda12]") for d in extras["cuda"]), extras["cuda"]
     assert {re.split(r"[<>=]", d)[0] for d in extras["lint"]} >= {"ruff", "import-linter"}
     assert "pytest>=8" in extras["test"]
-    assert PROJECT["scripts"]["granular"] == "granular.cli:main"
+    assert PROJECT["scripts"]["granular"] == "granular.cli:command"
 
 
 def test_wheel_ships_every_package_of_granular_and_analysis_and_nothing_else():

@@ -31,6 +31,13 @@ with h5py.File(path, "r") as f:
 if warm:
     t_ss = R.estimate(params).steady_temperature
     results_warmup.prepare_results(params, w, src, R._run_settings(params), blocks, t_ss)
+from analysis import _executables
+reads = {"loaded": 0, "built": 0}
+for name, count in (("_load", "loaded"), ("_build", "built")):
+    def counted(*a, _f=getattr(_executables, name), _k=count, **k):
+        reads[_k] += 1
+        return _f(*a, **k)
+    setattr(_executables, name, counted)
 lowered = []
 handler = logging.Handler()
 handler.emit = lambda rec: lowered.append(rec.getMessage()) if rec.getMessage().startswith("Compiling") else None
@@ -38,12 +45,14 @@ logging.getLogger("jax").addHandler(handler)
 jax.config.update("jax_log_compiles", True)
 with h5py.File(path, "r") as f:
     report.compute_results(f)
-print(json.dumps({"lowered": len(lowered)}))
+print(json.dumps({"lowered": len(lowered), **reads}))
 """
 
 
-def _child(path, warm: bool, tmp_path) -> dict:
-    env = {**os.environ, "PYTHONPATH": ROOT, "GRANULAR_JAX_CACHE": str(tmp_path / "cache")}
+def _child(path, warm: bool, tmp_path, executables: bool = False) -> dict:
+    env = {**os.environ, "PYTHONPATH": ROOT, "GRANULAR_JAX_CACHE": str(tmp_path / "cache"),
+           "GRANULAR_JAX_EXECUTABLES": "1" if executables else "0"}
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)  # this test's own cache folder, not the one of this process
     out = subprocess.run([sys.executable, "-c", _CHILD, str(path), "1" if warm else "0"], env=env, cwd=tmp_path,
                          capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
@@ -52,12 +61,19 @@ def _child(path, warm: bool, tmp_path) -> dict:
 
 def test_after_the_stand_in_the_results_step_lowers_no_program(tmp_path_factory, tmp_path):
     """In a fresh process the results step of a finished run lowers its programs (the second time, from
-    the persistent cache); after the stand-in of the same shape, none. Nothing is written to disk."""
+    the persistent cache); after the stand-in of the same shape, none. With the stored executables
+    (analysis._executables), it then neither reads nor builds one. Nothing is written to disk."""
     path, _ = completed_run(tmp_path_factory)
     cold = _child(path, False, tmp_path)
     warm = _child(path, True, tmp_path)
     assert cold["lowered"] >= 10
     assert warm["lowered"] == 0
+    stored_cold = _child(path, False, tmp_path, executables=True)  # builds them (a new cache folder)
+    stored_again = _child(path, False, tmp_path, executables=True)  # reads them back
+    stored_warm = _child(path, True, tmp_path, executables=True)
+    assert stored_cold["built"] >= 10 and stored_again["loaded"] == stored_cold["built"], (stored_cold, stored_again)
+    assert stored_again["built"] == 0 and stored_again["lowered"] == 0
+    assert stored_warm == {"lowered": 0, "loaded": 0, "built": 0}
     assert not any(p.name.startswith("results-warmup") for p in tmp_path.iterdir())
 
 

@@ -1,0 +1,231 @@
+"""Compiled programs kept on disk as XLA executables, so that a new process neither traces, lowers nor compiles them.
+
+JAX's persistent compilation cache (configured by the caller, e.g. granular's
+``JAX_COMPILATION_CACHE_DIR``) saves XLA's compilation, but a new process still
+traces every jitted function in Python and lowers it to StableHLO to find the
+cache entry: 20-60 ms a program, a second or more for the two dozen programs of
+a run's results step (docs/performance.md, "Executables kept on disk"). :func:`jit`
+is ``jax.jit`` with one more step: a call with concrete arguments looks up the
+function's compiled executable for their shapes, dtypes and static arguments, first
+in memory, then in a folder next to the compilation cache, and builds and stores it
+otherwise (``jax.experimental.serialize_executable``).
+
+The executable is the very program ``jax.jit`` would run (the same lowering, compiled
+by XLA from it), so the numbers are those of the plain call, bit for bit. A call
+under a trace (inside another jit, vmap, grad) is the plain jitted function.
+
+The folder is ``<compilation cache>/executables/<fingerprint>``; the fingerprint
+covers the source of every module of ``analysis``, the versions of Python, JAX,
+jaxlib, NumPy, SciPy and optax, the backend, the CPU's model and feature flags,
+``XLA_FLAGS`` and the float64 setting, so that a program is never read back by a
+different code or machine. Without a compilation-cache folder, with
+``GRANULAR_JAX_EXECUTABLES=0``, or when a stored executable cannot be read or run,
+the call is the plain jitted one. Folders of earlier fingerprints are not removed.
+"""
+from __future__ import annotations
+
+import contextlib
+import functools
+import hashlib
+import importlib.metadata
+import inspect
+import os
+import pickle
+import platform
+import sys
+import threading
+from typing import Optional
+
+import jax
+import numpy as np
+
+__all__ = ["jit", "folder", "EXECUTABLES_ENV"]
+
+#: Environment variable: "0" (or "off", "no", "false") turns the executables off.
+EXECUTABLES_ENV = "GRANULAR_JAX_EXECUTABLES"
+_OFF = ("0", "off", "no", "false", "none")
+
+_lock = threading.RLock()
+_memo: dict = {}  # key -> loaded or built executable (jax.stages.Compiled)
+_state: dict = {}  # "folder": the folder of this fingerprint (None: off), once per process
+
+
+def _cpu_identity() -> str:
+    """Return the CPU's model name and feature flags (Linux /proc/cpuinfo), else the platform's words."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            lines = [ln for ln in fh if ln.startswith(("model name", "flags", "Features", "CPU part"))]
+        return "".join(sorted(set(lines)))
+    except OSError:
+        return f"{platform.machine()} {platform.processor()}"
+
+
+def _version(package: str) -> str:
+    try:
+        return importlib.metadata.version(package)
+    except importlib.metadata.PackageNotFoundError:
+        return "absent"
+
+
+def _fingerprint() -> str:
+    """SHA-256 of everything a stored executable depends on besides its own key (module docstring)."""
+    h = hashlib.sha256()
+    here = os.path.dirname(os.path.abspath(__file__))
+    for name in sorted(os.listdir(here)):
+        if name.endswith(".py"):
+            with open(os.path.join(here, name), "rb") as fh:
+                h.update(name.encode() + b"\0" + fh.read() + b"\0")
+    device = jax.devices()[0]
+    parts = [sys.version, jax.__version__, *(_version(p) for p in ("jaxlib", "numpy", "scipy", "optax")),
+             jax.default_backend(), str(getattr(device.client, "platform_version", "")), str(device.device_kind),
+             _cpu_identity(), os.environ.get("XLA_FLAGS", ""), str(jax.config.jax_enable_x64)]
+    h.update("\0".join(parts).encode())
+    return h.hexdigest()[:24]
+
+
+def folder() -> Optional[str]:
+    """Return the folder of this process's stored executables, or None when they are off."""
+    if "folder" not in _state:
+        base = os.environ.get("JAX_COMPILATION_CACHE_DIR") or jax.config.jax_compilation_cache_dir
+        off = os.environ.get(EXECUTABLES_ENV, "").strip().lower() in _OFF
+        try:
+            _state["folder"] = None if (off or not base) else os.path.join(base, "executables", _fingerprint())
+        except Exception:  # noqa: BLE001 - a speed-up, never a requirement
+            _state["folder"] = None
+    return _state["folder"]
+
+
+def _signature(x) -> tuple:
+    a = jax.typeof(x)
+    return tuple(a.shape), str(a.dtype), bool(getattr(a, "weak_type", False))
+
+
+def _load(path: str):
+    from jax.experimental import serialize_executable
+
+    try:
+        with open(path, "rb") as fh:
+            payload, in_tree, out_tree = pickle.load(fh)
+        return serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
+    except Exception:  # noqa: BLE001 - absent, half-written by a killed process, or of a broken build
+        return None
+
+
+def _compile_fresh(lowered):
+    """Compile ``lowered`` by XLA, not from the persistent cache.
+
+    An executable read back from the cache cannot be serialized again: its functions
+    are missing when the copy is loaded.
+    """
+    from jax._src import compilation_cache
+    from jax._src import config as jax_config
+
+    # the cache's "is it used" answer is kept per process: asked again, in this thread, with it off
+    with jax_config.enable_compilation_cache(False):
+        compilation_cache.reset_cache()
+        try:
+            return lowered.compile()
+        finally:
+            compilation_cache.reset_cache()
+
+
+def _same(a, b) -> bool:
+    la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
+    return len(la) == len(lb) and all(
+        x.shape == y.shape and x.dtype == y.dtype and x.tobytes() == y.tobytes()
+        for x, y in zip(map(np.asarray, la), map(np.asarray, lb), strict=True))
+
+
+def _build(jitted, args, kwargs, dynamic_args, dynamic_kwargs, path: str):
+    """Compile the program, store it, and return (compiled, its output for these arguments).
+
+    It is stored only if the executable read back from its bytes gives the same output,
+    bit for bit.
+    """
+    from jax.experimental import serialize_executable
+
+    compiled = _compile_fresh(jitted.lower(*args, **kwargs))
+    out = jax.block_until_ready(compiled(*dynamic_args, **dynamic_kwargs))
+    try:
+        data = serialize_executable.serialize(compiled)
+        again = serialize_executable.deserialize_and_load(*data)
+        if not _same(out, jax.block_until_ready(again(*dynamic_args, **dynamic_kwargs))):
+            return compiled, out
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        tmp = f"{path}.{os.getpid()}.{threading.get_ident()}.tmp"
+        with open(tmp, "wb") as fh:
+            pickle.dump(data, fh, protocol=pickle.HIGHEST_PROTOCOL)
+        os.replace(tmp, path)  # atomic: a concurrent process never reads half a file
+    except Exception:  # noqa: BLE001 - not stored: the next process builds it again
+        pass
+    return compiled, out
+
+
+class _Program:
+    """A ``jax.jit`` function whose concrete calls run stored executables (:func:`jit`)."""
+
+    def __init__(self, fun, static_argnames=()):
+        names = (static_argnames,) if isinstance(static_argnames, str) else tuple(static_argnames or ())
+        self._jitted = jax.jit(fun, static_argnames=names)
+        self._static_names = frozenset(names)
+        params = list(inspect.signature(fun).parameters.values())
+        positional = (inspect.Parameter.POSITIONAL_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)
+        self._static_positions = {i: p.name for i, p in enumerate(params)
+                                  if p.name in self._static_names and p.kind in positional}
+        self._name = f"{fun.__module__}.{fun.__qualname__}"
+        self._keys: set = set()
+        functools.update_wrapper(self, fun)
+
+    def __call__(self, *args, **kwargs):
+        base = folder()
+        if base is None or any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((args, kwargs))):
+            return self._jitted(*args, **kwargs)
+        dynamic_args = tuple(a for i, a in enumerate(args) if i not in self._static_positions)
+        dynamic_kwargs = {k: v for k, v in kwargs.items() if k not in self._static_names}
+        # by name, however given: the dynamic arguments, and so the executable, are the same
+        named = self._static_positions
+        static = sorted([(named[i], repr(a)) for i, a in enumerate(args) if i in named]
+                        + [(k, repr(v)) for k, v in kwargs.items() if k in self._static_names])
+        leaves, tree = jax.tree.flatten((dynamic_args, dynamic_kwargs))
+        sig = repr((self._name, static, str(tree), [_signature(x) for x in leaves]))
+        key = hashlib.sha256(sig.encode()).hexdigest()[:32]
+        compiled = _memo.get(key)
+        if compiled is not None:
+            return compiled(*dynamic_args, **dynamic_kwargs)
+        with _lock:
+            compiled = _memo.get(key)
+            if compiled is not None:
+                return compiled(*dynamic_args, **dynamic_kwargs)
+            path = os.path.join(base, f"{self._name.rsplit('.', 1)[-1][:40]}-{key}.exe")
+            loaded = _load(path)
+            if loaded is not None:
+                try:  # its first run is waited for: an unusable executable fails here, not later
+                    out = jax.block_until_ready(loaded(*dynamic_args, **dynamic_kwargs))
+                except Exception:  # noqa: BLE001 - built again below
+                    loaded = None
+                    with contextlib.suppress(OSError):
+                        os.remove(path)
+            if loaded is None:
+                loaded, out = _build(self._jitted, args, kwargs, dynamic_args, dynamic_kwargs, path)
+            _memo[key] = loaded
+            self._keys.add(key)
+            return out
+
+    def lower(self, *args, **kwargs):
+        """``jax.jit(...).lower`` of the plain function."""
+        return self._jitted.lower(*args, **kwargs)
+
+    def _cache_size(self) -> int:
+        """Programs held for this function: stored executables in use and the plain jit's own."""
+        return len(self._keys) + self._jitted._cache_size()
+
+
+def jit(fun=None, *, static_argnames=()):
+    """``jax.jit`` whose concrete calls run executables kept on disk (module docstring).
+
+    Used as ``@jit``, ``@functools.partial(jit, static_argnames=(...))`` or
+    ``jit(f)``; static arguments are named (``static_argnames``), as in ``jax.jit``.
+    """
+    if fun is None:
+        return functools.partial(jit, static_argnames=static_argnames)
+    return _Program(fun, static_argnames)

@@ -1,0 +1,104 @@
+"""Executables kept on disk (analysis._executables): the numbers of the plain jitted call, read back by a
+new process without tracing, one program per static value and signature, and a plain call wherever the
+store cannot serve."""
+import functools
+import glob
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from analysis import _executables
+
+
+def _scaled_sums(x, y, power, scale=2.0):
+    return {"sum": jnp.sum(x**power) * scale, "dot": jnp.cos(x) @ y}
+
+
+plain = jax.jit(_scaled_sums, static_argnames=("power",))
+stored = _executables.jit(_scaled_sums, static_argnames=("power",))
+
+
+@pytest.fixture()
+def store(tmp_path, monkeypatch):
+    """A fresh store in ``tmp_path`` (its folder, this process's memory of it, no earlier files)."""
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(tmp_path))
+    monkeypatch.delenv(_executables.EXECUTABLES_ENV, raising=False)
+    monkeypatch.setattr(_executables, "_state", {})
+    monkeypatch.setattr(_executables, "_memo", {})
+    return tmp_path
+
+
+def _files(folder):
+    return sorted(glob.glob(os.path.join(folder, "executables", "*", "*.exe")))
+
+
+def _args(seed=0, n=7):
+    rng = np.random.default_rng(seed)
+    return rng.normal(size=n), rng.normal(size=n)
+
+
+def _equal(a, b):
+    assert jax.tree.structure(a) == jax.tree.structure(b)
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        assert np.asarray(x).tobytes() == np.asarray(y).tobytes()
+
+
+def test_a_stored_executable_gives_the_plain_calls_numbers_and_is_read_back(store, monkeypatch):
+    x, y = _args()
+    first = stored(x, y, 3)  # static argument given by position
+    _equal(first, plain(x, y, 3))
+    assert len(_files(store)) == 1
+    _executables._memo.clear()  # as a new process: from the file, no tracing, no compilation
+
+    def no_build(*a, **k):
+        raise AssertionError("built again")
+
+    monkeypatch.setattr(_executables, "_build", no_build)
+    _equal(stored(x, y, power=3), first)
+    _equal(stored(*_args(seed=5), 3), plain(*_args(seed=5), 3))  # other values, the same program
+    assert len(_files(store)) == 1
+
+
+def test_each_static_value_and_signature_is_its_own_program(store):
+    x, y = _args()
+    stored(x, y, 3)
+    stored(x, y, 4)
+    stored(*_args(n=9), 3)  # another shape
+    stored(x, y, 3, scale=np.float64(3.0))  # a dynamic keyword argument: another signature
+    assert len(_files(store)) == 4
+    _equal(stored(x, y, 4), plain(x, y, 4))
+    _equal(stored(x, y, 3, scale=np.float64(3.0)), plain(x, y, 3, scale=np.float64(3.0)))
+
+
+def test_traced_calls_and_the_off_switch_take_the_plain_function(store, monkeypatch):
+    x, y = _args()
+    inside = jax.jit(lambda a, b: stored(a, b, 2)["sum"])(x, y)
+    batched = jax.vmap(functools.partial(stored, power=2), in_axes=(0, None))(np.stack([x, x]), y)
+    assert _files(store) == []
+    _equal(inside, plain(x, y, 2)["sum"])
+    _equal(batched["sum"][0], plain(x, y, 2)["sum"])
+    monkeypatch.setenv(_executables.EXECUTABLES_ENV, "0")
+    monkeypatch.setattr(_executables, "_state", {})
+    assert _executables.folder() is None
+    _equal(stored(x, y, 2), plain(x, y, 2))
+    assert _files(store) == []
+
+
+def test_a_damaged_file_is_built_again(store):
+    x, y = _args()
+    stored(x, y, 3)
+    (path,) = _files(store)
+    with open(path, "wb") as fh:
+        fh.write(b"not an executable")
+    _executables._memo.clear()
+    _equal(stored(x, y, 3), plain(x, y, 3))
+    assert _files(store) == [path] and os.path.getsize(path) > 100
+
+
+def test_the_fingerprint_follows_the_compiler_flags(monkeypatch):
+    before = _executables._fingerprint()
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_enable_fast_math=false")
+    assert _executables._fingerprint() != before
