@@ -11,8 +11,11 @@ in memory, then in a folder next to the compilation cache, and builds and stores
 otherwise (``jax.experimental.serialize_executable``).
 
 The executable is the very program ``jax.jit`` would run (the same lowering, compiled
-by XLA from it), so the numbers are those of the plain call, bit for bit. A call
-under a trace (inside another jit, vmap, grad) is the plain jitted function.
+by XLA from it, never taken from the compilation cache, whose executables cannot be
+serialized again), so the numbers are those of the plain call, bit for bit. A call
+under a trace (inside another jit, vmap, grad) is the plain jitted function. The
+first run of an executable read from a file is waited for; one that cannot run is
+compiled again. ``prepare(*args)`` reads or builds a program without running it.
 
 The folder is ``<compilation cache>/executables/<fingerprint>``; the fingerprint
 covers the source of every module of ``analysis``, the versions of Python, JAX,
@@ -37,7 +40,6 @@ import threading
 from typing import Optional
 
 import jax
-import numpy as np
 
 __all__ = ["jit", "folder", "EXECUTABLES_ENV"]
 
@@ -129,28 +131,12 @@ def _compile_fresh(lowered):
             compilation_cache.reset_cache()
 
 
-def _same(a, b) -> bool:
-    la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
-    return len(la) == len(lb) and all(
-        x.shape == y.shape and x.dtype == y.dtype and x.tobytes() == y.tobytes()
-        for x, y in zip(map(np.asarray, la), map(np.asarray, lb), strict=True))
-
-
-def _build(jitted, args, kwargs, dynamic_args, dynamic_kwargs, path: str):
-    """Compile the program, store it, and return (compiled, its output for these arguments).
-
-    It is stored only if the executable read back from its bytes gives the same output,
-    bit for bit.
-    """
+def _store(compiled, path: str) -> None:
+    """Write ``compiled``'s serialized executable to ``path`` (atomically; nothing where it cannot)."""
     from jax.experimental import serialize_executable
 
-    compiled = _compile_fresh(jitted.lower(*args, **kwargs))
-    out = jax.block_until_ready(compiled(*dynamic_args, **dynamic_kwargs))
     try:
         data = serialize_executable.serialize(compiled)
-        again = serialize_executable.deserialize_and_load(*data)
-        if not _same(out, jax.block_until_ready(again(*dynamic_args, **dynamic_kwargs))):
-            return compiled, out
         os.makedirs(os.path.dirname(path), exist_ok=True)
         tmp = f"{path}.{os.getpid()}.{threading.get_ident()}.tmp"
         with open(tmp, "wb") as fh:
@@ -158,13 +144,12 @@ def _build(jitted, args, kwargs, dynamic_args, dynamic_kwargs, path: str):
         os.replace(tmp, path)  # atomic: a concurrent process never reads half a file
     except Exception:  # noqa: BLE001 - not stored: the next process builds it again
         pass
-    return compiled, out
 
 
 class _Program:
     """A ``jax.jit`` function whose concrete calls run stored executables (:func:`jit`)."""
 
-    def __init__(self, fun, static_argnames=()):
+    def __init__(self, fun, static_argnames=(), key=None):
         names = (static_argnames,) if isinstance(static_argnames, str) else tuple(static_argnames or ())
         self._jitted = jax.jit(fun, static_argnames=names)
         self._static_names = frozenset(names)
@@ -173,13 +158,14 @@ class _Program:
         self._static_positions = {i: p.name for i, p in enumerate(params)
                                   if p.name in self._static_names and p.kind in positional}
         self._name = f"{fun.__module__}.{fun.__qualname__}"
+        self._extra = repr(key)
+        # a closure is told apart from its siblings only by ``key``: without one, never stored
+        self._storable = key is not None or "<locals>" not in fun.__qualname__
         self._keys: set = set()
         functools.update_wrapper(self, fun)
 
-    def __call__(self, *args, **kwargs):
-        base = folder()
-        if base is None or any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((args, kwargs))):
-            return self._jitted(*args, **kwargs)
+    def _split(self, args, kwargs):
+        """(key, dynamic positional arguments, dynamic keyword arguments) of a call."""
         dynamic_args = tuple(a for i, a in enumerate(args) if i not in self._static_positions)
         dynamic_kwargs = {k: v for k, v in kwargs.items() if k not in self._static_names}
         # by name, however given: the dynamic arguments, and so the executable, are the same
@@ -187,29 +173,67 @@ class _Program:
         static = sorted([(named[i], repr(a)) for i, a in enumerate(args) if i in named]
                         + [(k, repr(v)) for k, v in kwargs.items() if k in self._static_names])
         leaves, tree = jax.tree.flatten((dynamic_args, dynamic_kwargs))
-        sig = repr((self._name, static, str(tree), [_signature(x) for x in leaves]))
-        key = hashlib.sha256(sig.encode()).hexdigest()[:32]
-        compiled = _memo.get(key)
-        if compiled is not None:
-            return compiled(*dynamic_args, **dynamic_kwargs)
-        with _lock:
-            compiled = _memo.get(key)
-            if compiled is not None:
-                return compiled(*dynamic_args, **dynamic_kwargs)
-            path = os.path.join(base, f"{self._name.rsplit('.', 1)[-1][:40]}-{key}.exe")
-            loaded = _load(path)
-            if loaded is not None:
-                try:  # its first run is waited for: an unusable executable fails here, not later
-                    out = jax.block_until_ready(loaded(*dynamic_args, **dynamic_kwargs))
-                except Exception:  # noqa: BLE001 - built again below
-                    loaded = None
-                    with contextlib.suppress(OSError):
-                        os.remove(path)
-            if loaded is None:
-                loaded, out = _build(self._jitted, args, kwargs, dynamic_args, dynamic_kwargs, path)
-            _memo[key] = loaded
-            self._keys.add(key)
-            return out
+        sig = repr((self._name, self._extra, static, str(tree), [_signature(x) for x in leaves]))
+        return hashlib.sha256(sig.encode()).hexdigest()[:32], dynamic_args, dynamic_kwargs
+
+    def _path(self, key: str) -> str:
+        return os.path.join(folder(), f"{self._name.rsplit('.', 1)[-1][:40]}-{key}.exe")
+
+    def _entry(self, key: str, args, kwargs) -> list:
+        """Return [executable, run before?] for ``key``: from memory, from its file, or compiled now and stored."""
+        entry = _memo.get(key)
+        if entry is None:
+            with _lock:
+                entry = _memo.get(key)
+                if entry is None:
+                    loaded = _load(self._path(key))
+                    if loaded is not None:
+                        entry = [loaded, False]
+                    else:
+                        entry = [self._build(key, args, kwargs), True]
+                    _memo[key] = entry
+                    self._keys.add(key)
+        return entry
+
+    def _build(self, key: str, args, kwargs):
+        compiled = _compile_fresh(self._jitted.lower(*args, **kwargs))
+        _store(compiled, self._path(key))
+        return compiled
+
+    def _usable(self, args, kwargs) -> bool:
+        return self._storable and folder() is not None and \
+            not any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((args, kwargs)))
+
+    def __call__(self, *args, **kwargs):
+        if not self._usable(args, kwargs):
+            return self._jitted(*args, **kwargs)
+        key, dynamic_args, dynamic_kwargs = self._split(args, kwargs)
+        entry = self._entry(key, args, kwargs)
+        if entry[1]:
+            return entry[0](*dynamic_args, **dynamic_kwargs)
+        # the first run of an executable read from a file is waited for: one that cannot run
+        # here fails now (not in a later transfer) and is compiled again
+        try:
+            out = jax.block_until_ready(entry[0](*dynamic_args, **dynamic_kwargs))
+        except Exception:  # noqa: BLE001
+            with contextlib.suppress(OSError):
+                os.remove(self._path(key))
+            with _lock:
+                entry[0] = self._build(key, args, kwargs)
+            out = entry[0](*dynamic_args, **dynamic_kwargs)
+        entry[1] = True
+        return out
+
+    def prepare(self, *args, **kwargs) -> None:
+        """Have the program of these arguments ready (read or compiled) without running it.
+
+        Without a store, it is lowered and compiled (``jax.jit(...).lower(...).compile()``),
+        so that the plain call that follows finds it compiled.
+        """
+        if self._usable(args, kwargs):
+            self._entry(self._split(args, kwargs)[0], args, kwargs)
+        else:
+            self._jitted.lower(*args, **kwargs).compile()
 
     def lower(self, *args, **kwargs):
         """``jax.jit(...).lower`` of the plain function."""
@@ -220,12 +244,14 @@ class _Program:
         return len(self._keys) + self._jitted._cache_size()
 
 
-def jit(fun=None, *, static_argnames=()):
+def jit(fun=None, *, static_argnames=(), key=None):
     """``jax.jit`` whose concrete calls run executables kept on disk (module docstring).
 
     Used as ``@jit``, ``@functools.partial(jit, static_argnames=(...))`` or
     ``jit(f)``; static arguments are named (``static_argnames``), as in ``jax.jit``.
+    ``key``: whatever else the traced program depends on (its repr joins the key),
+    needed for a closure, which is stored only with one.
     """
     if fun is None:
-        return functools.partial(jit, static_argnames=static_argnames)
-    return _Program(fun, static_argnames)
+        return functools.partial(jit, static_argnames=static_argnames, key=key)
+    return _Program(fun, static_argnames, key)

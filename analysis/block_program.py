@@ -35,6 +35,8 @@ trigonometry, cos and sin of 2πx_a/L by analysis.trig.sincos_turns
 """
 from __future__ import annotations
 
+import hashlib
+import marshal
 from functools import cached_property, lru_cache
 from typing import Optional
 
@@ -42,7 +44,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import require_x64
+from . import _executables, currents, require_x64
 from .correlation import block_vacf_components
 from .currents import axis_phase_factors, block_current_correlations, block_momentum_density, unit_vector_indices
 from .diffusion import block_msd_fft
@@ -252,9 +254,11 @@ def block_program(cells: int = 3, projection: str = "sum", rows: bool = True, fi
     Returns
     -------
     callable
-        ``f(time, position, unwrapped, velocity, box, origin[, valid]) -> (series, rows, moments)``,
-        three dicts of arrays keyed as :data:`SERIES`, :data:`ROWS`, :data:`MOMENTS`.
-        The tables are read when the program is first traced for a shape.
+        A jitted ``f(time, position, unwrapped, velocity, box, origin[, valid]) -> (series, rows, moments)``,
+        three dicts of arrays keyed as :data:`SERIES`, :data:`ROWS`, :data:`MOMENTS`, whose
+        compiled executables are kept on disk (analysis._executables; ``f.prepare(*args)``
+        readies one without running it). The tables are read when the program is first
+        traced for a shape, and their entries are part of its key.
     """
     if padded and rows:
         raise ValueError("a padded block has no pool rows (rows=False)")
@@ -268,7 +272,19 @@ def block_program(cells: int = 3, projection: str = "sum", rows: bool = True, fi
             moments.update({k: f(b) for k, f in FIELDS.items()})
         return series, pool_rows, moments
 
-    return jax.jit(program)
+    # everything the traced program depends on besides the analysis sources (analysis._executables):
+    # the configuration, the tables' entries and the currents' batch limits
+    tables = tuple((k, _code_hash(f)) for table in (SERIES, ROWS, MOMENTS, FIELDS) for k, f in table.items())
+    key = (cells, projection, rows, fields, padded, tables, currents.PHASE_BATCH_BYTES, currents.SAMPLE_BATCH)
+    return _executables.jit(program, key=key)
+
+
+def _code_hash(f) -> str:
+    """Return a digest of an estimator's code (a table entry may come from outside ``analysis``), else its repr."""
+    code = getattr(f, "__code__", None)
+    if code is None:
+        return repr(f)
+    return hashlib.sha256(marshal.dumps(code)).hexdigest()[:16]
 
 
 def _arguments(time, position, unwrapped, velocity, box, origin, valid=None) -> tuple:
@@ -300,8 +316,8 @@ def prepare_block_program(nb: int, n: int, d: int, cells: int = 3, projection: s
     nb, n, d = int(nb), int(n), int(d)
     f = block_program(int(cells), str(projection), bool(rows), bool(fields), padded=bool(padded))
     series = jnp.zeros((nb, n, d), jnp.float64)
-    f.lower(*_arguments(jnp.zeros(nb, jnp.float64), series, series, series, 1.0,
-                        jnp.zeros((n, d), jnp.float64), nb if padded else None)).compile()
+    f.prepare(*_arguments(jnp.zeros(nb, jnp.float64), series, series, series, 1.0,
+                          jnp.zeros((n, d), jnp.float64), nb if padded else None))
 
 
 def analyse_block(time, position, unwrapped, velocity, box: float, origin, cells: int = 3,

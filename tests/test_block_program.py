@@ -1,5 +1,6 @@
 """The per-block analysis as one compiled program equals the per-function path, and the
 analysis thread changes nothing in the run file (analysis.block_program, granular.streaming)."""
+import jax
 import numpy as np
 import pytest
 
@@ -101,7 +102,10 @@ def test_short_blocks_of_any_length_share_one_padded_program():
 
 
 def _count_traces(monkeypatch) -> list:
-    """Record every trace of a block program (each builds one BlockView)."""
+    """Record every trace of a block program (each builds one BlockView), the stored executables off."""
+    from analysis import _executables
+
+    monkeypatch.setattr(_executables, "_state", {"folder": None})  # they would make the traces needless
     traces = []
     init = BlockView.__init__
 
@@ -254,3 +258,38 @@ def test_multitau_stream_rows_every_block():
     assert "/analysis/multitau_lags" in row and "/analysis/multitau_lags" not in got[3]
     state = st.checkpoint_state()
     assert state["vacf_raw"]["levels"] >= 1 and state["row_moments"]["samples"] == 8  # the 5th chunk waits
+
+
+def test_a_stored_block_program_gives_the_plain_programs_bits(monkeypatch, tmp_path):
+    """With the executables kept on disk (analysis._executables), prepare_block_program reads or builds
+    the program without running it, and analyse_block then traces nothing and gives the same bits."""
+    from analysis import _executables
+
+    nb, n, box = 13, 29, 5.0  # a shape no other test compiles
+    b = _block(nb=nb, n=n, box=box, seed=12)
+    q = b.unwrapped(box)
+
+    def both():
+        return jax.tree.leaves((analyse_block(b.time, b.position, q, b.velocity, box, q[0]),
+                                analyse_block(b.time[:6], b.position[:6], q[:6], b.velocity[:6], box, q[0],
+                                              rows=False, pad_to=nb)))
+
+    monkeypatch.setattr(_executables, "_state", {"folder": None})
+    plain = both()
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(tmp_path))
+    monkeypatch.delenv(_executables.EXECUTABLES_ENV, raising=False)
+    monkeypatch.setattr(_executables, "_state", {})
+    monkeypatch.setattr(_executables, "_memo", {})
+    block_program.cache_clear()
+    prepare_block_program(nb, n, 3, rows=True)
+    prepare_block_program(nb, n, 3, rows=False, padded=True)
+    assert len(list(tmp_path.glob("executables/*/*.exe"))) == 2
+    _executables._memo.clear()  # as a new process
+    traces = []
+    init = BlockView.__init__
+    monkeypatch.setattr(BlockView, "__init__", lambda self, *a, **k: traces.append(1) or init(self, *a, **k))
+    stored = both()
+    assert traces == []
+    for x, y in zip(plain, stored, strict=True):
+        assert np.asarray(x).tobytes() == np.asarray(y).tobytes()
+    block_program.cache_clear()

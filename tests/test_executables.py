@@ -56,7 +56,7 @@ def test_a_stored_executable_gives_the_plain_calls_numbers_and_is_read_back(stor
     def no_build(*a, **k):
         raise AssertionError("built again")
 
-    monkeypatch.setattr(_executables, "_build", no_build)
+    monkeypatch.setattr(_executables._Program, "_build", no_build)
     _equal(stored(x, y, power=3), first)
     _equal(stored(*_args(seed=5), 3), plain(*_args(seed=5), 3))  # other values, the same program
     assert len(_files(store)) == 1
@@ -102,3 +102,58 @@ def test_the_fingerprint_follows_the_compiler_flags(monkeypatch):
     before = _executables._fingerprint()
     monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_enable_fast_math=false")
     assert _executables._fingerprint() != before
+
+
+def test_prepare_stores_the_program_the_call_then_runs(store, monkeypatch):
+    x, y = _args()
+    stored.prepare(x, y, 3)
+    assert len(_files(store)) == 1
+    built = []
+    monkeypatch.setattr(_executables._Program, "_build", lambda *a: built.append(a))
+    _equal(stored(x, y, 3), plain(x, y, 3))
+    assert built == []
+
+
+def test_an_executable_that_cannot_run_is_compiled_again(store, monkeypatch):
+    x, y = _args()
+    stored(x, y, 3)
+    _executables._memo.clear()
+
+    def broken(*a, **k):
+        raise RuntimeError("NOT_FOUND: Function fusion not found")
+
+    monkeypatch.setattr(_executables, "_load", lambda path: broken)
+    _equal(stored(x, y, 3), plain(x, y, 3))
+    _equal(stored(x, y, 3), plain(x, y, 3))  # the rebuilt one, from memory
+
+
+def test_a_closure_is_stored_only_with_a_key(store):
+    x, y = _args()
+
+    def make(power):
+        def f(a, b):
+            return _scaled_sums(a, b, power)
+        return f
+
+    _equal(_executables.jit(make(2))(x, y), plain(x, y, 2))
+    assert _files(store) == []  # its name would not tell it from make(3)'s
+    _equal(_executables.jit(make(2), key=2)(x, y), plain(x, y, 2))
+    _equal(_executables.jit(make(3), key=3)(x, y), plain(x, y, 3))
+    assert len(_files(store)) == 2
+
+
+def test_an_analysis_estimator_gives_the_same_bits_stored_and_plain(store, monkeypatch):
+    from analysis.diffusion import green_kubo
+
+    rng = np.random.default_rng(2)
+    pool = np.exp(-0.05 * np.arange(64))[None] * (1 + 0.1 * rng.standard_normal((11, 1))) \
+        + 0.01 * rng.standard_normal((11, 64))
+    first = green_kubo(pool, 0.05, 3)
+    _executables._memo.clear()
+    again = green_kubo(pool, 0.05, 3)  # read back
+    monkeypatch.setenv(_executables.EXECUTABLES_ENV, "0")
+    monkeypatch.setattr(_executables, "_state", {})
+    off = green_kubo(pool, 0.05, 3)
+    assert _files(store)
+    _equal(tuple(first), tuple(off))
+    _equal(tuple(again), tuple(off))

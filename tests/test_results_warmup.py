@@ -33,11 +33,11 @@ if warm:
     results_warmup.prepare_results(params, w, src, R._run_settings(params), blocks, t_ss)
 from analysis import _executables
 reads = {"loaded": 0, "built": 0}
-for name, count in (("_load", "loaded"), ("_build", "built")):
-    def counted(*a, _f=getattr(_executables, name), _k=count, **k):
+for owner, name, count in ((_executables, "_load", "loaded"), (_executables._Program, "_build", "built")):
+    def counted(*a, _f=getattr(owner, name), _k=count, **k):
         reads[_k] += 1
         return _f(*a, **k)
-    setattr(_executables, name, counted)
+    setattr(owner, name, counted)
 lowered = []
 handler = logging.Handler()
 handler.emit = lambda rec: lowered.append(rec.getMessage()) if rec.getMessage().startswith("Compiling") else None
