@@ -131,6 +131,33 @@ def _compile_fresh(lowered):
             compilation_cache.reset_cache()
 
 
+#: The event JAX records when a compilation was read from its persistent cache.
+_CACHE_HIT_EVENT = "/jax/compilation_cache/cache_hits"
+_this_thread = threading.local()  # .cache_hit: the last compilation of this thread came from the cache
+_listening: list = []
+
+
+def _note_cache_hit(event: str, **_kwargs) -> None:
+    if event == _CACHE_HIT_EVENT:
+        _this_thread.cache_hit = True  # listeners run in the thread that compiles
+
+
+def _compile(lowered):
+    """Return (executable, whether it is one XLA compiled here) for ``lowered``.
+
+    :func:`_compile_fresh` turns the persistent cache off for the compilation, but the
+    cache's on/off answer is shared by the process's threads: should another thread's
+    compilation have turned it back on meanwhile, the executable was read from the cache,
+    and such an executable must not be stored (JAX's cache-hit event tells).
+    """
+    if not _listening:
+        jax.monitoring.register_event_listener(_note_cache_hit)
+        _listening.append(True)
+    _this_thread.cache_hit = False
+    compiled = _compile_fresh(lowered)
+    return compiled, not _this_thread.cache_hit
+
+
 def _store(compiled, path: str) -> None:
     """Write ``compiled``'s serialized executable to ``path`` (atomically; nothing where it cannot)."""
     from jax.experimental import serialize_executable
@@ -196,8 +223,9 @@ class _Program:
         return entry
 
     def _build(self, key: str, args, kwargs):
-        compiled = _compile_fresh(self._jitted.lower(*args, **kwargs))
-        _store(compiled, self._path(key))
+        compiled, fresh = _compile(self._jitted.lower(*args, **kwargs))
+        if fresh:  # an executable read from the compilation cache cannot be stored (_compile_fresh)
+            _store(compiled, self._path(key))
         return compiled
 
     def _usable(self, args, kwargs) -> bool:

@@ -157,3 +157,63 @@ def test_an_analysis_estimator_gives_the_same_bits_stored_and_plain(store, monke
     assert _files(store)
     _equal(tuple(first), tuple(off))
     _equal(tuple(again), tuple(off))
+
+
+_CACHE_HIT_CHILD = r"""
+import sys
+import jax, jax.numpy as jnp, numpy as np
+from analysis import _executables
+f = jax.jit(lambda x: jnp.cumsum(jnp.sin(x) * 2.0) + jnp.max(x))
+x = np.linspace(0.0, 1.0, 331)
+if sys.argv[1] == "warm":
+    f(x)  # compiled, and written to the persistent cache
+else:
+    # a compilation that reads the cache (as when another thread turned it back on meanwhile)
+    real = _executables._compile_fresh
+    _executables._compile_fresh = lambda lowered: lowered.compile()
+    _, hit_fresh = _executables._compile(f.lower(x))
+    _executables._compile_fresh = real
+    _, fresh = _executables._compile(jax.jit(lambda x: jnp.cumsum(jnp.sin(x) * 2.0) + jnp.max(x)).lower(x))
+    print(hit_fresh, fresh)
+"""
+
+
+def test_an_executable_read_from_the_compilation_cache_is_told_apart(tmp_path):
+    """One read back from JAX's persistent cache cannot be serialized again (its copy misses functions
+    in a new process): _compile tells it from one XLA compiled, so that the store never writes it."""
+    import subprocess
+    import sys
+
+    env = {**os.environ, "JAX_ENABLE_X64": "1", "JAX_COMPILATION_CACHE_DIR": str(tmp_path),
+           "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0", "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0"}
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    for step in ("warm", "check"):
+        out = subprocess.run([sys.executable, "-c", _CACHE_HIT_CHILD, step], env=env, capture_output=True,
+                             text=True, timeout=300, cwd=root)
+        assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["False", "True"]
+
+
+@pytest.mark.slow  # every program of a run compiled cold: 45 s
+def test_a_run_with_the_stored_executables_writes_the_same_file(store, tmp_path, monkeypatch):
+    """A whole run (block programs, results step, memory-kernel fit) through the store, built and then read
+    back, against the plain programs: the same run file and the same results, bit for bit."""
+    from granular import run as R
+    from granular import storage
+    from granular_runs import tiny_params
+
+    monkeypatch.setenv("GRANULAR_ANALYSIS_THREAD", "0")
+    p, opts = tiny_params(n=40), R.RunOptions(progress=False, checkpoint_every=0)
+    built = R.run(p, tmp_path / "built.h5", opts)
+    assert len(_files(store)) >= 10
+    _executables._memo.clear()
+    read = R.run(p, tmp_path / "read.h5", opts)
+    monkeypatch.setenv(_executables.EXECUTABLES_ENV, "0")
+    monkeypatch.setattr(_executables, "_state", {})
+    off = R.run(p, tmp_path / "off.h5", opts)
+    assert storage.compare_files(tmp_path / "off.h5", tmp_path / "built.h5") == []
+    assert storage.compare_files(tmp_path / "off.h5", tmp_path / "read.h5") == []
+    timing = {k for k in off if "second" in k}
+    for res in (built, read):
+        assert {k: repr(v) for k, v in res.items() if k not in timing} \
+            == {k: repr(v) for k, v in off.items() if k not in timing}

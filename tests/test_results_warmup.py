@@ -44,8 +44,10 @@ handler.emit = lambda rec: lowered.append(rec.getMessage()) if rec.getMessage().
 logging.getLogger("jax").addHandler(handler)
 jax.config.update("jax_log_compiles", True)
 with h5py.File(path, "r") as f:
-    report.compute_results(f)
-print(json.dumps({"lowered": len(lowered), **reads}))
+    res = report.compute_results(f)
+digest = __import__("hashlib").sha256(repr(sorted((k, repr(v)) for k, v in res.items()
+                                               if "second" not in k)).encode()).hexdigest()
+print(json.dumps({"lowered": len(lowered), **reads, "results": digest}))
 """
 
 
@@ -73,7 +75,9 @@ def test_after_the_stand_in_the_results_step_lowers_no_program(tmp_path_factory,
     stored_warm = _child(path, True, tmp_path, executables=True)
     assert stored_cold["built"] >= 10 and stored_again["loaded"] == stored_cold["built"], (stored_cold, stored_again)
     assert stored_again["built"] == 0 and stored_again["lowered"] == 0
-    assert stored_warm == {"lowered": 0, "loaded": 0, "built": 0}
+    assert {k: v for k, v in stored_warm.items() if k != "results"} == {"lowered": 0, "loaded": 0, "built": 0}
+    # the same results, bit for bit, whichever way the programs came
+    assert len({r["results"] for r in (cold, warm, stored_cold, stored_again, stored_warm)}) == 1
     assert not any(p.name.startswith("results-warmup") for p in tmp_path.iterdir())
 
 
