@@ -98,7 +98,8 @@ def folder() -> Optional[str]:
 
 
 def _signature(x) -> tuple:
-    a = jax.typeof(x)
+    typeof = getattr(jax, "typeof", None) or jax.api_util.shaped_abstractify  # JAX before 0.6: the latter
+    a = typeof(x)
     return tuple(a.shape), str(a.dtype), bool(getattr(a, "weak_type", False))
 
 
@@ -150,11 +151,14 @@ def _compile(lowered):
     compilation have turned it back on meanwhile, the executable was read from the cache,
     and such an executable must not be stored (JAX's cache-hit event tells).
     """
-    if not _listening:
-        jax.monitoring.register_event_listener(_note_cache_hit)
-        _listening.append(True)
-    _this_thread.cache_hit = False
-    compiled = _compile_fresh(lowered)
+    try:
+        if not _listening:
+            jax.monitoring.register_event_listener(_note_cache_hit)
+            _listening.append(True)
+        _this_thread.cache_hit = False
+        compiled = _compile_fresh(lowered)
+    except (ImportError, AttributeError, TypeError):  # a JAX without these internals: compiled, not stored
+        return lowered.compile(), False
     return compiled, not _this_thread.cache_hit
 
 

@@ -217,3 +217,13 @@ def test_a_run_with_the_stored_executables_writes_the_same_file(store, tmp_path,
     for res in (built, read):
         assert {k: repr(v) for k, v in res.items() if k not in timing} \
             == {k: repr(v) for k, v in off.items() if k not in timing}
+
+
+def test_without_the_compilers_internals_the_program_runs_and_is_not_stored(store, monkeypatch):
+    def missing(lowered):
+        raise ImportError("jax._src.compilation_cache")
+
+    monkeypatch.setattr(_executables, "_compile_fresh", missing)
+    x, y = _args()
+    _equal(stored(x, y, 5), plain(x, y, 5))
+    assert _files(store) == []
