@@ -7,7 +7,9 @@ L-BFGS inside ``lax.while_loop`` under ``vmap``) the tracing alone takes seconds
 :func:`call` serializes the traced program (StableHLO, :func:`jax.export.export`)
 next to the compilation cache, keyed by the function, the argument shapes and
 dtypes, the static arguments, the JAX version and the source of the defining
-module, and later processes deserialize it instead of tracing. Without a
+module, and later processes deserialize it instead of tracing. The memory-kernel
+fit takes this path only where the compiled executables are not stored
+(analysis._executables), which saves the lowering and compilation too. Without a
 compilation-cache folder, inside another trace, or without the optional
 ``flatbuffers`` package (which jax.export's serialization needs), it simply
 calls the function.

@@ -270,8 +270,9 @@ def _fit_one(s, curve, omega, mask, whiten, absolute_sigma, max_steps, gtol):
     starts = jnp.stack([_START_LOG_L, _START_LOG_L - log_area], axis=-1)
     start = starts[jnp.argmin(jax.vmap(loss)(starts))]
 
-    # Imported here, at trace time: a process that reads the traced fit back
-    # (analysis._exported) never needs optax, whose import takes 0.2 s.
+    # Imported here, at trace time: a process that reads the fit back (its stored executable,
+    # analysis._executables, or without a store its traced program, analysis._exported) never
+    # needs optax, whose import takes 0.2 s.
     import optax
 
     solver = optax.lbfgs()
