@@ -396,9 +396,11 @@ def _nothing_left_open() -> bool:
     h5py = sys.modules.get("h5py")
     if h5py is None:
         return True
-    gc.collect()  # File objects of finished commands that only a reference cycle kept
     try:
-        return not h5py.h5f.get_obj_ids(h5py.h5f.OBJ_ALL, h5py.h5f.OBJ_FILE)  # an open file, anywhere
+        if not h5py.h5f.get_obj_ids(h5py.h5f.OBJ_ALL, h5py.h5f.OBJ_FILE):  # an open file, anywhere
+            return True
+        gc.collect()  # File objects that only a reference cycle keeps (a collection costs 0.1-0.2 s)
+        return not h5py.h5f.get_obj_ids(h5py.h5f.OBJ_ALL, h5py.h5f.OBJ_FILE)
     except Exception:  # an h5py without it: the ordinary exit
         return False
 

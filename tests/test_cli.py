@@ -297,6 +297,17 @@ def test_the_quick_exit_waits_for_open_files_and_threads(tmp_path):
     assert not cli._nothing_left_open()
     f.close()
     assert cli._nothing_left_open()
+    import gc
+
+    gc.disable()  # no automatic collection between: the check itself must collect the cycle
+    try:
+        cycle = {"file": h5py.File(tmp_path / "cycle.h5", "w")}
+        cycle["self"] = cycle  # kept only by a reference cycle once dropped: collected, then closed
+        del cycle
+        assert h5py.h5f.get_obj_ids(h5py.h5f.OBJ_ALL, h5py.h5f.OBJ_FILE)
+        assert cli._nothing_left_open()
+    finally:
+        gc.enable()
     release = threading.Event()
     worker = threading.Thread(target=release.wait)
     worker.start()
