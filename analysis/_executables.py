@@ -41,6 +41,8 @@ from typing import Optional
 
 import jax
 
+from ._exported import compilation_cache_folder
+
 __all__ = ["jit", "folder", "EXECUTABLES_ENV"]
 
 #: Environment variable: "0" (or "off", "no", "false") turns the executables off.
@@ -88,7 +90,7 @@ def _fingerprint() -> str:
 def folder() -> Optional[str]:
     """Return the folder of this process's stored executables, or None when they are off."""
     if "folder" not in _state:
-        base = os.environ.get("JAX_COMPILATION_CACHE_DIR") or jax.config.jax_compilation_cache_dir
+        base = compilation_cache_folder()
         off = os.environ.get(EXECUTABLES_ENV, "").strip().lower() in _OFF
         try:
             _state["folder"] = None if (off or not base) else os.path.join(base, "executables", _fingerprint())

@@ -28,9 +28,14 @@ _memo: dict = {}
 _available = True
 
 
+def compilation_cache_folder():
+    """Return JAX's persistent-cache folder as the caller configured it, or None (no cache)."""
+    return os.environ.get("JAX_COMPILATION_CACHE_DIR") or jax.config.jax_compilation_cache_dir or None
+
+
 def _folder():
-    base = os.environ.get("JAX_COMPILATION_CACHE_DIR") or jax.config.jax_compilation_cache_dir
-    return None if not base else os.path.join(base, "exported")
+    base = compilation_cache_folder()
+    return None if base is None else os.path.join(base, "exported")
 
 
 def _source_hash(fn) -> str:

@@ -405,14 +405,16 @@ def _nothing_left_open() -> bool:
         return False
 
 
-def _leave(code: int) -> None:
+def _leave(code: int, exit_handlers: bool = True) -> None:
     """End the process with ``code`` after the atexit handlers, without the interpreter's teardown.
 
     Tearing down the modules of JAX and Numba (their compiled objects, XLA's client,
     LLVM) takes 0.4-0.6 s after a command that used them (docs/performance.md, "Fixed
-    costs"); nothing in it writes anything once every file is closed.
+    costs"); nothing in it writes anything once every file is closed. After a failed
+    HDF5 write (``exit_handlers=False``) not even the atexit handlers run.
     """
-    atexit._run_exitfuncs()
+    if exit_handlers:
+        atexit._run_exitfuncs()
     for stream in (sys.stdout, sys.stderr):
         with contextlib.suppress(Exception):
             stream.flush()
@@ -426,9 +428,7 @@ def main() -> None:
         app()
     except SystemExit as exc:
         if _EXIT["without_hdf5_cleanup"]:
-            for stream in (sys.stdout, sys.stderr):
-                stream.flush()
-            os._exit(exc.code if isinstance(exc.code, int) else 1)
+            _leave(exc.code if isinstance(exc.code, int) else 1, exit_handlers=False)
         raise
 
 
