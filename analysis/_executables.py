@@ -23,7 +23,10 @@ jaxlib, NumPy, SciPy and optax, the backend, the CPU's model and feature flags,
 ``XLA_FLAGS`` and the float64 setting, so that a program is never read back by a
 different code or machine. Without a compilation-cache folder, with
 ``GRANULAR_JAX_EXECUTABLES=0``, or when a stored executable cannot be read or run,
-the call is the plain jitted one. Folders of earlier fingerprints are not removed.
+the call is the plain jitted one. Each process that uses a folder touches it; when a
+new fingerprint's folder is made, the folders of earlier fingerprints beyond the
+``KEEP_FOLDERS - 1`` most recently used are removed (an upgrade or a code change
+leaves at most a few behind, not one per version).
 """
 from __future__ import annotations
 
@@ -35,6 +38,7 @@ import inspect
 import os
 import pickle
 import platform
+import shutil
 import sys
 import threading
 from typing import Optional
@@ -48,6 +52,9 @@ __all__ = ["jit", "folder", "EXECUTABLES_ENV"]
 #: Environment variable: "0" (or "off", "no", "false") turns the executables off.
 EXECUTABLES_ENV = "GRANULAR_JAX_EXECUTABLES"
 _OFF = ("0", "off", "no", "false", "none")
+#: Fingerprint folders kept: the current one and the most recently used others.
+KEEP_FOLDERS = 3
+_FINGERPRINT_HEX = 24  # hex digits of a fingerprint: only such folder names are ever removed
 
 _lock = threading.RLock()
 _memo: dict = {}  # key -> loaded or built executable (jax.stages.Compiled)
@@ -84,7 +91,7 @@ def _fingerprint() -> str:
              jax.default_backend(), str(getattr(device.client, "platform_version", "")), str(device.device_kind),
              _cpu_identity(), os.environ.get("XLA_FLAGS", ""), str(jax.config.jax_enable_x64)]
     h.update("\0".join(parts).encode())
-    return h.hexdigest()[:24]
+    return h.hexdigest()[:_FINGERPRINT_HEX]
 
 
 def folder() -> Optional[str]:
@@ -96,7 +103,36 @@ def folder() -> Optional[str]:
             _state["folder"] = None if (off or not base) else os.path.join(base, "executables", _fingerprint())
         except Exception:  # noqa: BLE001 - a speed-up, never a requirement
             _state["folder"] = None
+        if _state["folder"]:
+            with contextlib.suppress(OSError):
+                os.utime(_state["folder"])  # used now: the pruning keeps the most recently used
     return _state["folder"]
+
+
+def _is_fingerprint(name: str) -> bool:
+    return len(name) == _FINGERPRINT_HEX and all(c in "0123456789abcdef" for c in name)
+
+
+def prune(current: str, keep: int = KEEP_FOLDERS) -> list:
+    """Remove the fingerprint folders beside ``current`` but the ``keep - 1`` most recently used.
+
+    Only folders named like a fingerprint are considered; ``current`` is always kept. A
+    process of other code that still reads a removed folder compiles its programs again.
+    Returns the folders removed.
+    """
+    parent = os.path.dirname(current)
+    others = []
+    with contextlib.suppress(OSError):
+        for name in os.listdir(parent):
+            path = os.path.join(parent, name)
+            if _is_fingerprint(name) and path != current and os.path.isdir(path):
+                with contextlib.suppress(OSError):
+                    others.append((os.stat(path).st_mtime, path))
+    others.sort(reverse=True)
+    removed = [path for _, path in others[max(keep - 1, 0):]]
+    for path in removed:
+        shutil.rmtree(path, ignore_errors=True)
+    return removed
 
 
 def _signature(x) -> tuple:
@@ -170,7 +206,11 @@ def _store(compiled, path: str) -> None:
 
     try:
         data = serialize_executable.serialize(compiled)
-        os.makedirs(os.path.dirname(path), exist_ok=True)
+        here = os.path.dirname(path)
+        new_folder = not os.path.isdir(here)
+        os.makedirs(here, exist_ok=True)
+        if new_folder:
+            prune(here)
         tmp = f"{path}.{os.getpid()}.{threading.get_ident()}.tmp"
         with open(tmp, "wb") as fh:
             pickle.dump(data, fh, protocol=pickle.HIGHEST_PROTOCOL)

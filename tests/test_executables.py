@@ -227,3 +227,32 @@ def test_without_the_compilers_internals_the_program_runs_and_is_not_stored(stor
     x, y = _args()
     _equal(stored(x, y, 5), plain(x, y, 5))
     assert _files(store) == []
+
+
+def test_a_new_fingerprint_folder_removes_all_but_the_most_recently_used_earlier_ones(store):
+    parent = store / "executables"
+    earlier = [parent / f"{k:024x}" for k in range(1, 6)]  # five fingerprints of earlier code
+    for age, path in enumerate(earlier):
+        path.mkdir(parents=True)
+        (path / "program.exe").write_bytes(b"old")
+        os.utime(path, (1e9 - 1e5 * age, 1e9 - 1e5 * age))  # earlier[0] used last
+    (parent / "notes").mkdir()  # not a fingerprint: never touched
+    os.utime(parent / "notes", (1.0, 1.0))
+    x, y = _args()
+    _equal(stored(x, y, 3), plain(x, y, 3))  # this fingerprint's first program: its folder is made
+    here = _executables.folder()
+    kept = sorted(p.name for p in parent.iterdir())
+    assert kept == sorted([os.path.basename(here), "notes", *(p.name for p in earlier[:_executables.KEEP_FOLDERS - 1])])
+    assert len(_files(store)) == _executables.KEEP_FOLDERS  # the new program and one in each kept folder
+    stored(x, y, 4)  # the folder exists now: nothing more is removed
+    assert sorted(p.name for p in parent.iterdir()) == kept
+
+
+def test_using_a_folder_marks_it_recently_used(store):
+    x, y = _args()
+    stored(x, y, 3)
+    here = _executables.folder()
+    os.utime(here, (1.0, 1.0))
+    _executables._state.clear()  # as a new process
+    assert _executables.folder() == here
+    assert os.stat(here).st_mtime > 1e9
