@@ -4,6 +4,7 @@
     python benchmarks/engine.py --quick               # N = 108, 500 at n* = 0.5, alpha = 0.9
     python benchmarks/engine.py --anchor PATH [--sizes 108 500 32000]
     python benchmarks/engine.py --sizes 108 500 --densities 0.1 0.25 --occupancy 0.5 0.1   # cell size
+    python benchmarks/engine.py --interleave 6 --sizes 500 32000 --alpha 1.0   # the rate ratio, one process
 
 Ours: elastic melt, switch to the HCS dynamics with the paper's w* (Enskog, Gaussian),
 equilibration, then the best of three timed stretches of ``--collisions`` collisions
@@ -29,6 +30,7 @@ import os
 import re
 import resource
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -65,10 +67,7 @@ def pin_to_one_core() -> str:
 def measure(n: int, density: float, alpha: float, collisions: float = 2e6, reps: int = 3,
             melt: float = 10.0, equilibration: float = 10.0) -> dict:
     """Best of `reps` stretches of `collisions` collisions; per-particle melt/equilibration lengths."""
-    eng = Engine(RunParams(n=n, density=density, restitution=alpha))
-    eng.run(int(melt * n))
-    eng.set_dynamics(alpha, enskog_w(density, alpha))
-    eng.run(int(equilibration * n))
+    eng = _prepared(n, density, alpha, melt, equilibration)
     best = None
     for _ in range(reps):
         c0 = eng.counters()
@@ -82,6 +81,36 @@ def measure(n: int, density: float, alpha: float, collisions: float = 2e6, reps:
         if best is None or row["collisions_per_second"] > best["collisions_per_second"]:
             best = row
     return best
+
+
+def _prepared(n: int, density: float, alpha: float, melt: float = 10.0, equilibration: float = 10.0) -> Engine:
+    eng = Engine(RunParams(n=n, density=density, restitution=alpha))
+    eng.run(int(melt * n))
+    eng.set_dynamics(alpha, enskog_w(density, alpha))
+    eng.run(int(equilibration * n))
+    return eng
+
+
+def interleaved(sizes, density: float, alpha: float, collisions: float, rounds: int) -> list:
+    """Collisions/s of one engine per size, their stretches alternated in one process, round by round.
+
+    The machine's speed drifts over minutes (most at large N, where it is the shared cache and
+    memory that vary); stretches of the sizes taken one after the other, in an order reversed
+    every round, see the same drift, so the ratio of their rates within a round is what means
+    something. Returns one dict {n: collisions/s} per round.
+    """
+    engines = {n: _prepared(n, density, alpha) for n in sizes}
+    out = []
+    for r in range(rounds):
+        rates = {}
+        for n in (sizes if r % 2 == 0 else sizes[::-1]):
+            eng = engines[n]
+            c0 = eng.collisions
+            t = time.process_time()
+            eng.run(int(collisions))
+            rates[n] = (eng.collisions - c0) / (time.process_time() - t)
+        out.append(rates)
+    return out
 
 
 def _children_cpu() -> float:
@@ -136,6 +165,10 @@ def main(argv=None):
     ap.add_argument("--collisions", type=float, default=2e6, help="collisions per timed stretch (default 2e6)")
     ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
     ap.add_argument("--densities", type=float, nargs="+", help="n* of the state points (alpha = 0.9)")
+    ap.add_argument("--interleave", type=int, metavar="ROUNDS",
+                    help="one engine per size in one process, stretches alternated for ROUNDS rounds; "
+                         "prints each round's rates and their ratio to the first size's")
+    ap.add_argument("--alpha", type=float, default=0.9, help="restitution for --interleave (default 0.9)")
     ap.add_argument("--occupancy", type=float, nargs="+",
                     help="d = 3 cell occupancies (driver.CELL_OCCUPANCY) timed side by side at each point")
     args = ap.parse_args(argv)
@@ -143,6 +176,26 @@ def main(argv=None):
         ap.error(f"--anchor: {args.anchor} is not an executable file")
     core = pin_to_one_core()
     sizes = args.sizes or ([108, 500] if args.quick else [108, 500, 4000, 32000])
+    if args.interleave is not None:
+        if not 1 <= args.interleave <= 1000:
+            ap.error(f"--interleave: {args.interleave} rounds; allowed 1 ... 1000")
+        density = (args.densities or [0.5])[0]
+        load0 = load_average()
+        rows = interleaved(sizes, density, args.alpha, args.collisions, args.interleave)
+        print(f"pinned to core {core or '-'}; load average {load0}; n* = {density}, alpha = {args.alpha}, "
+              f"{args.collisions:.0e} collisions a stretch")
+        ratios = {n: sorted(row[n] / row[sizes[0]] for row in rows) for n in sizes[1:]}
+        for k, row in enumerate(rows):
+            print(f"round {k + 1}: " + "  ".join(f"N={n} {row[n] / 1e3:.0f} k/s" for n in sizes)
+                  + "".join(f"  N={n}/N={sizes[0]} {row[n] / row[sizes[0]]:.3f}" for n in sizes[1:]))
+        for n, r in ratios.items():
+            print(f"N={n} / N={sizes[0]}: median {statistics.median(r):.3f}, range {r[0]:.3f} ... {r[-1]:.3f}")
+        print(f"load average after: {load_average()}")
+        if args.json:
+            Path(args.json).write_text(json.dumps({"rounds": [{str(n): v for n, v in row.items()} for row in rows],
+                                                   "density": density, "restitution": args.alpha,
+                                                   "load_average": [load0, load_average()], "core": core}, indent=1))
+        return
     cases = [(0.5, 0.9)] if (args.quick or args.anchor) else [(0.5, 1.0), (0.5, 0.9), (0.1, 1.0), (0.1, 0.9)]
     if args.densities:
         cases = [(density, 0.9) for density in args.densities]
