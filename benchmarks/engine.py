@@ -5,6 +5,7 @@
     python benchmarks/engine.py --anchor PATH [--sizes 108 500 32000]
     python benchmarks/engine.py --sizes 108 500 --densities 0.1 0.25 --occupancy 0.5 0.1   # cell size
     python benchmarks/engine.py --interleave 6 --sizes 500 32000 --alpha 1.0   # the rate ratio, one process
+    python benchmarks/engine.py --interleave 6 --sizes 500 32000 --anchor PATH  # both codes, alternated
 
 Ours: elastic melt, switch to the HCS dynamics with the paper's w* (Enskog, Gaussian),
 equilibration, then the best of three timed stretches of ``--collisions`` collisions
@@ -91,26 +92,39 @@ def _prepared(n: int, density: float, alpha: float, melt: float = 10.0, equilibr
     return eng
 
 
-def interleaved(sizes, density: float, alpha: float, collisions: float, rounds: int) -> list:
+def interleaved(sizes, density: float, alpha: float, collisions: float, rounds: int,
+                anchor: str | None = None) -> list:
     """Collisions/s of one engine per size, their stretches alternated in one process, round by round.
 
     The machine's speed drifts over minutes (most at large N, where it is the shared cache and
     memory that vary); stretches of the sizes taken one after the other, in an order reversed
     every round, see the same drift, so the ratio of their rates within a round is what means
-    something. Returns one dict {n: collisions/s} per round.
+    something. With ``anchor``, each round also times the anchor at every size (one short and one
+    long run, as in `measure_anchor`), in the same alternated order. Returns one dict per round:
+    {n: collisions/s} and, with an anchor, {("anchor", n): collisions/s}.
     """
     engines = {n: _prepared(n, density, alpha) for n in sizes}
-    out = []
-    for r in range(rounds):
-        rates = {}
-        for n in (sizes if r % 2 == 0 else sizes[::-1]):
-            eng = engines[n]
-            c0 = eng.collisions
-            t = time.process_time()
-            eng.run(int(collisions))
-            rates[n] = (eng.collisions - c0) / (time.process_time() - t)
-        out.append(rates)
-    return out
+    workdir = tempfile.mkdtemp(prefix="anchor-") if anchor else None
+    try:
+        plans = {n: _anchor_plan(anchor, n, density, collisions, workdir) for n in sizes} if anchor else {}
+        jobs = list(sizes) + [("anchor", n) for n in plans]
+        out = []
+        for r in range(rounds):
+            rates = {}
+            for job in (jobs if r % 2 == 0 else jobs[::-1]):
+                if isinstance(job, tuple):
+                    rates[job] = _anchor_rate(anchor, *plans[job[1]], workdir)
+                    continue
+                eng = engines[job]
+                c0 = eng.collisions
+                t = time.process_time()
+                eng.run(int(collisions))
+                rates[job] = (eng.collisions - c0) / (time.process_time() - t)
+            out.append(rates)
+        return out
+    finally:
+        if workdir:
+            shutil.rmtree(workdir, ignore_errors=True)
 
 
 def _children_cpu() -> float:
@@ -129,26 +143,33 @@ def _anchor_once(path: str, n: int, packfrac: float, maxtime: float, workdir: st
     return int(counts[-1]), cpu
 
 
+def _anchor_plan(path: str, n: int, density: float, collisions: float, workdir: str) -> tuple:
+    """(N, packing fraction, short run length, long run length) for about `collisions` timed collisions."""
+    packfrac = math.pi * density / 6
+    # it prints its collision count at integer times only: whole run lengths
+    c_cal, _ = _anchor_once(path, n, packfrac, 2.0, workdir)
+    per_time = max(c_cal, 1) / 2.0
+    short_t = float(max(1, round(0.01 * collisions / per_time)))
+    long_t = short_t + max(1, round(collisions / per_time))
+    return n, packfrac, short_t, long_t
+
+
+def _anchor_rate(path: str, n: int, packfrac: float, short_t: float, long_t: float, workdir: str) -> float:
+    """Collisions/s between a short and a long run of the anchor (its start-up removed)."""
+    c_short, cpu_short = _anchor_once(path, n, packfrac, short_t, workdir)
+    c_long, cpu_long = _anchor_once(path, n, packfrac, long_t, workdir)
+    if c_long <= c_short or cpu_long <= cpu_short:
+        raise RuntimeError(f"{path}: no collisions timed between run lengths {short_t} and {long_t}")
+    return (c_long - c_short) / (cpu_long - cpu_short)
+
+
 def measure_anchor(path: str, n: int, density: float, collisions: float = 2e6, reps: int = 3) -> dict:
     """Collisions/s of the anchor binary (elastic, packing fraction pi n*/6), start-up removed."""
-    packfrac = math.pi * density / 6
     workdir = tempfile.mkdtemp(prefix="anchor-")
     try:
-        # it prints its collision count at integer times only: whole run lengths
-        c_cal, _ = _anchor_once(path, n, packfrac, 2.0, workdir)
-        per_time = max(c_cal, 1) / 2.0
-        short_t = float(max(1, round(0.01 * collisions / per_time)))
-        long_t = short_t + max(1, round(collisions / per_time))
-        best = None
-        for _ in range(reps):
-            c_short, cpu_short = _anchor_once(path, n, packfrac, short_t, workdir)
-            c_long, cpu_long = _anchor_once(path, n, packfrac, long_t, workdir)
-            if c_long <= c_short or cpu_long <= cpu_short:
-                raise RuntimeError(f"{path}: no collisions timed between run lengths {short_t} and {long_t}")
-            rate = (c_long - c_short) / (cpu_long - cpu_short)
-            if best is None or rate > best["collisions_per_second"]:
-                best = {"collisions": c_long - c_short, "collisions_per_second": rate}
-        return best
+        plan = _anchor_plan(path, n, density, collisions, workdir)
+        rate = max(_anchor_rate(path, *plan, workdir) for _ in range(reps))
+        return {"collisions_per_second": rate}
     finally:
         shutil.rmtree(workdir, ignore_errors=True)
 
@@ -181,19 +202,30 @@ def main(argv=None):
             ap.error(f"--interleave: {args.interleave} rounds; allowed 1 ... 1000")
         density = (args.densities or [0.5])[0]
         load0 = load_average()
-        rows = interleaved(sizes, density, args.alpha, args.collisions, args.interleave)
+        rows = interleaved(sizes, density, args.alpha, args.collisions, args.interleave, anchor=args.anchor)
         print(f"pinned to core {core or '-'}; load average {load0}; n* = {density}, alpha = {args.alpha}, "
-              f"{args.collisions:.0e} collisions a stretch")
-        ratios = {n: sorted(row[n] / row[sizes[0]] for row in rows) for n in sizes[1:]}
+              f"{args.collisions:.0e} collisions a stretch" + ("; anchor elastic" if args.anchor else ""))
+        codes = [("granular", lambda n: n)] + ([("anchor", lambda n: ("anchor", n))] if args.anchor else [])
+        ratios = {}  # (code, n) -> sorted rate(n) / rate(sizes[0]) of that code, and ("granular/anchor", n)
         for k, row in enumerate(rows):
-            print(f"round {k + 1}: " + "  ".join(f"N={n} {row[n] / 1e3:.0f} k/s" for n in sizes)
-                  + "".join(f"  N={n}/N={sizes[0]} {row[n] / row[sizes[0]]:.3f}" for n in sizes[1:]))
-        for n, r in ratios.items():
-            print(f"N={n} / N={sizes[0]}: median {statistics.median(r):.3f}, range {r[0]:.3f} ... {r[-1]:.3f}")
+            parts = []
+            for code, key in codes:
+                parts.append(f"{code}: " + " ".join(f"N={n} {row[key(n)] / 1e3:.0f}" for n in sizes) + " k/s")
+                for n in sizes[1:]:
+                    ratios.setdefault((code, n), []).append(row[key(n)] / row[key(sizes[0])])
+            if args.anchor:
+                for n in sizes:
+                    ratios.setdefault(("granular/anchor", n), []).append(row[n] / row[("anchor", n)])
+            print(f"round {k + 1}: " + "; ".join(parts))
+        for (what, n), r in ratios.items():
+            r = sorted(r)
+            label = f"granular/anchor at N={n}" if what == "granular/anchor" else f"{what} N={n} / N={sizes[0]}"
+            print(f"{label}: median {statistics.median(r):.3f}, range {r[0]:.3f} ... {r[-1]:.3f}")
         print(f"load average after: {load_average()}")
         if args.json:
-            Path(args.json).write_text(json.dumps({"rounds": [{str(n): v for n, v in row.items()} for row in rows],
-                                                   "density": density, "restitution": args.alpha,
+            rounds = [{(f"anchor {k[1]}" if isinstance(k, tuple) else str(k)): v for k, v in row.items()}
+                      for row in rows]
+            Path(args.json).write_text(json.dumps({"rounds": rounds, "density": density, "restitution": args.alpha,
                                                    "load_average": [load0, load_average()], "core": core}, indent=1))
         return
     cases = [(0.5, 0.9)] if (args.quick or args.anchor) else [(0.5, 1.0), (0.5, 0.9), (0.1, 1.0), (0.1, 0.9)]
