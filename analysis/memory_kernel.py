@@ -248,6 +248,11 @@ def _model_from_params(params, s, omega):
 
 _START_LOG_L = jnp.linspace(-2.0, 3.0, 11)
 
+#: The fit also stops once its loss is this fraction of the loss of the zero model, i.e. once the
+#: residuals are 10⁻¹² of the data: the model is then exact to round-off, and further steps could
+#: only slide along a direction the data do not fix (a = b for exactly Enskog data, docs/theory.md).
+EXACT_FIT_LOSS_RATIO = 1e-24
+
 
 def _fit_one(s, curve, omega, mask, whiten, absolute_sigma, max_steps, gtol):
     """Least-squares fit of one curve; ``whiten`` maps masked residuals to z-scores."""
@@ -262,6 +267,8 @@ def _fit_one(s, curve, omega, mask, whiten, absolute_sigma, max_steps, gtol):
     def loss(params):
         r = residuals(params)
         return 0.5 * jnp.sum(r**2) / norm
+
+    exact_loss = EXACT_FIT_LOSS_RATIO * 0.5 * jnp.sum(whiten(curve) ** 2) / norm
 
     # Start: ω₁∫C from the trapezoid rule fixes b given a; the best of a few a wins.
     window = mask | (s == 0.0)
@@ -286,7 +293,7 @@ def _fit_one(s, curve, omega, mask, whiten, absolute_sigma, max_steps, gtol):
         step, params, state, _, best_value, best_params = carry
         value, grad = value_and_grad(params, state=state)
         # Stop at a stationary point: past it L-BFGS line searches only add noise.
-        done = jnp.max(jnp.abs(grad)) <= gtol * jnp.abs(value)
+        done = (jnp.max(jnp.abs(grad)) <= gtol * jnp.abs(value)) | (value <= exact_loss)
         better = value < best_value
         best_value = jnp.where(better, value, best_value)
         best_params = jnp.where(better, params, best_params)
@@ -387,7 +394,8 @@ def fit_memory_kernel(
       covariance: (..., n, n) noise covariance of each curve (correlated noise,
         generalized least squares); overrides ``sigma``.
       max_steps, gtol: optax.lbfgs (zoom line search) inside a ``lax.while_loop``
-        that stops at ``max_steps`` or once max|∇f| ≤ gtol·f (f = ½χ²/points);
+        that stops at ``max_steps``, once max|∇f| ≤ gtol·f (f = ½χ²/points), or
+        once f ≤ 10⁻²⁴ of f for the zero model (exact to round-off);
         the lowest-loss iterate is kept. Under vmap a finished curve is frozen
         while the others go on, so a batch equals a loop of single fits.
 

@@ -241,21 +241,20 @@ def test_against_scipy_least_squares(white_fit):
 
 
 def test_enskog_curve():
-    """Exact Enskog data: ∫C = 1/ω₁, M = 0 wherever C is sampled, and the one mode with weight decays at ω₁.
+    """Exact Enskog data: ∫C = 1/ω₁, M(0) = 0, and the one mode with weight decays at ω₁.
 
     With M(0) = 0, λ is not identifiable: the fit may slide along a = b, and then λ/ω₁
     is the other root of Eq. (16), γ₊ or γ₋ depending on whether λ > ω₁. So the test
     asks that one of γ± be 1, not which (where the fit stops along a = b depends on
-    round-off of the machine's XLA code). Where it slides far (λΔ** ≫ 1), M(0) = e^a (e^{b−a} − 1) ω₁²
-    is round-off of e^a times the last few bits of b − a, with an error bar to match, and the kernel
-    lives only between s = 0 and the first sample, where the data say nothing: so the kernel is asked to
-    vanish on the grid s ≥ Δ**, which any fitted memory (M(0) ≠ 0 at a resolved λ) would violate.
+    round-off of the machine's XLA code). Once the fit is exact to round-off it stops
+    (EXACT_FIT_LOSS_RATIO): before that rule it slid on, on some machines to λ ≈ 10¹⁶ ω₁.
     """
     s = S_GRID
     fit = mk.fit_memory_kernel(s, np.exp(-3.0 * s)[None, :], 3.0, sigma=NOISE)
     np.testing.assert_allclose(fit.integral, 1 / 3.0, rtol=1e-8)
-    on_grid = mk.memory_function(s[1:], fit.memory_amplitude[0], fit.memory_decay_rate[0])
-    assert float(np.max(np.abs(on_grid))) < 1e-8 * 3.0**2
+    assert abs(float(fit.memory_amplitude[0])) < 1e-8 * 3.0**2
+    # exact to round-off, the fit stops there instead of sliding along a = b for all its steps
+    assert int(fit.iterations[0]) < 60
     roots = np.array([float(fit.gamma_plus[0]), float(fit.gamma_minus[0])])
     assert np.min(np.abs(roots - 1.0)) < 1e-8, roots
     assert float(fit.chi2[0]) < 1e-12
