@@ -133,7 +133,7 @@ def _compare(st, steps, before_step=None):
         if before_step is not None:
             before_step(st)
         expected = brute_force_next_event(st)
-        i = int(st.tree[1])
+        i = int(st.queue["first"])
         p = int(st.coll_partner[i])
         candidate_valid = p < 0 or st.coll_stamp[i] == st.count[p]
         got = _next_real_event(st)

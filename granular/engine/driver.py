@@ -117,7 +117,6 @@ def new_state(params: RunParams) -> State:
     body[:, K.S_LAST] = -np.inf
     m = cells_per_side(params)
     wrap, wrap_shift = _wrap_tables(m, box)
-    half = 1 << max(1, (n - 1).bit_length())
     param = np.zeros((), K.PARAM_DTYPE)
     param["sigma"] = sigma
     param["box"] = box
@@ -131,7 +130,7 @@ def new_state(params: RunParams) -> State:
     st = State(
         body=body, image=np.zeros((n, 3), np.int64), cell=np.zeros((n, 4), np.int64),
         cell_head=np.full(m**d, -1, np.int64), cell_link=np.full((n, 2), -1, np.int64),
-        event=new_events(n), tree=np.zeros(2 * half, np.int64), tree_time=np.full(2 * half, np.inf),
+        event=new_events(n), **new_queue(n),
         wrap=wrap, wrap_shift=wrap_shift, face_step=face_steps(d),
         clock=np.zeros((), K.CLOCK_DTYPE), counter=counter, param=param,
         dimension=np.array([d], np.int64), ids=np.arange(n, dtype=np.int64),
@@ -149,13 +148,31 @@ def state_from_arrays(arrays) -> State:
     into records here. A checkpoint written before the candidate horizon existed has no
     ``horizon``; it gets -inf, which sends every particle to a full prediction at its next crossing or stale
     candidate (exact, only slower for those few events). Its stencil tables (``neigh_offset``,
-    ``all_slots``, ``face_slots``) are not read; ``face_step`` follows from the dimension.
+    ``all_slots``, ``face_slots``) are not read; ``face_step`` follows from the dimension. One written
+    with the tournament tree (``tree``, ``tree_time``) gets its calendar queue built from the event
+    times: both pop the same event (the earliest, the lowest slot among equal times), so the run goes
+    on as it would have.
     """
     n = np.asarray(arrays["body"]).shape[0]
     d = int(np.asarray(arrays["dimension"]).ravel()[0])
-    fill = {"face_step": face_steps(d), "event": _event_records(arrays, n)}
-    return copy_state(K.as_records(State(*(np.asarray(arrays[k]) if k in arrays and k != "event" else fill[k]
-                                              for k in State._fields))))
+    fill = {"face_step": face_steps(d), "event": _event_records(arrays, n), **new_queue(n)}
+    st = copy_state(K.as_records(State(*(np.asarray(arrays[k]) if k in arrays and k != "event" else fill[k]
+                                         for k in State._fields))))
+    if not all(k in arrays for k in fill if k.startswith("queue")):
+        K.build_queue(st)
+    return st
+
+
+def new_queue(n: int) -> dict:
+    """Return the calendar queue's arrays for n particles, empty (State fields ``queue*``; filled by the kernel).
+
+    B = the power of two at or above n buckets (at least 2).
+    """
+    buckets = 1 << max(1, (n - 1).bit_length())
+    queue = np.zeros((), K.QUEUE_DTYPE)
+    queue["buckets"] = buckets
+    return {"queue_link": np.full((n + buckets + 1, 2), n + buckets, np.int64),
+            "queue_day": np.zeros(n, np.int64), "queue_time": np.full(n, np.inf), "queue": queue}
 
 
 def new_events(n: int) -> np.ndarray:

@@ -19,7 +19,9 @@ Pieces (the classic EDMD layout, Rapaport / Smallenburg):
 * one scheduled event per particle, invalidated by the partner's event counter, with
   a horizon (the earliest prediction not kept): a stale candidate with nothing
   predicted before its horizon costs no new scan;
-* a complete binary (tournament) tree over particles as the event queue.
+* a calendar queue over particles (Brown, Commun. ACM 31, 1220 (1988)): days of fixed width in tau,
+  one doubly linked list per bucket, O(1) to move a particle; it pops the earliest event, the lowest
+  slot among equal times (as a tournament tree over the slots would).
 
 Everything lives in plain arrays (``State``); the scalars have names (0-d records
 ``clock``, ``counter``, ``param``). Every function is ``numba.njit(**JIT)``, but the one
@@ -101,6 +103,21 @@ PARAM_DTYPE = np.dtype([
     ("cells_per_side", np.int64),     # m
 ])
 
+#: State.queue, a 0-d record: the calendar queue's scalars (see _queue_update).
+QUEUE_DTYPE = np.dtype([
+    ("inv_width", np.float64),  # 1 / width of a day, in 1/tau (set at each build)
+    ("day", np.int64),          # day of the earliest event: floor(time * inv_width)
+    ("first", np.int64),        # slot of the earliest event (the next to execute)
+    ("buckets", np.int64),      # number of buckets B, a power of two; day d lives in bucket d mod B
+])
+#: Day of a time at or beyond FAR_DAY days (an inf time, a crossing far away): all such share one day.
+#: (Days are int64; 2**62 leaves room for the + 1 of the walk.)
+FAR_DAY = float(1 << 62)
+#: A day is this many times the median time to the particles' events over N at the build (about four
+#: mean spacings of successive events; the pop scans 1.25 buckets and 3.5 entries on average, and
+#: a year of B >= N buckets covers 98-99 % of the scheduled events: benchmarks/queue_replay.py).
+DAY_WIDTH_FACTOR = 10.0
+
 #: State.event, one record per particle (64 bytes, one cache line when aligned): everything
 #: an event of the particle reads or writes besides its body, so that at large N an event
 #: costs one miss for it instead of one per array.
@@ -144,8 +161,10 @@ class State(NamedTuple):
     cell_head: np.ndarray    # (ncell,) int64 first particle of a cell, -1 if empty
     cell_link: np.ndarray    # (N, 2) int64 next, previous particle in the same cell
     event: np.ndarray        # (N,) EVENT_DTYPE: scheduled event, candidate, crossing, horizon, count
-    tree: np.ndarray         # (2P,) int64 tournament tree over particles: winner of each node
-    tree_time: np.ndarray    # (2P,) float64 the winner's event time
+    queue_link: np.ndarray   # (N+B+1, 2) int64 calendar lists: next, previous node (N slots, B bucket heads, the tail)
+    queue_day: np.ndarray    # (N,) int64 day of each particle's event
+    queue_time: np.ndarray   # (N,) float64 each particle's event time (the lists' sort key, kept compact)
+    queue: np.ndarray        # () QUEUE_DTYPE
     wrap: np.ndarray         # (m+2,) int64 periodic cell coordinate of x+1 for x = -1..m
     wrap_shift: np.ndarray   # (m+2,) float64 the image shift (times L) that goes with it
     face_step: np.ndarray    # (2d,) int64 cell step along the axis of face 2*axis + up: -1 (down), +1 (up)
@@ -232,11 +251,13 @@ class Cells(NamedTuple):
 
 
 class Events(NamedTuple):
-    """Each particle's event record (EVENT_DTYPE), and the queue over them."""
+    """Each particle's event record (EVENT_DTYPE), and the calendar queue over them."""
 
     event: np.ndarray
-    tree: np.ndarray
-    tree_time: np.ndarray
+    link: np.ndarray
+    day: np.ndarray
+    time: np.ndarray
+    queue: np.ndarray
 
 
 # The hot helpers take these groups and unpack them positionally. With Numba's runtime on,
@@ -250,57 +271,133 @@ def _cells(st):
 
 @njit(inline="always", **JIT)
 def _events(st):
-    return Events(st.event, st.tree, st.tree_time)
+    return Events(st.event, st.queue_link, st.queue_day, st.queue_time, st.queue)
 
 
 # ----------------------------------------------------------------------- queue
+# The calendar: particle i's event at time t belongs to day floor(t * inv_width) (clamped at FAR_DAY),
+# kept in the list of bucket day mod B. Nodes 0..N-1 are the particles, N..N+B-1 the bucket heads,
+# N+B a tail shared by every list, so that unlinking and linking need no test for an end.
+# No event is ever scheduled before the earliest one (every prediction is at or after the clock), so
+# the days never fall below the current one, and the earliest event is found in the current day's bucket
+# or the next nonempty one.
 @njit(inline="always", **JIT)
-def _tree_update(tree, tree_time, time, i):
-    """Particle i's event time changed: replay its matches up the tree.
+def _day_of(time, inv_width):
+    """Day of an event time: floor(time * inv_width), FAR_DAY at or beyond it (inf and nan included)."""
+    x = time * inv_width
+    return np.int64(x if x < FAR_DAY else FAR_DAY)
 
-    Internal nodes keep the winner's time next to its index, so a sibling is read
-    from the same cache line; the climb stops as soon as a node's result is unchanged.
+
+@njit(inline="always", **JIT)
+def _queue_update(events, time, i):
+    """Particle i's event time changed to `time`: move it to the list of its day (O(1))."""
+    _, link, day, qtime, queue = events
+    q = queue[()]
+    n = qtime.shape[0]
+    p = link[i, 1]
+    r = link[i, 0]
+    link[p, 0] = r
+    link[r, 1] = p
+    # never before the current day: an event due now stays findable whatever its round-off
+    d = max(_day_of(time, q.inv_width), q.day)
+    day[i] = d
+    qtime[i] = time
+    head = n + (d & (q.buckets - 1))
+    h = link[head, 0]
+    link[i, 0] = h
+    link[i, 1] = head
+    link[h, 1] = i
+    link[head, 0] = i
+
+
+@njit(inline="always", **JIT)
+def _queue_settle(events):
+    """Find the earliest event (lowest slot among equal times): set queue.first and queue.day.
+
+    Walks the current day's bucket, and the following ones while they hold nothing of their
+    day; after a whole year of buckets without one it jumps to the earliest day directly.
     """
-    node = tree.shape[0] // 2 + i
-    tree_time[node] = time
-    node >>= 1
-    while node >= 1:
-        a = 2 * node
-        b = a + 1
-        if tree_time[a] <= tree_time[b]:
-            w, tw = tree[a], tree_time[a]
-        else:
-            w, tw = tree[b], tree_time[b]
-        if tree[node] == w and tree_time[node] == tw:
-            break
-        tree[node] = w
-        tree_time[node] = tw
-        node >>= 1
+    _, link, day, qtime, queue = events
+    q = queue[()]
+    n = qtime.shape[0]
+    mask = q.buckets - 1
+    tail = n + q.buckets
+    cur = q.day
+    empty = 0
+    while True:
+        j = link[n + (cur & mask), 0]
+        best = n
+        best_time = INF
+        while j != tail:
+            # selects: whether an entry is of this day or earlier than the best is a coin toss
+            tj = qtime[j]
+            better = (day[j] == cur) & ((tj < best_time) | ((tj == best_time) & (j < best)))
+            best = j if better else best
+            best_time = tj if better else best_time
+            j = link[j, 0]
+        if best < n:
+            q.first = best
+            q.day = cur
+            return
+        cur += 1
+        empty += 1
+        if empty > mask:
+            cur = day[0]
+            for k in range(1, n):
+                cur = min(cur, day[k])
+            empty = 0
 
 
 @njit(**JIT)
-def _tree_build(tree, tree_time, event):
-    half = tree.shape[0] // 2
-    n = event.shape[0]
-    for k in range(half):
-        tree[half + k] = k if k < n else -1
-        tree_time[half + k] = event[k].time if k < n else INF
-    for node in range(half - 1, 0, -1):
-        a = 2 * node
-        b = a + 1
-        if tree_time[a] <= tree_time[b]:
-            tree[node], tree_time[node] = tree[a], tree_time[a]
-        else:
-            tree[node], tree_time[node] = tree[b], tree_time[b]
+def _queue_reset(events, inv_width, first_day):
+    """Empty every bucket and leave each particle linked to the tail alone (ready for _queue_update)."""
+    _, link, _, qtime, queue = events
+    q = queue[()]
+    n = qtime.shape[0]
+    buckets = link.shape[0] - n - 1
+    tail = n + buckets
+    q.buckets = buckets
+    q.inv_width = inv_width
+    q.day = first_day
+    q.first = 0
+    for k in range(n, tail + 1):
+        link[k, 0] = tail
+        link[k, 1] = k
+    for i in range(n):
+        link[i, 0] = tail
+        link[i, 1] = tail
+
+
+@njit(**JIT)
+def _queue_build(events, t):
+    """Fill the calendar with every particle's event time (clock at t), choosing the day width."""
+    event, _, _, qtime, _ = events
+    n = qtime.shape[0]
+    ahead = np.empty(n)
+    count = 0
+    for i in range(n):
+        a = event[i].time - t
+        if a < INF:
+            ahead[count] = a
+            count += 1
+    spread = np.median(ahead[:count]) if count > 0 else 0.0
+    # any positive width is exact; the median only makes the walk short
+    inv_width = n / (DAY_WIDTH_FACTOR * spread) if spread > 0.0 else 1.0
+    first_day = _day_of(event[0].time, inv_width)
+    for i in range(1, n):
+        first_day = min(first_day, _day_of(event[i].time, inv_width))
+    _queue_reset(events, inv_width, first_day)
+    for i in range(n):
+        _queue_update(events, event[i].time, i)
+    _queue_settle(events)
 
 
 @njit(inline="always", **JIT)
 def _schedule(i, events):
     """Particle i's event is the earlier of its collision candidate and its crossing."""
-    event, tree, tree_time = events
-    e = event[i]
+    e = events[0][i]
     e.time = min(e.coll_time, e.cross_time)
-    _tree_update(tree, tree_time, e.time, i)
+    _queue_update(events, e.time, i)
 
 
 # ------------------------------------------------------------------ cell list
@@ -533,9 +630,10 @@ def _update_after_event(kind, i, partner, face, t, d, body, cells, events, par):
 @njit(**JIT)
 def _predict_all(st, t):
     body, cells, events, par, d = st.body, _cells(st), _events(st), st.param[()], st.dimension[0]
+    _queue_reset(events, 0.0, 0)  # every prediction lands in day 0 until the build spreads them
     for i in range(body.shape[0]):
         _predict(i, t, d, body, cells, events, par)
-    _tree_build(st.tree, st.tree_time, st.event)
+    _queue_build(events, t)
 
 
 # ------------------------------------------------------------------- events
@@ -733,6 +831,12 @@ def initialize(st):
 
 
 @njit(**JIT)
+def build_queue(st):
+    """Build the calendar queue anew from the event records (a state read back without one)."""
+    _queue_build(_events(st), st.clock[()].tau_now)
+
+
+@njit(**JIT)
 def set_dynamics(st, alpha, w, tc):
     """Change alpha, w*, t_c: synchronise at the current time with the old w, then switch."""
     _rebase(st, st.clock[()].tau_now)
@@ -827,13 +931,13 @@ def _run_events(st, start, max_collisions, n_samples, done, out_time, out_pos, o
     """
     body, image = st.body, st.image
     cells, events = _cells(st), _events(st)
-    event, tree, _ = events
+    event, queue = events[0], st.queue[()]
     clock, counter, par = st.clock[()], st.counter[()], st.param[()]
     d = st.dimension[0]
     dt_sample = par.sample_interval
     tau_k = _sample_tau(clock, counter, par)
     while True:
-        i = tree[1]
+        i = queue.first
         t = event[i].time
         t_rb = clock.tau_rebase
         if n_samples > 0:
@@ -859,7 +963,7 @@ def _run_events(st, start, max_collisions, n_samples, done, out_time, out_pos, o
 
 @njit(inline="always", **JIT)
 def _execute(i, t, d, body, image, cells, events, par, clock, counter):
-    """Execute particle i's event at clock time t, then predict anew whoever it concerns.
+    """Execute particle i's event at clock time t, predict anew whoever it concerns, find the next event.
 
     Returns (kind, status): EV_CROSSING, EV_COLLISION or EV_STALE (the candidate's partner
     has collided since it was predicted: nothing happens but i's new prediction).
@@ -882,6 +986,7 @@ def _execute(i, t, d, body, image, cells, events, par, clock, counter):
         kind = EV_STALE
         counter.invalid += 1
     _update_after_event(kind, i, p, face, t, d, body, cells, events, par)
+    _queue_settle(events)
     return kind, OK_SAMPLES
 
 
@@ -894,9 +999,9 @@ def step_event(st):
     face its next crossing face, t the event's clock reading (tau, before a rebase resets it).
     """
     cells, events = _cells(st), _events(st)
-    event, tree, _ = events
+    event = events[0]
     clock, counter, par = st.clock[()], st.counter[()], st.param[()]
-    i = tree[1]
+    i = st.queue[()].first
     t = event[i].time
     p = event[i].partner
     face = event[i].face
