@@ -254,7 +254,7 @@ COLLISIONS_PER_SECOND = 3.0e5
 #: Analysis cost per sampled velocity component (s): the streaming analysis of a block
 #: of N_Delta samples is O(N_Delta N d log N_Delta).
 ANALYSIS_SECONDS_PER_COMPONENT = 2.0e-8
-#: Bytes per particle of the engine state (State arrays, cell list, event tree),
+#: Bytes per particle of the engine state (State arrays, cell list, event queue),
 #: an upper bound.
 ENGINE_BYTES_PER_PARTICLE = 512
 #: A collision must advance the s* clock by at least 2**-CLOCK_BITS of the run's
