@@ -1138,21 +1138,127 @@ def fsync_path(path) -> None:
         os.close(fd)
 
 
+#: Room reserved for a checkpoint beyond its arrays' bytes: HDF5's metadata (object headers, attributes,
+#: the superblock; a few hundred bytes per dataset), with a wide margin.
+CHECKPOINT_SLACK_BYTES = 1 << 20
+CHECKPOINT_SLACK_PER_ITEM = 4096
+
+
+def _tree_bytes(tree: dict) -> tuple:
+    """(bytes of the arrays, number of items) of a checkpoint tree."""
+    total = items = 0
+    for v in tree.values():
+        if isinstance(v, dict):
+            b, n = _tree_bytes(v)
+            total, items = total + b, items + n
+        else:
+            total += np.asarray(v).nbytes if isinstance(v, np.ndarray) else 64
+            items += 1
+    return total, items
+
+
+_libc_fallocate = None
+
+
+def _reserve(fd: int, size: int) -> bool:
+    """Allocate the disk blocks of bytes [0, size) of the open file ``fd`` (Linux ``fallocate``).
+
+    Returns False where the file system or the platform cannot (nothing reserved; the caller
+    goes on without). Raises OSError(ENOSPC) when the disk has no room for them.
+    """
+    global _libc_fallocate
+    if _libc_fallocate is None:
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            fn = libc.fallocate
+            fn.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_longlong, ctypes.c_longlong]
+            fn.restype = ctypes.c_int
+            _libc_fallocate = (fn, ctypes)
+        except (OSError, AttributeError):
+            _libc_fallocate = False
+    if not _libc_fallocate:
+        return False
+    fn, ctypes = _libc_fallocate
+    if fn(fd, 0, 0, size) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+        raise OSError(err, os.strerror(err))
+    return False  # EOPNOTSUPP and the like: no glibc emulation (it would write every block)
+
+
+class _ReservedFile:
+    """A file object for h5py's ``fileobj`` driver over a file whose blocks are already allocated.
+
+    HDF5 sees a file that starts empty and grows as it writes (``size``, the logical end), while
+    the blocks under it were reserved beforehand, so no write of HDF5's can fail for want of
+    room (a failed write inside HDF5 can crash the process when the file is closed: h5py issue
+    #914). ``close_to_size`` cuts the file to what HDF5 wrote.
+    """
+
+    def __init__(self, raw):
+        self.raw = raw
+        self.size = 0
+
+    def seek(self, pos, whence=0):
+        if whence == os.SEEK_END:
+            pos, whence = self.size + pos, os.SEEK_SET
+        return self.raw.seek(pos, whence)
+
+    def tell(self):
+        return self.raw.tell()
+
+    def readinto(self, buf):
+        view = memoryview(buf).cast("B")
+        room = max(0, self.size - self.raw.tell())
+        return self.raw.readinto(view[:room]) if room < len(view) else self.raw.readinto(view)
+
+    def read(self, n=-1):
+        room = max(0, self.size - self.raw.tell())
+        return self.raw.read(room if n is None or n < 0 else min(n, room))
+
+    def write(self, data):
+        n = self.raw.write(data)
+        self.size = max(self.size, self.raw.tell())
+        return n
+
+    def truncate(self, size=None):
+        self.size = self.raw.tell() if size is None else int(size)
+        return self.size
+
+    def flush(self):
+        self.raw.flush()
+
+    def close_to_size(self):
+        self.raw.flush()
+        self.raw.truncate(self.size)  # a shrink never needs room
+
+
 def write_checkpoint(path, tree: dict, meta: dict) -> None:
     """Write ``tree`` (nested dicts of arrays and scalars) atomically to ``<path>.ckpt``.
 
     ``meta`` (scalars) goes to the root attributes, cheap to read for ``granular info``.
     Temp file, fsync, os.replace, fsync of the folder: a crash leaves either the old
-    or the new checkpoint, never a partial one.
+    or the new checkpoint, never a partial one. The temporary file's blocks are allocated
+    before HDF5 writes into it (:func:`_reserve`, where the file system can), so that a disk
+    filling meanwhile is a clean :class:`DiskFullError` here rather than a failed write inside HDF5.
     """
     final = checkpoint_path(path)
     tmp = final + ".tmp"
+    data_bytes, items = _tree_bytes(tree)
+    room = data_bytes + CHECKPOINT_SLACK_BYTES + CHECKPOINT_SLACK_PER_ITEM * (items + len(meta))
     try:
-        with h5py.File(tmp, "w") as f:
-            _write_tree(f, tree)
-            for k, v in meta.items():
-                if v is not None:
-                    f.attrs[k] = v
+        with open(tmp, "w+b") as raw:
+            if _reserve(raw.fileno(), room):
+                target = _ReservedFile(raw)
+                with h5py.File(target, "w") as f:
+                    _fill_checkpoint(f, tree, meta)
+                target.close_to_size()
+            else:
+                with h5py.File(tmp, "w") as f:
+                    _fill_checkpoint(f, tree, meta)
         fsync_path(tmp)
     except (OSError, RuntimeError) as exc:
         discard(tmp)
@@ -1161,6 +1267,13 @@ def write_checkpoint(path, tree: dict, meta: dict) -> None:
         raise
     os.replace(tmp, final)
     _fsync_dir(final)
+
+
+def _fill_checkpoint(f: h5py.File, tree: dict, meta: dict) -> None:
+    _write_tree(f, tree)
+    for k, v in meta.items():
+        if v is not None:
+            f.attrs[k] = v
 
 
 def read_checkpoint(path) -> tuple:

@@ -189,6 +189,46 @@ def test_checkpoint_roundtrip_is_exact_and_atomic(tmp_path):
         storage.read_checkpoint(tmp_path / "other.h5")
 
 
+def test_checkpoint_on_reserved_blocks_equals_the_plain_one(tmp_path, monkeypatch):
+    """The checkpoint written through the reserved file (HDF5 on blocks allocated beforehand) reads
+    back as the one HDF5 writes by itself, and no longer than it needs: the reservation is cut."""
+    rng = np.random.default_rng(1)
+    tree = {"engine": {"body": rng.standard_normal((300, 8)), "ids": np.arange(300)}, "acc": {"n": 3, "o": None}}
+    fd = os.open(tmp_path / "probe", os.O_CREAT | os.O_RDWR)
+    try:
+        if not storage._reserve(fd, 1 << 16):
+            pytest.skip("this file system cannot allocate blocks ahead")
+    finally:
+        os.close(fd)
+    storage.write_checkpoint(tmp_path / "reserved.h5", tree, {"phase": "production"})
+    monkeypatch.setattr(storage, "_reserve", lambda fd, size: False)
+    storage.write_checkpoint(tmp_path / "plain.h5", tree, {"phase": "production"})
+    a, meta_a = storage.read_checkpoint(tmp_path / "reserved.h5")
+    b, meta_b = storage.read_checkpoint(tmp_path / "plain.h5")
+    assert meta_a == meta_b and a["acc"] == b["acc"]
+    for k in tree["engine"]:
+        assert a["engine"][k].tobytes() == b["engine"][k].tobytes()
+    size = os.path.getsize(storage.checkpoint_path(tmp_path / "reserved.h5"))
+    assert size < tree["engine"]["body"].nbytes + storage.CHECKPOINT_SLACK_BYTES // 2
+
+
+def test_checkpoint_without_room_is_a_clean_disk_full(tmp_path, monkeypatch):
+    """No room for the checkpoint's blocks: DiskFullError before HDF5 writes anything; the previous
+    checkpoint is intact and no temporary file is left."""
+    path = tmp_path / "x.h5"
+    storage.write_checkpoint(path, {"a": np.arange(4.0)}, {"phase": "one"})
+
+    def full(fd, size):
+        raise OSError(28, os.strerror(28))
+
+    monkeypatch.setattr(storage, "_reserve", full)
+    with pytest.raises(storage.DiskFullError, match="previous one is intact"):
+        storage.write_checkpoint(path, {"a": np.arange(8.0)}, {"phase": "two"})
+    back, meta = storage.read_checkpoint(path)
+    assert meta["phase"] == "one" and back["a"].shape == (4,)
+    assert sorted(os.listdir(tmp_path)) == ["x.h5.ckpt"]
+
+
 def test_positions_and_trim(tmp_path):
     p = RunParams(n=32, density=0.5, block=8)
     rf = storage.RunFile.create(tmp_path / "t.h5", p, 0.5, "input", trajectory_every=2)
