@@ -1251,14 +1251,15 @@ def write_checkpoint(path, tree: dict, meta: dict) -> None:
     room = data_bytes + CHECKPOINT_SLACK_BYTES + CHECKPOINT_SLACK_PER_ITEM * (items + len(meta))
     try:
         with open(tmp, "w+b") as raw:
-            if _reserve(raw.fileno(), room):
+            reserved = _reserve(raw.fileno(), room)
+            if reserved:
                 target = _ReservedFile(raw)
                 with h5py.File(target, "w") as f:
                     _fill_checkpoint(f, tree, meta)
                 target.close_to_size()
-            else:
-                with h5py.File(tmp, "w") as f:
-                    _fill_checkpoint(f, tree, meta)
+        if not reserved:  # HDF5 on its own file, as before
+            with h5py.File(tmp, "w") as f:
+                _fill_checkpoint(f, tree, meta)
         fsync_path(tmp)
     except (OSError, RuntimeError) as exc:
         discard(tmp)
