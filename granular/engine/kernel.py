@@ -630,7 +630,7 @@ def _update_after_event(kind, i, partner, face, t, d, body, cells, events, par):
 @njit(**JIT)
 def _predict_all(st, t):
     body, cells, events, par, d = st.body, _cells(st), _events(st), st.param[()], st.dimension[0]
-    _queue_reset(events, 0.0, 0)  # every prediction lands in day 0 until the build spreads them
+    _queue_reset(events, 0.0, 0)  # every prediction lands in bucket 0 (no width yet) until the build spreads them
     for i in range(body.shape[0]):
         _predict(i, t, d, body, cells, events, par)
     _queue_build(events, t)
