@@ -1211,11 +1211,11 @@ class _ReservedFile:
         return self.raw.tell()
 
     def readinto(self, buf):
-        view = memoryview(buf).cast("B")
-        room = max(0, self.size - self.raw.tell())
-        return self.raw.readinto(view[:room]) if room < len(view) else self.raw.readinto(view)
+        # nothing past the logical end
+        return self.raw.readinto(memoryview(buf).cast("B")[:max(0, self.size - self.raw.tell())])
 
     def read(self, n=-1):
+        # h5py takes an object with read and seek for a file object (it then reads through readinto)
         room = max(0, self.size - self.raw.tell())
         return self.raw.read(room if n is None or n < 0 else min(n, room))
 
