@@ -12,21 +12,11 @@ Writes docs/figures/perf_engine_scaling.json and .png (override with --out STEM)
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import os
-import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-# Run as a script, this file's folder comes first on sys.path and benchmarks/analysis.py would
-# shadow the `analysis` package: put the repository root there instead.
-_here = str(ROOT / "benchmarks")
-sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _here]
-sys.path.insert(0, str(ROOT))
-_spec = importlib.util.spec_from_file_location("engine_benchmark", ROOT / "benchmarks" / "engine.py")
-bench = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(bench)
+from _engine_bench import ROOT, bench  # before granular: it puts the repository root on sys.path
 
 SIZES = [108, 500, 4000, 32000, 108000, 1000188]
 

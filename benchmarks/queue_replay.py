@@ -21,27 +21,16 @@ the scheduled events that lie within one year (B buckets) of the earliest.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import math
-import os
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 from numba import njit
 
-ROOT = Path(__file__).resolve().parents[1]
-# as in engine_scaling.py: benchmarks/analysis.py must not shadow the `analysis` package
-_here = str(ROOT / "benchmarks")
-sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _here]
-sys.path.insert(0, str(ROOT))
-_spec = importlib.util.spec_from_file_location("engine_benchmark", ROOT / "benchmarks" / "engine.py")
-bench = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(bench)
+from _engine_bench import bench  # before granular: it puts the repository root on sys.path
 
-from granular.engine import kernel as K  # noqa: E402
-from granular.engine.driver import new_queue  # noqa: E402
+from granular.engine import kernel as K
+from granular.engine.driver import new_queue
 
 
 def record(n: int, events: int, density: float, alpha: float):
