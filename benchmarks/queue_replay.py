@@ -34,12 +34,12 @@ from granular.engine.driver import new_queue
 
 
 def record(n: int, events: int, density: float, alpha: float):
-    """Return (t0, popped, partner, time_popped, time_partner) of `events` events after a sort."""
+    """Return (t0, popped, partner, time_popped, time_partner) of `events` events (at most one sort
+    interval) after a sort."""
     st = bench._prepared(n, density, alpha).state
     while K.step_event(st)[0] != K.EV_REBASE:  # start right after a sort: no rebase in the window
         pass
-    if events > K.SORT_INTERVAL * n:
-        raise SystemExit(f"--events: at most {K.SORT_INTERVAL * n} at N = {n} (one sort interval)")
+    events = min(events, K.SORT_INTERVAL * n - 1)  # the window stays within one sort interval
     t0 = st.event["time"].copy()
     popped = np.empty(events, np.int64)
     partner = np.full(events, -1, np.int64)
@@ -162,7 +162,7 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
     bench.pin_to_one_core()
     for n in args.sizes:
-        ops = record(n, min(int(args.events), K.SORT_INTERVAL * n - 1), args.density, args.alpha)
+        ops = record(n, int(args.events), args.density, args.alpha)
         count = ops[1].shape[0]
         repeats = max(1, int(args.replayed) // count)
         q = new_queue(n)
