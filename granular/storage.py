@@ -1152,7 +1152,7 @@ def _tree_bytes(tree: dict) -> tuple:
             b, n = _tree_bytes(v)
             total, items = total + b, items + n
         else:
-            total += np.asarray(v).nbytes if isinstance(v, np.ndarray) else 64
+            total += v.nbytes if isinstance(v, np.ndarray) else 64
             items += 1
     return total, items
 
