@@ -156,26 +156,56 @@ class Interrupted(KeyboardInterrupt):
     """A run stopped by a signal (SIGTERM); the file is left resumable."""
 
 
+class _StopRequest:
+    """Whether SIGTERM has come; :meth:`check` raises it again where the handler's own raise was lost.
+
+    A signal handler's exception surfaces in whatever Python code runs at that moment. Inside a
+    weakref callback or a ``__del__`` Python only reports it as unraisable, and the run would go on
+    to its end. The request is kept here, and the run's loops call :meth:`check` at every piece of
+    the engine and every block (inside a write, :func:`storage.write_errors_raised` re-raises it at once).
+    """
+
+    def __init__(self):
+        self.requested = False
+
+    def check(self) -> None:
+        """Raise :class:`Interrupted` if SIGTERM has come."""
+        if self.requested:
+            raise Interrupted("stopped by SIGTERM")
+
+
 @contextlib.contextmanager
 def _sigterm_as_interrupt():
     """Make SIGTERM raise :class:`Interrupted` while a run goes, instead of ending the process.
 
     The file then records status "interrupted" (main thread only, and only where
-    SIGTERM has its default action).
+    SIGTERM has its default action). Yields the :class:`_StopRequest` to check; an
+    Interrupted that Python could not raise (unraisable) is not printed, since the
+    next check raises it.
     """
+    stop = _StopRequest()
     if threading.current_thread() is not threading.main_thread() \
             or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
-        yield
+        yield stop
         return
 
     def handler(signum, frame):
+        stop.requested = True
         raise Interrupted("stopped by SIGTERM")
 
+    previous_hook = sys.unraisablehook
+
+    def unraisable(report):
+        if not isinstance(report.exc_value, Interrupted):
+            previous_hook(report)
+
     signal.signal(signal.SIGTERM, handler)
+    sys.unraisablehook = unraisable
     try:
-        yield
+        yield stop
     finally:
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        sys.unraisablehook = previous_hook
 
 
 def check_resumable(path, progress: bool = True) -> tuple:
@@ -640,6 +670,7 @@ class _Run:
         self._last_write = time.monotonic()
         self._beside: Optional[storage.RepackBeside] = None  # the repack's child, spawned ahead
         self._deferred: deque = deque()  # _EngineSnapshot of checkpoints waiting for their blocks
+        self._stop = _StopRequest()  # replaced by the one of SIGTERM while execute() runs
 
     # ----------------------------------------------------------- construction
     @classmethod
@@ -817,6 +848,7 @@ class _Run:
     def _advance(self, target_total: int, bar: _Progress) -> None:
         """Run until the engine's total collision count reaches target_total."""
         while self.eng.collisions < target_total:
+            self._stop.check()
             piece = min(PIECE, target_total - self.eng.collisions)
             t0 = time.perf_counter()
             c0 = self.eng.collisions
@@ -832,7 +864,7 @@ class _Run:
         done = self.eng.collisions if self.phase != "done" else total
         bar = _Progress(self.options.progress, total, done, self.phase)
         try:
-            with _sigterm_as_interrupt():
+            with _sigterm_as_interrupt() as self._stop:
                 if self.phase == "melt":
                     bar.phase("melt")
                     self._advance(p.melt, bar)
@@ -949,6 +981,7 @@ class _Run:
                 if pending and self._checkpoint_due(self.blocks + len(pending)) \
                         and not self._defer_checkpoint(self.blocks + len(pending)):
                     store_all()
+                self._stop.check()
                 t0 = time.perf_counter()
                 c0 = eng.collisions
                 try:

@@ -433,6 +433,50 @@ def test_sigterm_says_so_and_leaves_the_run_resumable(tmp_path, reference):
     assert storage.compare_files(reference, path) == []
 
 
+class _SigtermInFinalizer:
+    """Calls the SIGTERM handler from ``__del__``, as a signal arriving during a finalizer (or a weakref
+    callback) would: Python can only report the handler's exception there as unraisable."""
+
+    def __del__(self):
+        signal.getsignal(signal.SIGTERM)(signal.SIGTERM, None)
+
+
+def test_sigterm_raised_in_a_finalizer_is_kept_and_not_printed(capfd):
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+    hook = sys.unraisablehook
+    with R._sigterm_as_interrupt() as stop:
+        stop.check()  # no signal yet
+        _SigtermInFinalizer()  # dropped at once: the Interrupted is lost in __del__
+        with pytest.raises(R.Interrupted, match="SIGTERM"):
+            stop.check()
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL and sys.unraisablehook is hook
+    assert "Exception ignored" not in capfd.readouterr().err
+
+
+def test_sigterm_lost_in_a_finalizer_stops_the_run_at_the_next_block(tmp_path, monkeypatch, reference):
+    """The run stops at the block after the lost signal (it would otherwise run to its end), resumable,
+    and the resumed file equals the uninterrupted one."""
+    path = tmp_path / "lost.h5md"
+    real = R.StreamingAnalysis.submit
+    count = {"n": 0}
+
+    def submit(self, *a, **k):  # outside the writes (storage.write_errors_raised catches those itself)
+        count["n"] += 1
+        if count["n"] == 7:
+            _SigtermInFinalizer()
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(R.StreamingAnalysis, "submit", submit)
+    with pytest.raises(R.Interrupted, match="SIGTERM"):
+        R.run(tiny_params(), path, R.RunOptions(progress=False, **OPTS))
+    monkeypatch.undo()
+    assert count["n"] == 7
+    st = storage.file_state(path)
+    assert st["status"] == "interrupted" and st["state"] == "interrupted-resumable"
+    R.resume(path, progress=False)
+    assert storage.compare_files(reference, path) == []
+
+
 @pytest.fixture()
 def interrupted(tmp_path, monkeypatch):
     """A run stopped (KeyboardInterrupt) after a few production checkpoints."""
