@@ -89,7 +89,7 @@ def work_per_collision(n: int, density: float, alpha: float, collisions: float) 
     done = c1["collisions"] - c0["collisions"]
     per = {k: (c1[k] - c0[k]) / done for k in ("events", "crossings", "invalid")}
     mean, weighted = np.mean(counts, axis=0)
-    state_bytes = sum(np.asarray(a).nbytes for a in eng.state)
+    state_bytes = sum(a.nbytes for a in eng.state)
     return {"n": n, "density": density, "restitution": alpha, "collisions_per_second": done / cpu,
             "ns_per_collision": 1e9 * cpu / done, "events_per_collision": per["events"],
             "crossings_per_collision": per["crossings"], "stale_per_collision": per["invalid"],

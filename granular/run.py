@@ -191,7 +191,7 @@ def _sigterm_as_interrupt():
 
     def handler(signum, frame):
         stop.requested = True
-        raise Interrupted("stopped by SIGTERM")
+        stop.check()
 
     previous_hook = sys.unraisablehook
 
