@@ -8,22 +8,7 @@ e.g. the ``granular analyze --json`` dicts of a sweep, or :func:`record_from_run
 Units: rates per s*, energies over equipartition (docs/theory.md, "Beyond the
 paper", §5).
 
-States (:func:`classify_state`; R the mode energy of the smallest shell,
-C_⊥(k_min, 0)/T**, and the dominance q = ⟨max_a E_a/Σ_a E_a⟩ of the d
-directions of that shell):
-
-* ``homogeneous``: R < 1.5. Linear hydrodynamics gives R = 1/(1 − (L/L_c)²)
-  (docs/theory.md Eq. M3), so 1.5 is L ≈ 0.58 L_c; below it the fluctuations are
-  within ~50 % of equipartition (the shear-mode flag of granular.report uses the
-  same value).
-* ``enhanced shear fluctuations``: 1.5 ≤ R ≤ 3 (L up to ≈ 0.82 L_c, the
-  SHEAR_WARN_RATIO of analysis.local_flow): long-lived but still linear,
-  decaying modes.
-* R > 3, the modes are strongly populated: ``shear flow`` if one direction
-  carries the shear energy (q ≥ :data:`SHEAR_FLOW_DOMINANCE` = 0.6; isotropic
-  fluctuations give q ≈ 1/d plus sampling scatter, a single shear wave q → 1),
-  or if Γ is not significantly positive (Γ < 2σ: the flow persists over the
-  block); otherwise ``vortices`` (several directions share it, and it decays).
+States: :func:`granular.shear_states.classify_state` (re-exported here).
 
 α_c (:func:`measured_critical_restitution`): along α at fixed (n*, N), the
 first sign change of Γ(k_min) going down from α = 1, linear interpolation
@@ -45,6 +30,17 @@ import os
 from typing import Iterable, NamedTuple, Optional, Sequence
 
 import numpy as np
+
+from .shear_states import (  # noqa: F401 (the public names of the classification, re-exported)
+    ENHANCED_MAX_ENERGY,
+    FLOW_HEATED_COOLING_RATIO,
+    HOMOGENEOUS_MAX_ENERGY,
+    SHEAR_FLOW_DOMINANCE,
+    STATES,
+    UNSTEADY,
+    UNSTEADY_WARNING,
+    classify_state,
+)
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
@@ -69,43 +65,6 @@ __all__ = [
     "measured_energy_crossover",
     "enskog_energy_crossover",
 ]
-
-#: R below this: homogeneous (L ≲ 0.58 L_c by Eq. M3).
-HOMOGENEOUS_MAX_ENERGY = 1.5
-#: R above this: vortices or shear flow (L ≳ 0.82 L_c; analysis.local_flow.SHEAR_WARN_RATIO).
-ENHANCED_MAX_ENERGY = 3.0
-#: One direction of the smallest shell carrying at least this share: a shear flow.
-SHEAR_FLOW_DOMINANCE = 0.6
-STATES = ("homogeneous", "enhanced shear fluctuations", "vortices", "shear flow")
-#: A record without a shear-mode measurement whose T** drifts (granular.report's warning) or
-#: lies far above the Enskog steady value: a macroscopic flow carries the kinetic energy
-#: and dissipates little, so T** (which counts the flow) grows (far beyond L_c).
-UNSTEADY = "flow-heated"
-#: ζ*/ζ_E* below this (T** ≥ 4 T_E**, as ζ* = w*/√(2T**)): flow-heated.
-FLOW_HEATED_COOLING_RATIO = 0.5
-
-
-def classify_state(mode_energy: float, decay_rate: float = float("nan"), decay_rate_error: float = float("nan"),
-                   dominance: float = float("nan")) -> str:
-    """One of :data:`STATES` (or 'unknown' for a NaN energy), by the rules of the module docstring.
-
-    mode_energy : R = C_⊥(k_min, 0)/T** (1 at equipartition); decay_rate,
-    decay_rate_error : Γ(k_min) and its error (per s*); dominance : q in [1/d, 1].
-    """
-    r = float(mode_energy)
-    if not math.isfinite(r):
-        return "unknown"
-    if r < HOMOGENEOUS_MAX_ENERGY:
-        return "homogeneous"
-    if r <= ENHANCED_MAX_ENERGY:
-        return "enhanced shear fluctuations"
-    q, g, e = float(dominance), float(decay_rate), float(decay_rate_error)
-    if math.isfinite(q) and q >= SHEAR_FLOW_DOMINANCE:
-        return "shear flow"
-    if math.isfinite(g) and (not math.isfinite(e) or g < 2.0 * e):
-        return "shear flow"
-    return "vortices"
-
 
 class AlphaC(NamedTuple):
     """Measured α_c at one (n*, N): value, error, how it was found, and the bracket."""
@@ -206,8 +165,6 @@ def record_state(rec: dict) -> str:
     kinetic energy, has grown, and the samples Δ** apart span fewer collisions'
     worth of time per production collision).
     """
-    from .report import UNSTEADY_WARNING
-
     if rec.get("shear_state") in STATES:
         return rec["shear_state"]
     modes = rec.get("shear_modes") or [{}]

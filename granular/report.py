@@ -63,6 +63,7 @@ from analysis.observables import steady_temperature
 from . import results_cache, storage
 from .results_text import ShearModeResults, format_results, to_json  # noqa: F401 (re-exported)
 from .shear_report import shear_mode_results
+from .shear_states import UNSTEADY_WARNING
 
 UNITS_NOTE = (
     "Reduced units of Lutsko, Brey & Dufty, PRE 65, 051304 (2002): lengths in ell = 1/(n sigma^(d-1)) "
@@ -650,8 +651,6 @@ def _drift(series) -> Optional[Tuple[float, float]]:
 #: dissipation).
 DRIFT_SIGMAS, DRIFT_RELATIVE = 5.0, 0.02
 DRIFT_MIN_SAMPLES, DRIFT_BLOCKING_SAMPLES = 32, 256  # steady_temperature needs 16 per half
-#: How the warning of a drifting T** begins (granular.instability reads it).
-UNSTEADY_WARNING = "not a steady state"
 
 
 def run_warnings(run: RunInfo, gk: Dict[str, GreenKuboEstimate], pools_finite: Dict[str, bool],

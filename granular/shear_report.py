@@ -19,7 +19,7 @@ of L_c: it changes sign at L = L_c),
 inverse-variance mean over the shells), ``shear_viscosity_enskog``, ``D_mode_coupling`` (D** of Eq. M4 with the run's
 measured Γ(k) and mode energies), ``D_mode_coupling_error``,
 ``D_mode_coupling_enskog`` (Eq. M4 from Enskog inputs alone, D_E** × D/D_E),
-``shear_state`` (granular.instability.classify_state), ``shear_mode_dominance``
+``shear_state`` (granular.shear_states.classify_state), ``shear_mode_dominance``
 and ``shear_modes``: a list, one dict per |k| shell (wavenumber, index_squared,
 decay_rate, decay_rate_error, decay_rate_enskog, mode_energy, mode_energy_error,
 longitudinal_energy, window [start, stop] in s*, chi2_dof, n_points, viscosity).
@@ -42,7 +42,7 @@ from analysis.mode_coupling import mode_coupling_excess_measured, mode_coupling_
 from analysis.shear_modes import effective_viscosity, fit_decay_rate
 
 from . import storage
-from .instability import classify_state
+from .shear_states import classify_state
 from .results_text import ShearModeResults, ShearModeShell, _nan, format_shear_modes  # noqa: F401 (re-exported)
 
 

@@ -127,8 +127,12 @@ def test_import_contracts_break_on_a_forbidden_import(tmp_path):
         f.write("\nimport numba  # noqa: E402,F401\n")
     with open(tmp_path / "granular" / "storage.py", "a") as f:
         f.write("\nfrom . import report  # noqa: E402,F401\n")
+    with open(tmp_path / "granular" / "shear_report.py", "a") as f:   # results reaching up to a study
+        f.write("\nfrom . import instability  # noqa: E402,F401\n")
     rc, out = lint_imports(tmp_path)
     assert rc != 0, out
     assert "granular.engine is not allowed to import jax" in out, out
     assert "analysis is not allowed to import numba" in out, out
     assert "granular.storage is not allowed to import granular.report" in out, out
+    # the layers contract: an upward import (the circle report -> shear_report -> instability -> report)
+    assert "granular.shear_report -> granular.instability" in out, out
