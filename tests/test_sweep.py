@@ -136,7 +136,11 @@ def test_seed_rule_is_the_documented_spawn():
     assert np.random.SeedSequence(123, spawn_key=(0,)).generate_state(1, np.uint32)[0] == \
         first.generate_state(1, np.uint32)[0]
     # regression: the rule must not change silently (results depend on it)
-    assert S.point_seed(20020517, 108, 0.5, 0.7, 3, 0) == S.point_seed(20020517, 108, 0.5, 0.7, 3, 0)
+    # (the value is the documented rule's, pinned: a change of the rule or of NumPy's SeedSequence
+    # would give every sweep new trajectories)
+    assert S.point_seed(20020517, 108, 0.5, 0.7, 3, 0) == 4032444743
+    # replicas and dimensions are distinct points
+    assert len({S.point_seed(20020517, 108, 0.5, 0.7, d, r) for d in (2, 3) for r in (0, 1)}) == 4
     assert S.point_seed(0, 108, 0.5, 0.7) == int(np.random.SeedSequence(
         0, spawn_key=(3, 108, 500000, 700000, 0)).generate_state(1, np.uint32)[0])
 
