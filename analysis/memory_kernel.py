@@ -246,7 +246,7 @@ def _model_from_params(params, s, omega):
     return _vacf_reduced(omega * s, half_sum, half_sum**2 - jnp.exp(params[1]))
 
 
-_START_LOG_L = jnp.linspace(-2.0, 3.0, 11)
+_START_LOG_L = np.linspace(-2.0, 3.0, 11)  # NumPy: no JAX array (and no XLA backend) at import
 
 #: The fit also stops once its loss is this fraction of the loss of the zero model, i.e. once the
 #: residuals are 10⁻¹² of the data: the model is then exact to round-off, and further steps could

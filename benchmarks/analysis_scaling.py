@@ -37,7 +37,9 @@ _here = os.path.dirname(os.path.abspath(__file__))
 sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _here]
 sys.path.insert(0, os.path.dirname(_here))
 
-import granular  # noqa: E402,F401  (configures JAX: float64, compilation cache)
+import granular  # noqa: E402
+
+granular.configure()  # one malloc arena, float64, the compilation cache, as a run has them
 from granular import _malloc  # noqa: E402
 from granular.streaming import BLOCK_PROGRAM_FIELDS, available_memory  # noqa: E402
 import jax  # noqa: E402

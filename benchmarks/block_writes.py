@@ -31,6 +31,9 @@ sys.path.insert(0, os.path.dirname(_here))
 
 import numpy as np  # noqa: E402
 
+import granular  # noqa: E402
+
+granular.configure()  # as a run has it (one malloc arena, the compilation cache)
 from granular import storage  # noqa: E402
 from granular.engine.driver import SampleBlock  # noqa: E402
 from granular.params import RunParams  # noqa: E402

@@ -52,11 +52,11 @@ def _initialise(parent: int, keep_memory: bool) -> None:
 
     threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True,
                      name="granular-parent-watch").start()
+    from . import configure
+
+    configure()  # one malloc arena (before XLA's threads), float64, the persistent cache
     if keep_memory:
         _malloc.keep_freed_memory()
-    from ._jax import configure
-
-    configure()
     import analysis.block_program  # noqa: F401  (imports JAX with the flags above)
 
 

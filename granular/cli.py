@@ -18,7 +18,7 @@ from typing import List, Optional
 
 import typer
 
-from ._jax import configure as _configure_jax
+from . import configure as _configure_process
 from .cli_messages import fail, warn
 from .params import DEFAULT_SAMPLE_INTERVAL, QUICK_PROTOCOL, ParameterError, RunParams, finite_number
 
@@ -278,7 +278,7 @@ def analyze_command(
     recompute: bool = typer.Option(False, "--recompute",
                                    help="Recompute from the pools even where the file holds this code's results."),
 ):
-    """Results of run files, from the stored pools (nothing is rerun).
+    """Results of run files: those the run stored, or recomputed from its pools (nothing is rerun).
 
     A finished file holds the results its run computed; they are printed as they are
     when the same code computed them (granular.results_cache), and recomputed from the
@@ -423,7 +423,7 @@ def _leave(code: int, exit_handlers: bool = True) -> None:
 
 def main() -> None:
     """Run the ``granular`` command; raises SystemExit with its exit code (at once after a failed HDF5 write)."""
-    _configure_jax()
+    _configure_process()
     try:
         app()
     except SystemExit as exc:

@@ -60,7 +60,7 @@ from analysis.memory_kernel import fit_memory_kernel, truncation_mask
 from analysis.observables import VelocityMoments, measured_cooling_rate
 from analysis.observables import steady_temperature
 
-from . import results_cache, storage
+from . import configure, results_cache, storage
 from .results_text import ShearModeResults, format_results, to_json  # noqa: F401 (re-exported)
 from .shear_report import shear_mode_results
 from .shear_states import UNSTEADY_WARNING
@@ -859,6 +859,7 @@ def results(path, require_complete: bool = True, recompute: bool = False) -> dic
     storage.RunFileError
         For a missing, unreadable, foreign or (with ``require_complete``) incomplete file.
     """
+    configure()
     with storage.open_run_file(path) as f:
         complete = storage.is_complete(f)
     if require_complete and not complete:

@@ -53,7 +53,7 @@ import numpy as np
 from analysis import theory
 from analysis.constants import LOG_CUT
 
-from . import storage
+from . import configure, storage
 from .engine import CollapseError, Engine, State, state_from_arrays
 from .engine import kernel as K
 from .params import DEFAULT_SAMPLE_INTERVAL, INITIAL_TEMPERATURE, ParameterError, RunParams
@@ -1151,6 +1151,7 @@ def run(params: RunParams, path, options: Optional[RunOptions] = None, force: bo
     granular.engine.CollapseError on inelastic collapse and storage.DiskFullError
     when the disk fills (both leave the file resumable from its last checkpoint).
     """
+    configure()
     options = options or RunOptions()
     path = os.fspath(path)
     if os.path.exists(path) and not force:
@@ -1167,6 +1168,7 @@ def resume(path, progress: bool = True) -> dict:
     aside). The options (trajectory, checkpoint interval, compression) are the
     stored ones.
     """
+    configure()
     return _Run.resumed(path, progress).execute()
 
 

@@ -20,15 +20,42 @@ def _py(code, **env):
     return out.stdout.strip()
 
 
-def test_import_sets_x64_and_cache_folder(tmp_path):
-    code = ("import granular, jax; print(jax.config.jax_enable_x64, jax.config.jax_compilation_cache_dir, "
-            "jax.config.jax_persistent_cache_min_compile_time_secs)")
+def test_import_changes_nothing_and_configure_sets_x64_and_cache_folder(tmp_path):
+    # importing granular sets no environment variable, creates no folder and loads no JAX
+    code = ("import os, sys; before = dict(os.environ); import granular; "
+            "print(sorted(k for k in os.environ if os.environ[k] != before.get(k)), 'jax' in sys.modules)")
+    assert _py(code, XDG_CACHE_HOME=str(tmp_path)) == "[] False"
+    assert not (tmp_path / "granular").exists()
+    # granular.configure() sets float64 and the persistent cache
+    code = ("import granular; granular.configure(); import jax; print(jax.config.jax_enable_x64, "
+            "jax.config.jax_compilation_cache_dir, jax.config.jax_persistent_cache_min_compile_time_secs)")
     assert _py(code, XDG_CACHE_HOME=str(tmp_path)) == f"True {tmp_path / 'granular' / 'jax'} 0.0"
     assert (tmp_path / "granular" / "jax").is_dir()
     assert _py(code, GRANULAR_JAX_CACHE="0").split()[:2] == ["True", "None"]  # opt-out
-    # JAX imported first: granular still configures it (through jax.config)
-    code2 = "import jax; import granular; print(jax.config.jax_enable_x64, jax.config.jax_compilation_cache_dir)"
+    # JAX imported first: configure() still configures it (through jax.config)
+    code2 = ("import jax; import granular; granular.configure(); "
+             "print(jax.config.jax_enable_x64, jax.config.jax_compilation_cache_dir)")
     assert _py(code2, GRANULAR_JAX_CACHE=str(tmp_path / "c")) == f"True {tmp_path / 'c'}"
+
+
+def test_the_analysis_turns_float64_on_unless_the_user_turned_it_off():
+    code = "import jax; import analysis.theory; print(jax.config.jax_enable_x64, analysis.theory.jnp.ones(1).dtype)"
+    assert _py(code) == "True float64"
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_")}
+    env["PYTHONPATH"] = ROOT
+    out = subprocess.run([sys.executable, "-c", "import analysis.theory"], env={**env, "JAX_ENABLE_X64": "0"},
+                         capture_output=True, text=True)
+    assert out.returncode != 0 and "JAX_ENABLE_X64 is set to '0'" in out.stderr, out.stderr
+
+
+def test_the_pipeline_configures_the_process_when_called(tmp_path):
+    # a run from Python, with no explicit configure(): the cache folder is made by the call, not the import
+    code = ("import granular.run as r, granular.report as rep, os; from granular_runs import tiny_params; "
+            f"print(os.path.isdir({str(tmp_path / 'c')!r})); "
+            f"r.run(tiny_params(), {str(tmp_path / 'x.h5md')!r}, r.RunOptions(progress=False)); "
+            f"print(os.path.isdir({str(tmp_path / 'c')!r}))")
+    env = {"GRANULAR_JAX_CACHE": str(tmp_path / "c"), "PYTHONPATH": ROOT + os.pathsep + os.path.join(ROOT, "tests")}
+    assert _py(code, **env).split()[-2:] == ["False", "True"]
 
 
 def test_cache_dir_resolution(monkeypatch, tmp_path):

@@ -18,6 +18,7 @@ PROBE = textwrap.dedent("""
     import os, sys, threading
     import numpy as np
     import granular, granular._malloc as m
+    granular.configure()
     def resident():
         with open("/proc/self/statm") as f:
             return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
@@ -48,7 +49,7 @@ def test_freed_memory_is_kept_only_when_asked_and_the_opt_out_restores_the_defau
     if not glibc:
         pytest.skip("the C library is not glibc")
     assert kept > 0.9 * BLOCK  # freed, but still the process's: the next block reuses it
-    assert _probe()[1] < 0.1 * BLOCK  # import granular alone (one arena): glibc unmaps at the free
+    assert _probe()[1] < 0.1 * BLOCK  # granular.configure() alone (one arena): glibc unmaps at the free
     assert _probe("keep_freed_memory", "return_freed_memory")[1] < 0.1 * BLOCK
     off_glibc, kept_off = _probe("keep_freed_memory", keep="0")
     assert not off_glibc and kept_off < 0.1 * BLOCK  # GRANULAR_KEEP_MEMORY=0: nothing changed
