@@ -65,6 +65,10 @@ COLLAPSE_SPEED = 1.0e-10
 
 # Columns of State.body: one cache line per particle (x y z, u_x u_y u_z, tau_i, s_last)
 X, U, T_LOCAL, S_LAST = 0, 3, 6, 7
+# Columns of the linked lists (State.cell_link, State.queue_link): the next and the previous node
+NEXT, PREV = 0, 1
+# Columns of State.cell: the linear cell index, then the cell coordinates along x y z
+CELL_INDEX, CELL_COORD = 0, 1
 
 #: State.clock, a 0-d record (float64 fields): the tau clock and the exact time integrals.
 CLOCK_DTYPE = np.dtype([
@@ -294,20 +298,20 @@ def _queue_update(events, time, i):
     _, link, day, qtime, queue = events
     q = queue[()]
     n = qtime.shape[0]
-    p = link[i, 1]
-    r = link[i, 0]
-    link[p, 0] = r
-    link[r, 1] = p
+    p = link[i, PREV]
+    r = link[i, NEXT]
+    link[p, NEXT] = r
+    link[r, PREV] = p
     # never before the current day: an event due now stays findable whatever its round-off
     d = max(_day_of(time, q.inv_width), q.day)
     day[i] = d
     qtime[i] = time
     head = n + (d & (q.buckets - 1))
-    h = link[head, 0]
-    link[i, 0] = h
-    link[i, 1] = head
-    link[h, 1] = i
-    link[head, 0] = i
+    h = link[head, NEXT]
+    link[i, NEXT] = h
+    link[i, PREV] = head
+    link[h, PREV] = i
+    link[head, NEXT] = i
 
 
 @njit(inline="always", **JIT)
@@ -325,7 +329,7 @@ def _queue_settle(events):
     cur = q.day
     empty = 0
     while True:
-        j = link[n + (cur & mask), 0]
+        j = link[n + (cur & mask), NEXT]
         best = n
         best_time = INF
         while j != tail:
@@ -334,7 +338,7 @@ def _queue_settle(events):
             better = (day[j] == cur) & ((tj < best_time) | ((tj == best_time) & (j < best)))
             best = j if better else best
             best_time = tj if better else best_time
-            j = link[j, 0]
+            j = link[j, NEXT]
         if best < n:
             q.first = best
             q.day = cur
@@ -361,11 +365,11 @@ def _queue_reset(events, inv_width, first_day):
     q.day = first_day
     q.first = 0
     for k in range(n, tail + 1):
-        link[k, 0] = tail
-        link[k, 1] = k
+        link[k, NEXT] = tail
+        link[k, PREV] = k
     for i in range(n):
-        link[i, 0] = tail
-        link[i, 1] = tail
+        link[i, NEXT] = tail
+        link[i, PREV] = tail
 
 
 @njit(**JIT)
@@ -403,25 +407,25 @@ def _schedule(i, events):
 # ------------------------------------------------------------------ cell list
 @njit(inline="always", **JIT)
 def _cell_insert(cell, head, link, i, c):
-    cell[i, 0] = c
+    cell[i, CELL_INDEX] = c
     h = head[c]
-    link[i, 0] = h
-    link[i, 1] = -1
+    link[i, NEXT] = h
+    link[i, PREV] = -1
     if h >= 0:
-        link[h, 1] = i
+        link[h, PREV] = i
     head[c] = i
 
 
 @njit(inline="always", **JIT)
 def _cell_remove(cell, head, link, i):
-    p = link[i, 1]
-    q = link[i, 0]
+    p = link[i, PREV]
+    q = link[i, NEXT]
     if p >= 0:
-        link[p, 0] = q
+        link[p, NEXT] = q
     else:
-        head[cell[i, 0]] = q
+        head[cell[i, CELL_INDEX]] = q
     if q >= 0:
-        link[q, 1] = p
+        link[q, PREV] = p
 
 
 # ------------------------------------------------------------------ prediction
@@ -430,9 +434,9 @@ def _move(body, i, t):
     """Bring particle i to clock time t (lazy update)."""
     dt = t - body[i, T_LOCAL]
     if dt != 0.0:
-        body[i, 0] += body[i, 3] * dt
-        body[i, 1] += body[i, 4] * dt
-        body[i, 2] += body[i, 5] * dt
+        body[i, X] += body[i, U] * dt
+        body[i, X + 1] += body[i, U + 1] * dt
+        body[i, X + 2] += body[i, U + 2] * dt
         body[i, T_LOCAL] = t
 
 
@@ -478,12 +482,12 @@ def _scan(i, t, d, face, body, cells, events, par):
     sigma2 = par.sigma * par.sigma
     ti = body[i, T_LOCAL]
     dti = t - ti
-    u0 = body[i, 3]
-    u1 = body[i, 4]
-    u2 = body[i, 5]
-    x0 = body[i, 0] + u0 * dti
-    x1 = body[i, 1] + u1 * dti
-    x2 = body[i, 2] + u2 * dti
+    u0 = body[i, U]
+    u1 = body[i, U + 1]
+    u2 = body[i, U + 2]
+    x0 = body[i, X] + u0 * dti
+    x1 = body[i, X + 1] + u1 * dti
+    x2 = body[i, X + 2] + u2 * dti
     # the stencil as loop bounds per axis (the C-style triple loop; no slot tables to chase)
     x_lo, y_lo, z_lo = -1, -1, (-1 if d == 3 else 0)
     x_hi, y_hi, z_hi = 1, 1, -z_lo
@@ -498,9 +502,9 @@ def _scan(i, t, d, face, body, cells, events, par):
             z_lo = z_hi = step
     # wrap tables are indexed by coordinate + 1 (they cover -1..m)
     m = wrap.shape[0] - 2
-    cx = cell[i, 1] + 1
-    cy = cell[i, 2] + 1
-    cz = cell[i, 3] + 1
+    cx = cell[i, CELL_COORD] + 1
+    cy = cell[i, CELL_COORD + 1] + 1
+    cz = cell[i, CELL_COORD + 2] + 1
     best = e.coll_time
     partner = e.partner
     dropped = e.horizon
@@ -521,12 +525,12 @@ def _scan(i, t, d, face, body, cells, events, par):
                 while j >= 0:
                     if j != i:
                         dtj = t - body[j, T_LOCAL]
-                        w0 = body[j, 3]
-                        w1 = body[j, 4]
-                        w2 = body[j, 5]
-                        r0 = body[j, 0] + w0 * dtj + h0
-                        r1 = body[j, 1] + w1 * dtj + h1
-                        r2 = body[j, 2] + w2 * dtj + h2
+                        w0 = body[j, U]
+                        w1 = body[j, U + 1]
+                        w2 = body[j, U + 2]
+                        r0 = body[j, X] + w0 * dtj + h0
+                        r1 = body[j, X + 1] + w1 * dtj + h1
+                        r2 = body[j, X + 2] + w2 * dtj + h2
                         w0 -= u0
                         w1 -= u1
                         w2 -= u2
@@ -548,7 +552,7 @@ def _scan(i, t, d, face, body, cells, events, par):
                                 partner = j
                             else:
                                 dropped = tij
-                    j = link[j, 0]
+                    j = link[j, NEXT]
     e.coll_time = best
     e.partner = partner
     # a face scan starts from a valid candidate (or none): the stamp is the partner's counter now
@@ -658,9 +662,9 @@ def _collide(i, j, t, d, body, event, par, clock, counter):
     n = body.shape[0]
     _move(body, i, t)
     _move(body, j, t)
-    r0 = body[j, 0] - body[i, 0]
-    r1 = body[j, 1] - body[i, 1]
-    r2 = body[j, 2] - body[i, 2]
+    r0 = body[j, X] - body[i, X]
+    r1 = body[j, X + 1] - body[i, X + 1]
+    r2 = body[j, X + 2] - body[i, X + 2]
     # at contact the pair is far closer than L/2: the nearest image
     r0 -= box * round(r0 / box)
     r1 -= box * round(r1 / box)
@@ -675,7 +679,8 @@ def _collide(i, j, t, d, body, event, par, clock, counter):
     r0 *= inv
     r1 *= inv
     r2 *= inv
-    gn = (body[i, 3] - body[j, 3]) * r0 + (body[i, 4] - body[j, 4]) * r1 + (body[i, 5] - body[j, 5]) * r2
+    gn = ((body[i, U] - body[j, U]) * r0 + (body[i, U + 1] - body[j, U + 1]) * r1
+          + (body[i, U + 2] - body[j, U + 2]) * r2)
     if gn < COLLAPSE_SPEED * math.sqrt(clock.kinetic / n):
         counter.fault_first = i
         counter.fault_second = j
@@ -693,12 +698,12 @@ def _collide(i, j, t, d, body, event, par, clock, counter):
 
     _accumulate_temperature(clock, w, n, d, t)
     delta = 0.5 * (1.0 + alpha) * gn
-    body[i, 3] -= delta * r0
-    body[i, 4] -= delta * r1
-    body[i, 5] -= delta * r2
-    body[j, 3] += delta * r0
-    body[j, 4] += delta * r1
-    body[j, 5] += delta * r2
+    body[i, U] -= delta * r0
+    body[i, U + 1] -= delta * r1
+    body[i, U + 2] -= delta * r2
+    body[j, U] += delta * r0
+    body[j, U + 1] += delta * r1
+    body[j, U + 2] += delta * r2
     clock.kinetic -= 0.5 * (1.0 - alpha * alpha) * gn * gn
     # collisional momentum transfer sigma |dp| in ** units (v** = u (1 + w tau/2))
     clock.virial += sigma * delta * (1.0 + 0.5 * w * t)
@@ -735,7 +740,7 @@ def _cross(i, code, t, body, image, cells, par, counter):
     stride = 1
     for _ in range(k):
         stride *= m
-    _cell_insert(cell, head, link, i, cell[i, 0] + (nk - ck) * stride)
+    _cell_insert(cell, head, link, i, cell[i, CELL_INDEX] + (nk - ck) * stride)
     counter.crossings += 1
 
 
@@ -743,7 +748,7 @@ def _cross(i, code, t, body, image, cells, par, counter):
 def _sort_by_cell(st):
     """Store the particles in cell order (all synchronised; events are predicted afterwards)."""
     n = st.body.shape[0]
-    order = np.argsort(st.cell[:, 0], kind="mergesort")
+    order = np.argsort(st.cell[:, CELL_INDEX], kind="mergesort")
     body = st.body.copy()
     image = st.image.copy()
     cell = st.cell.copy()
@@ -758,7 +763,7 @@ def _sort_by_cell(st):
         st.ids[new] = ids[old]
     st.cell_head[:] = -1
     for i in range(n - 1, -1, -1):
-        _cell_insert(st.cell, st.cell_head, st.cell_link, i, st.cell[i, 0])
+        _cell_insert(st.cell, st.cell_head, st.cell_link, i, st.cell[i, CELL_INDEX])
 
 
 @njit(**JIT)
