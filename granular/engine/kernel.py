@@ -913,7 +913,8 @@ def advance(st, max_collisions, n_samples, out_time, out_pos, out_img, out_vel, 
     allocate) run here.
     """
     start = st.counter[()].collisions
-    done = 0
+    # an int64, not the literal 0: a literal would type (and compile) the event loop twice
+    done = np.int64(0)
     while True:
         status, done = _run_events(st, start, max_collisions, n_samples, done, out_time, out_pos, out_img,
                                    out_vel, out_temp, out_coll)
