@@ -103,3 +103,11 @@ def test_checkpoint_with_tournament_tree_resumes_exactly():
         if not name.startswith("queue"):  # the day width was chosen at another time
             assert np.array_equal(x, y), name
     assert b.counters() == a.counters()
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 10, 257, 1000])
+def test_middle_value_is_the_upper_median(n):
+    rng = np.random.default_rng(n)
+    for a in (rng.exponential(size=n), np.round(rng.normal(size=n), 1), np.ones(n), np.arange(n)[::-1] * 1.0):
+        expected = np.sort(a)[n // 2]
+        assert K.middle_value(a.copy()) == expected

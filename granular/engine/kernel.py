@@ -373,6 +373,36 @@ def _queue_reset(events, inv_width, first_day):
 
 
 @njit(**JIT)
+def middle_value(a):
+    """Return the element of rank ``len(a) // 2`` of ``a`` (the upper median), reordering ``a`` in place.
+
+    Hoare's selection, O(len(a)) on average. The calendar's day width needs only a
+    typical time ahead, and this small loop compiles in a fraction of ``np.median``'s time.
+    """
+    k = a.shape[0] // 2
+    lo, hi = 0, a.shape[0] - 1
+    while lo < hi:
+        pivot = a[(lo + hi) // 2]
+        i, j = lo, hi
+        while i <= j:
+            while a[i] < pivot:
+                i += 1
+            while a[j] > pivot:
+                j -= 1
+            if i <= j:
+                a[i], a[j] = a[j], a[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            break
+    return a[k]
+
+
+@njit(**JIT)
 def _queue_build(events, t):
     """Fill the calendar with every particle's event time (clock at t), choosing the day width."""
     event, _, _, qtime, _ = events
@@ -384,7 +414,7 @@ def _queue_build(events, t):
         if a < INF:
             ahead[count] = a
             count += 1
-    spread = np.median(ahead[:count]) if count > 0 else 0.0
+    spread = middle_value(ahead[:count]) if count > 0 else 0.0
     # any positive width is exact; the median only makes the walk short
     inv_width = n / (DAY_WIDTH_FACTOR * spread) if spread > 0.0 else 1.0
     first_day = _day_of(event[0].time, inv_width)
