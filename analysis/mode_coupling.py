@@ -176,12 +176,15 @@ def mode_coupling_excess(viscosity, cooling_rate, diffusion, temperature, n, box
 
     Returns (total, hcs, elastic): ΔD = hcs + elastic, where ``elastic`` is the
     finite-size correction −ξT/(6πn(η+D)L) and ``hcs`` the converging excess of the
-    slow HCS modes (+inf if ηk_min² ≤ ζ/2). d = 3 only (see
-    :func:`finite_size_correction`). Broadcasts over all array arguments.
+    slow HCS modes (+inf if ηk_min² ≤ ζ/2). NaN where N < 2, outside the
+    domain. d = 3 only (see :func:`finite_size_correction`). Broadcasts over
+    all array arguments.
     """
     pref = (dimension - 1) / dimension * _f64(temperature) / _f64(n)
     hcs = pref * _hcs_sum(viscosity, cooling_rate, diffusion, box, max_index, dimension)
     el = finite_size_correction(viscosity, diffusion, temperature, n, box, dimension)
+    valid = _f64(n) >= 2.0  # a box of one particle has no relative flow to carry it
+    hcs, el = jnp.where(valid, hcs, jnp.nan), jnp.where(valid, el, jnp.nan)
     return hcs + el, hcs, el
 
 

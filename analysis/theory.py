@@ -692,17 +692,20 @@ CUBIC_HYDRODYNAMIC_XI = _mode_coupling.HYDRODYNAMIC_XI
 
 @_executables.jit
 def finite_size_shift(n, density):
-    """Hydrodynamic finite-size shift of the elastic D, (D_∞ − D_N)/D_E, d = 3.
+    """Hydrodynamic finite-size shift of the elastic D, (D_∞ − D_N)/D_E, d = 3 (Eq. M6).
 
-    ΔD = ξ k_BT/(6πηL) (Yeh & Hummer 2004, Eq. 2; ξ = ``CUBIC_HYDRODYNAMIC_XI``)
-    with the Enskog shear viscosity η (:func:`shear_viscosity`, α = 1), the box
-    side L (:func:`box_length`) and D_E of :func:`diffusion_enskog` (α = 1).
+    ΔD = ξT/(6πn(η + D)L) (docs/theory.md, Eq. M6; ξ = ``CUBIC_HYDRODYNAMIC_XI``):
+    the mode-coupling sum of the box's transverse modes minus its continuum
+    integral, whose modes relax at (η + D)k² because the tagged particle spreads
+    while the mode decays. With D → 0 it is Yeh & Hummer's ξk_BT/(6πη_sL)
+    (J. Phys. Chem. B 108, 15873 (2004), Eq. 2; η_s = nmη). Enskog inputs at
+    α = 1: η* of :func:`shear_viscosity` (kinematic, the paper's units), D = D_E*
+    of :func:`diffusion_enskog` at T* = ½, L of :func:`box_length`. It equals
+    −``mode_coupling_terms(density, 1, n)[2]`` (the elastic part of Eq. M4).
 
-    In ** units with ℓ = m = 1 and k_BT = T**: σ = n*, the number density is
-    1/n*², and η = η*·(1/n*²)·√(2T**) (η* = η/(n m v(t) ℓ), v(t) = √(2T**)),
-    so ΔD** = ξT**/(6πηL) and the ratio to D_E** ∝ √T** does not depend on T**.
-    The Enskog η underestimates the MD viscosity at n* ≳ 0.5, so the shift is
-    then an upper bound (docs/theory.md §5).
+    The ratio to D_E does not depend on T** (both scale as √T**). The Enskog η
+    and D are below the MD values at n* ≳ 0.5, so the shift is then an estimate
+    of the order of the correction, not a bound.
 
     Parameters
     ----------
@@ -717,10 +720,11 @@ def finite_size_shift(n, density):
         ΔD/D_E, dimensionless; add it to D_N/D_E for the N → ∞ estimate.
     """
     rho = _f64(density)
-    t = INITIAL_TEMPERATURE  # any T**: the ratio is independent of it
-    eta = shear_viscosity(rho, 1.0, 3) * jnp.sqrt(2.0 * t) / rho**2
-    shift = CUBIC_HYDRODYNAMIC_XI * t / (6.0 * math.pi * eta * box_length(n, rho, 3))
-    return shift / diffusion_enskog(rho, 1.0, t, 3)
+    t = 0.5  # * units: T* = 1/2; the ratio is independent of the temperature
+    eta = shear_viscosity(rho, 1.0, 3)
+    d_e = diffusion_enskog(rho, 1.0, t, 3)
+    correction = _mode_coupling.finite_size_correction(eta, d_e, t, n, box_length(n, rho, 3), 3)
+    return -correction / d_e
 
 
 # ======================================================================

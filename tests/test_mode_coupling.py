@@ -154,3 +154,23 @@ def test_shear_mode_rate_changes_sign_exactly_at_the_critical_length():
     assert g1 == pytest.approx(eta * math.sqrt(2 * T) * k**2 - w / 2, rel=1e-12)
     g2 = float(theory.shear_mode_decay_rate_enskog(k, 0.5, 0.8, 4 * T))
     assert g2 == pytest.approx(2 * float(theory.shear_mode_decay_rate_enskog(k, 0.5, 0.8, T)), rel=1e-12)
+
+
+def test_finite_size_shift_is_the_elastic_part_of_m4():
+    # theory.finite_size_shift and the elastic part of Eq. M4 are one formula, xi T/(6 pi n (eta + D) L)
+    for rho in (0.1, 0.25, 0.5, 0.75):
+        for n in (108, 500, 4000):
+            _, _, elastic = theory.mode_coupling_terms(rho, 1.0, n)
+            assert float(theory.finite_size_shift(n, rho)) == pytest.approx(-float(elastic), rel=1e-12)
+    # with nu = eta + D it is eta/(eta + D) of the eta-only form: smaller at every density
+    eta = float(theory.shear_viscosity(0.5, 1.0, 3))
+    d_e = float(theory.diffusion_enskog(0.5, 1.0, 0.5, 3))
+    box = float(theory.box_length(108, 0.5, 3))
+    eta_only = HYDRODYNAMIC_XI * 0.5 / (6 * math.pi * (108 / box**3) * eta * box) / d_e
+    assert float(theory.finite_size_shift(108, 0.5)) == pytest.approx(eta_only * eta / (eta + d_e), rel=1e-12)
+
+
+def test_mode_coupling_is_nan_outside_its_domain():
+    # N = 1 has no relative flow: NaN, not a number
+    assert np.isnan(np.asarray(theory.mode_coupling_enhancement(0.25, 0.9, np.array([1, 0])))).all()
+    assert np.isfinite(float(theory.mode_coupling_enhancement(0.25, 0.9, 2)))

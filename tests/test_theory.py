@@ -416,12 +416,12 @@ def test_hydrodynamic_xi_is_the_cubic_lattice_sum():
 
 
 def test_finite_size_shift_in_sigma_units():
-    # the same correction computed in sigma units (k_B T = m = sigma = 1): D_E = 3/(8 n chi sqrt(pi)),
-    # eta_sigma = eta* n m v ell = eta* sqrt(2), L = (N/n)^(1/3)
+    # the correction of Eq. M6 computed in sigma units (k_B T = m = sigma = 1): D_E = 3/(8 n chi sqrt(pi)),
+    # kinematic eta_sigma = eta* v ell / sigma = eta* sqrt(2)/n*, L = (N/n*)^(1/3), Delta D = xi T/(6 pi n (nu + D) L)
     for count, n_star in ((108, 0.1), (108, 0.5), (500, 0.25), (4000, 0.75)):
-        eta = float(th.shear_viscosity(n_star, 1.0, 3)) * math.sqrt(2.0)
+        nu = float(th.shear_viscosity(n_star, 1.0, 3)) * math.sqrt(2.0) / n_star
         d_e = 3.0 / (8.0 * n_star * cs_chi(n_star) * SQRT_PI)
-        shift = 2.837297 / (6 * math.pi * eta * (count / n_star) ** (1 / 3)) / d_e
+        shift = 2.837297 / (6 * math.pi * n_star * (nu + d_e) * (count / n_star) ** (1 / 3)) / d_e
         np.testing.assert_allclose(th.finite_size_shift(count, n_star), shift, rtol=1e-12)
     # it falls like 1/L
     np.testing.assert_allclose(th.finite_size_shift(108, 0.5) / th.finite_size_shift(500, 0.5),

@@ -1,0 +1,144 @@
+"""analysis.prediction: D/D_E, the VACF and the memory function from Enskog inputs and the box's modes."""
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy import integrate
+
+from analysis import memory_kernel as mk
+from analysis import mode_coupling as mc
+from analysis import prediction as pr
+from analysis import theory as th
+
+STATES = [(0.25, 0.8, 108), (0.5, 0.9, 500), (0.75, 0.8, 108), (0.1, 0.5, 108)]
+
+
+def _excess(rho, alpha, n, d):
+    eta, zeta, _, _, box = pr.enskog_inputs(rho, alpha, n)
+    return float(mc.mode_coupling_excess(eta, zeta, d, 0.5, n, box)[0])
+
+
+def test_self_consistent_d_is_a_fixed_point():
+    # D = K D_E + Delta D_box(D) (Eq. P1) holds at the returned D, and D_E alone does not satisfy it
+    for kinetic in (1.0, 1.2):
+        for rho, alpha, n in STATES:
+            d_e = float(th.diffusion_enskog(rho, alpha, 0.5, 3))
+            d = float(pr.diffusion_ratio_predicted(rho, alpha, n, kinetic_ratio=kinetic)) * d_e
+            assert d == pytest.approx(kinetic * d_e + _excess(rho, alpha, n, d), rel=1e-12)
+            assert abs(d - kinetic * d_e - _excess(rho, alpha, n, kinetic * d_e)) > 1e-6 * d_e
+
+
+def test_elastic_limit_is_the_closed_form_root():
+    # at alpha = 1: D = K D_E - c/(eta + D), c = xi T/(6 pi n L): D = [(K D_E - eta) + sqrt((eta + K D_E)^2 - 4c)]/2
+    for kinetic in (1.0, 1.3):
+        for rho, n in ((0.1, 108), (0.5, 108), (0.75, 500)):
+            eta, _, d_e, _, box = (float(x) for x in pr.enskog_inputs(rho, 1.0, n))
+            c = mc.HYDRODYNAMIC_XI * 0.5 / (6 * math.pi * (n / box**3) * box)
+            a = kinetic * d_e
+            root = 0.5 * ((a - eta) + math.sqrt((eta + a) ** 2 - 4 * c))
+            got = float(pr.diffusion_ratio_predicted(rho, 1.0, n, kinetic_ratio=kinetic)) * d_e
+            assert got == pytest.approx(root, rel=1e-12)
+
+
+def test_domain_beyond_lc_and_small_n():
+    assert np.isinf(float(pr.diffusion_ratio_predicted(0.5, 0.5, 108)))  # L = 1.05 L_c
+    assert np.isnan(float(pr.diffusion_ratio_predicted(0.25, 0.9, 1)))
+    assert np.isnan(float(th.mode_coupling_enhancement(0.25, 0.9, np.array([1]))[0]))
+    with pytest.raises(ValueError, match="dimension must be 3"):
+        pr.diffusion_ratio_predicted(0.25, 0.9, 108, dimension=2)
+
+
+def test_vectorised_jit_and_vmap_equal_the_loop():
+    rho = np.array([[0.25], [0.5]])
+    alpha = np.array([0.8, 0.9, 1.0])
+    n = np.array([[108], [500]])
+    grid = np.asarray(pr.diffusion_ratio_predicted(rho, alpha, n))
+    assert grid.shape == (2, 3)
+    for i in range(2):
+        for j in range(3):
+            one = float(pr.diffusion_ratio_predicted(float(rho[i, 0]), float(alpha[j]), int(n[i, 0])))
+            assert grid[i, j] == pytest.approx(one, rel=1e-12)
+    vm = jax.vmap(lambda a: pr.diffusion_ratio_predicted(0.25, a, 108))(alpha)
+    np.testing.assert_allclose(vm, grid[0], rtol=1e-12)
+
+
+def test_gradient_is_the_finite_difference():
+    # the implicit-function derivative of the fixed point against central differences
+    for rho, alpha, n in ((0.25, 0.8, 108), (0.5, 0.9, 500)):
+        g_alpha, g_rho = jax.grad(lambda a, r, n=n: pr.diffusion_ratio_predicted(r, a, n), argnums=(0, 1))(alpha, rho)
+        h = 1e-5
+        fd_alpha = (pr.diffusion_ratio_predicted(rho, alpha + h, n)
+                    - pr.diffusion_ratio_predicted(rho, alpha - h, n)) / (2 * h)
+        fd_rho = (pr.diffusion_ratio_predicted(rho + h, alpha, n)
+                  - pr.diffusion_ratio_predicted(rho - h, alpha, n)) / (2 * h)
+        assert float(g_alpha) == pytest.approx(float(fd_alpha), rel=1e-6)
+        assert float(g_rho) == pytest.approx(float(fd_rho), rel=1e-6)
+
+
+def test_dual_sum_integrates_to_minus_pi_xi_and_its_two_forms_agree():
+    # E(x) = sum_{m != 0} e^{-x m^2} - (pi/x)^{3/2}: its integral is -pi xi (Eq. M6), E(0) = -1
+    def e(x):
+        return float(pr._dual_sum(x))
+    total = integrate.quad(e, 0, math.pi, limit=200)[0] + integrate.quad(e, math.pi, np.inf, limit=200)[0]
+    assert total == pytest.approx(-math.pi * mc.HYDRODYNAMIC_XI, rel=1e-6)
+    assert e(0.0) == pytest.approx(-1.0, abs=1e-14)
+    # at the switch both forms are the same function
+    x = math.pi
+    values, counts = mc.lattice_shells(6, 3)
+    k_form = np.sum(counts * np.exp(-x * values)) - (math.pi / x) ** 1.5
+    r_form = -1 + (math.pi / x) ** 1.5 * np.sum(counts * np.exp(-math.pi**2 * values / x))
+    assert k_form == pytest.approx(r_form, abs=1e-15)
+    assert e(x) == pytest.approx(k_form, abs=1e-15)
+
+
+@pytest.mark.parametrize("temperature", [0.5, 0.8])
+def test_vacf_integrates_to_the_predicted_d(temperature):
+    # T** int C ds* = D** - (the Eq. M5 tail beyond the shells), D** = D* sqrt(2 T**)
+    rho, alpha, n = 0.25, 0.8, 108
+    eta, zeta, d_e, _, box = pr.enskog_inputs(rho, alpha, n)
+    d = float(pr.diffusion_ratio_predicted(rho, alpha, n)) * float(d_e)
+    tail = (2 / 3) * 0.5 / n * float(mc._tail(eta, zeta, d, box, mc.DEFAULT_MAX_INDEX, 3))
+
+    def c(t):
+        return float(pr.vacf_predicted(t, rho, alpha, n, temperature=temperature))
+    scale = 1.0 / math.sqrt(2 * temperature)
+    total = sum(integrate.quad(c, a * scale, b * scale, limit=400)[0]
+                for a, b in ((0, 0.05), (0.05, 2), (2, 50), (50, np.inf)))
+    assert temperature * total == pytest.approx((d - tail) * math.sqrt(2 * temperature), rel=1e-6)
+
+
+def test_vacf_elastic_big_box_is_enskog_and_starts_near_one():
+    s = np.linspace(0, 5, 11)
+    c = np.asarray(pr.vacf_predicted(s, 0.25, 1.0, 10**7))
+    np.testing.assert_allclose(c, np.exp(-float(th.vacf_decay_rate(0.25, 1.0, 0.5, 3)) * s), atol=2e-6)
+    # C(0) = 1 + (2/3N)[sum (R - 1) - 1]: at alpha = 1, exactly 1 - 2/(3N)
+    assert float(pr.vacf_predicted(0.0, 0.5, 1.0, 108)) == pytest.approx(1 - 2 / (3 * 108), rel=1e-12)
+
+
+def test_memory_inversion_recovers_an_exponential_kernel():
+    # C of Eq. 16 for a known kernel M(0) e^{-lambda s}: the trapezoidal inversion gives it back to O(h^2)
+    omega, m, rate = 1.3, -0.2, 0.5
+    h = 0.005
+    s = h * np.arange(1201)
+
+    def model(t):
+        return mk.vacf_model_from_kernel(t, omega, m, rate)
+    c, dc = jax.jvp(model, (jnp.asarray(s),), (jnp.ones(s.size),))
+    d2c0 = jax.jvp(lambda t: jax.jvp(model, (t,), (jnp.ones(1),))[1], (jnp.zeros(1),), (jnp.ones(1),))[1][0]
+    got = np.asarray(pr.memory_from_vacf(c, dc, d2c0, h))
+    want = m * omega**2 * np.exp(-rate * omega * s)
+    np.testing.assert_allclose(got, want, atol=1e-5 * abs(m * omega**2))
+    np.testing.assert_allclose(pr.vacf_from_memory(want, omega, h), c, atol=h**2)  # trapezoid: O(h²)
+
+
+def test_predicted_memory_function_inverts_back_to_the_vacf():
+    h = 5e-4  # the fastest shell |m| = 12 decays at νk² ≈ 300 per s*: h ≪ 1/300
+    s, memory, omega0, omega1 = pr.memory_kernel_predicted(h, 0.25, 0.8, 108, steps=3000)
+    c = np.asarray(pr.vacf_predicted(s, 0.25, 0.8, 108))
+    back = np.asarray(pr.vacf_from_memory(memory, omega0, h))
+    # trapezoid error (νk²h)²/12 ≈ 2e-3 on the fastest shells, which carry ~2 % of C: 1e-4
+    np.testing.assert_allclose(back, c / c[0], atol=1e-4)
+    # the kernel is not zero: the box modes enhance D, so its integral is negative (M-hat(0) < 0 at fixed omega0)
+    assert float(jnp.sum(memory)) * h < 0
