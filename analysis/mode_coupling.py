@@ -15,9 +15,11 @@ the particle's own spreading e^{−Dk²s}, the hydrodynamic part of the VACF is
 
 with R(k) = ηk²/(ηk² − ζ/2) the HCS amplitude over equipartition (Eq. M3,
 viscous noise), so D_h = ((d−1)/(dN))T Σ_{k≠0} R(k)/(ηk² − ζ/2 + Dk²). The
-sum diverges at large k like its continuum counterpart, which is part of the
-bulk (infinite-system) D. What this module returns is the excess of the finite
-HCS box over the infinite elastic fluid at the same η + D (Eq. M4):
+sum diverges at large k like its continuum counterpart, which (cut where
+hydrodynamics stops) is the ring/vortex part of the bulk (infinite-system) D;
+Enskog's D_E does not hold it (docs/theory.md §10, Eq. P2). What this module
+returns is the excess of the finite HCS box over the infinite elastic fluid at
+the same η + D (Eq. M4):
 
     ΔD = ((d−1)/(dN))T [ Σ_{k≠0} (R(k)/(ηk²−ζ/2+Dk²) − 1/((η+D)k²))      (HCS, converges)
                         + Σ_{k≠0} 1/((η+D)k²) − V∫d^dk/(2π)^d 1/((η+D)k²) ], (elastic, = −Vξ/(4πL(η+D)))

@@ -1,6 +1,6 @@
 """D/D_E, the VACF and the memory function predicted from Enskog inputs and the box's modes.
 
-Derivation: docs/theory.md, "Beyond the paper", §9 (Eqs. P1–P7). No fitted
+Derivation: docs/theory.md, "Beyond the paper", §10 (Eqs. P1–P6). No fitted
 parameter and no input from the project's own MD. Units: the paper's * units
 inside (lengths ℓ, time s, T* = ½, η* kinematic); the VACF and the memory
 function are returned in s* at a given T** (a rate converts by √(2T**), Eq. 11).
@@ -238,9 +238,8 @@ def vacf_predicted(s, density, restitution, n, dimension: int = 3, temperature=_
     [D_pred − (the Eq. M5 tail beyond the M shells)]/T; D is self-consistent (Eq. P1).
     C(0) = 1 + (2/(3N))[Σ_{0<|m|≤M}(R − 1) − 1]: the model's equal-time error is
     O(1/N) (equipartition gives exactly 1).
-    Longitudinal modes are left out (§9: they carry no transverse momentum in
-    the tagged particle's direction at leading order and their contribution in
-    Eq. M1 is O(1/N) without the HCS enhancement).
+    Longitudinal modes are left out (docs/theory.md §10, P4: relative order
+    (νk/c)² per mode, with no HCS enhancement).
 
     Parameters
     ----------

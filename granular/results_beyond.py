@@ -605,7 +605,7 @@ def prediction_section(rows: Sequence[dict]) -> str:
     lines = [
         "### D predicted without a fit",
         "",
-        "`analysis.prediction.diffusion_ratio_predicted(n*, α, N)` (docs/theory.md §9, Eq. P1): D = K·D_E(α) + "
+        "`analysis.prediction.diffusion_ratio_predicted(n*, α, N)` (docs/theory.md §10, Eq. P1): D = K·D_E(α) + "
         "ΔD_box(D), the box's transverse modes of Eq. M4 with the predicted D itself in e^{−Dk²s} and in ν = η + D "
         "(a fixed point), Enskog inputs, no fitted parameter and no MD input. K, the elastic fluid's D_∞/D_E "
         "beyond Enskog (ring/vortex part), is 1: no published table of it could be checked against its source "
