@@ -18,10 +18,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import granular  # noqa: E402,F401  (configures JAX: float64)
+from granular.results_beyond import END as SECTION_END  # noqa: E402
+from granular.results_beyond import PREDICTION_BEGIN as BEGIN  # noqa: E402
+from granular.results_beyond import PREDICTION_END as END  # noqa: E402
 from granular.results_beyond import prediction_rows, prediction_section  # noqa: E402
-
-BEGIN = "<!-- prediction -->"
-END = "<!-- /prediction -->"
 
 
 def md_points(text):
@@ -43,8 +43,7 @@ def main(results_md=ROOT / "docs" / "results.md") -> None:
     if BEGIN in text:
         text = text[:text.index(BEGIN)] + block + text[text.index(END) + len(END):]
     else:
-        marker = "<!-- /beyond-the-paper -->"
-        text = text.replace(marker, block + "\n\n" + marker)
+        text = text.replace(SECTION_END, block + "\n\n" + SECTION_END)
     Path(results_md).write_text(text)
     print(block)
 

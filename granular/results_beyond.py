@@ -515,6 +515,7 @@ def write_beyond_section(sweep_dir, results_md="docs/results.md", figures_dir="d
     section = beyond_section(flat_records(sweep_records), figures_dir, rel, grid=grid,
                              protocol=_protocol_line(sweep_records, sweep_dir), dpi=dpi, log=log)
     text = out.read_text() if out.exists() else ""
+    section = with_prediction_block(section, find_section(text))
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp")
     tmp.write_text(replace_section(text, section))
@@ -523,6 +524,24 @@ def write_beyond_section(sweep_dir, results_md="docs/results.md", figures_dir="d
 
 
 # ---------------------------------------------------------------- D predicted without a fit
+
+#: Markers of the "D predicted without a fit" block inside the section (docs/make_prediction.py writes it).
+PREDICTION_BEGIN = "<!-- prediction -->"
+PREDICTION_END = "<!-- /prediction -->"
+
+
+def with_prediction_block(section: str, old_section: str) -> str:
+    """Return ``section`` with the prediction block of ``old_section`` (if any) put back before :data:`END`.
+
+    The block is computed from the stored MD table by docs/make_prediction.py, not
+    from the sweep records, so regenerating the section from a sweep keeps it.
+    """
+    i, j = old_section.find(PREDICTION_BEGIN), old_section.find(PREDICTION_END)
+    if i < 0 or j < i or PREDICTION_BEGIN in section:
+        return section
+    block = old_section[i:j + len(PREDICTION_END)]
+    k = section.rfind(END)
+    return section[:k] + block + "\n\n" + section[k:] if k >= 0 else section + "\n" + block + "\n"
 
 #: The goal's shear-stable states: L ≤ STABLE_BOX_FRACTION·L_c (Enskog L_c), n* ≥ STABLE_MIN_DENSITY.
 STABLE_BOX_FRACTION = 0.8

@@ -142,3 +142,30 @@ def test_predicted_memory_function_inverts_back_to_the_vacf():
     np.testing.assert_allclose(back, c / c[0], atol=1e-4)
     # the kernel is not zero: the box modes enhance D, so its integral is negative (M-hat(0) < 0 at fixed omega0)
     assert float(jnp.sum(memory)) * h < 0
+
+
+def test_goal_metrics_of_an_exact_prediction_and_of_enskog():
+    # rows whose prediction equals MD give error 0; Enskog's error is mean |ln(D_MD/D_E)|; unstable rows are left out
+    from granular.results_beyond import prediction_metrics
+
+    def row(n, rho, alpha, md, pred, lc):
+        return dict(n=n, density=rho, restitution=alpha, md=md, md_error=0.01, L_over_Lc=lc, pred=pred, mc=1.0,
+                    k_md=1.0, pred_k_md=md)
+    rows = [row(108, 0.5, 1.0, 1.2, 1.2, 0.0), row(108, 0.5, 0.9, 1.5, 1.5, 0.5), row(108, 0.5, 0.6, 9.0, 2.0, 0.9),
+            row(108, 0.1, 0.9, 1.1, 1.0, 0.2)]
+    m = prediction_metrics(rows)
+    assert m["elastic"]["count"] == 1 and m["inelastic"]["count"] == 1
+    assert m["elastic"]["predicted"] == 0.0 and m["inelastic"]["predicted"] == 0.0
+    assert m["inelastic"]["enskog"] == pytest.approx(math.log(1.5))
+    assert m["growth"]["enskog"] == pytest.approx(math.log(1.25))
+    assert m["growth"]["predicted"] == 0.0
+    assert m["elastic"]["mode_coupling"] == pytest.approx(abs(math.log(1 / 1.2)))
+
+
+def test_the_prediction_block_survives_a_regenerated_section():
+    from granular.results_beyond import BEGIN, END, PREDICTION_BEGIN, PREDICTION_END, with_prediction_block
+    old = f"{BEGIN}\nold\n{PREDICTION_BEGIN}\nblock\n{PREDICTION_END}\n\n{END}"
+    new = f"{BEGIN}\nnew\n{END}"
+    kept = with_prediction_block(new, old)
+    assert kept.startswith(f"{BEGIN}\nnew\n{PREDICTION_BEGIN}\nblock\n{PREDICTION_END}") and kept.endswith(END)
+    assert with_prediction_block(new, f"{BEGIN}\nold\n{END}") == new
