@@ -1,6 +1,6 @@
 """D/D_E, the VACF and the memory function predicted from Enskog inputs and the box's modes.
 
-Derivation: docs/theory.md, "Beyond the paper", §10 (Eqs. P1–P6). No fitted
+Derivation: docs/theory.md, "Beyond the paper", §10 (Eqs. P1–P7). No fitted
 parameter and no input from the project's own MD. Units: the paper's * units
 inside (lengths ℓ, time s, T* = ½, η* kinematic); the VACF and the memory
 function are returned in s* at a given T** (a rate converts by √(2T**), Eq. 11).

@@ -1,6 +1,11 @@
 """D predicted without a fit against the stored MD: the goal metrics and the table of docs/results.md.
 
-    python docs/make_prediction.py            # rewrites the "D predicted without a fit" block of docs/results.md
+    python docs/make_prediction.py [RUN.h5md ...]   # rewrites the "D predicted without a fit" block of docs/results.md
+
+With run files, the block also holds the memory function: each run's measured C(s*) against
+the predicted one (analysis.prediction.vacf_predicted, at the run's T**), a table and a figure
+docs/figures/prediction_vacf_<N>_<n*>_<α>.png, and the two-exponential kernel of Eq. 16 fitted
+to both the same way (analysis.memory_kernel.fit_memory_kernel, the paper's ln C ≈ −4 cut).
 
 The MD D/D_E (Green–Kubo, with its error) is read from the table "D_MD/D_E for every state point"
 of docs/results.md (the paper sweep, N = 108 and 500); the predictions are
@@ -36,10 +41,82 @@ def md_points(text):
     return out
 
 
-def main(results_md=ROOT / "docs" / "results.md") -> None:
+def vacf_block(run, k_md, figures_dir=ROOT / "docs" / "figures") -> str:
+    """Markdown for one run: measured and predicted C(s*), the kernels fitted to both, and a figure."""
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from analysis import memory_kernel, prediction
+    from granular.report import curves
+
+    cv = curves(run)
+    par = cv["params"]
+    n, rho, alpha, temp = par["n"], par["density"], par["restitution"], par["temperature"]
+    lag = np.asarray(cv["vacf"]["lag"])
+    c_md, err = np.asarray(cv["vacf"]["raw"]["C"]), np.asarray(cv["vacf"]["raw"]["C_error"])
+    omega1 = float(cv["vacf"]["omega1"])
+    k = k_md.get(rho, float("nan"))
+    c_pred = np.asarray(prediction.vacf_predicted(lag, rho, alpha, n, temperature=temp))
+    c_pred_k = np.asarray(prediction.vacf_predicted(lag, rho, alpha, n, temperature=temp, kinetic_ratio=k))
+    enskog = np.exp(-omega1 * lag)
+    above = np.flatnonzero(~((c_md > 3 * err) & (lag > 0)))
+    stop = int(above[1]) if above.size > 1 else lag.size  # the first lag > 0 lost in the noise
+    window = slice(1, stop)
+
+    def pulls(c):
+        z = (c[window] - c_md[window]) / err[window]
+        return float(np.max(np.abs(z))), float(np.mean(np.abs(z) <= 2.0))
+
+    fits = memory_kernel.fit_memory_kernel(lag, np.stack([c_md, c_pred / c_pred[0], c_pred_k / c_pred_k[0]]),
+                                           omega1, sigma=np.stack([err, err, err]))
+    name = f"prediction_vacf_{n}_{rho:g}_{alpha:g}.png".replace(".", "p", 2).replace("ppng", ".png")
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.errorbar(lag[:stop], c_md[:stop], yerr=err[:stop], fmt=".", ms=3, label="MD")
+    ax.plot(lag[:stop], enskog[:stop], "k:", label="Enskog e^{-ω₁s*}")
+    ax.plot(lag[:stop], c_pred[:stop], "-", label="predicted, K = 1")
+    if np.isfinite(k):
+        ax.plot(lag[:stop], c_pred_k[:stop], "--", label=f"predicted, K = {k:.3f} (from MD, α = 1)")
+    ax.set_yscale("log")
+    ax.set_xlabel("s*")
+    ax.set_ylabel("C(s*)")
+    ax.set_title(f"N = {n}, n* = {rho:g}, α = {alpha:g}")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(Path(figures_dir) / name, dpi=80)
+    plt.close(fig)
+    p1, f1 = pulls(c_pred)
+    p2, f2 = pulls(c_pred_k)
+    pe, fe = pulls(enskog)
+    rows = ["| curve | ∫C ds* · T** / D_E** | max \\|pull\\| | share within 2σ | γ₊ | γ₋ | M(0)/ω₁² | λ/ω₁ |",
+            "|---|---|---|---|---|---|---|---|"]
+    d_e = float(prediction._theory.diffusion_enskog(rho, alpha, temp, 3))
+    dt = lag[1] - lag[0]
+    for label, c, (pm, fw), i in (("MD", c_md, (0.0, 1.0), 0), ("predicted, K = 1", c_pred, (p1, f1), 1),
+                                  ("predicted, K from MD", c_pred_k, (p2, f2), 2)):
+        integral = temp * float(np.sum(c[:stop]) - 0.5 * (c[0] + c[stop - 1])) * dt / d_e
+        rows.append(f"| {label} | {integral:.3f} | {pm:.1f} | {fw:.2f} | {float(fits.gamma_plus[i]):.3f} | "
+                    f"{float(fits.gamma_minus[i]):.3f} | {float(fits.memory_amplitude[i]) / omega1**2:.4f} | "
+                    f"{float(fits.memory_decay_rate[i]) / omega1:.3f} |")
+    rows.append(f"| Enskog | {temp * float(np.sum(enskog[:stop]) - 0.5 * (1 + enskog[stop - 1])) * dt / d_e:.3f}"
+                f" | {pe:.1f} | {fe:.2f} | 1 | – | 0 | – |")
+    return "\n".join([
+        f"#### The memory function at N = {n}, n* = {rho:g}, α = {alpha:g} (T** = {temp:.4f}, `{Path(run).name}`)",
+        "",
+        f"![predicted and measured VACF](figures/{name})",
+        "",
+        f"Lags 0 < s* ≤ {lag[stop - 1]:.2f}, where MD's C(s*) is above 3σ ({stop - 1} lags). Pulls are "
+        "(predicted − MD)/σ_MD; ∫C is the trapezoid over the same lags. The kernels are Eq. 16 fitted with ω₁ "
+        "fixed, MD errors as weights, each predicted C over its own C(0).",
+        "", *rows, ""])
+
+
+def main(results_md=ROOT / "docs" / "results.md", *runs) -> None:
     """Compute the rows and write the block between BEGIN and END (inserted before the Beyond end marker)."""
     text = Path(results_md).read_text()
-    block = BEGIN + "\n" + prediction_section(prediction_rows(md_points(text))) + END
+    rows = prediction_rows(md_points(text))
+    k_md = {r["density"]: r["k_md"] for r in rows if r["n"] == 108 and r["restitution"] == 1.0}
+    extra = "".join("\n" + vacf_block(run, k_md) for run in runs)
+    block = BEGIN + "\n" + prediction_section(rows) + extra + END
     if BEGIN in text:
         text = text[:text.index(BEGIN)] + block + text[text.index(END) + len(END):]
     else:
@@ -49,4 +126,4 @@ def main(results_md=ROOT / "docs" / "results.md") -> None:
 
 
 if __name__ == "__main__":
-    main(*sys.argv[1:])
+    main(ROOT / "docs" / "results.md", *sys.argv[1:])

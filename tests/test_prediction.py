@@ -169,3 +169,17 @@ def test_the_prediction_block_survives_a_regenerated_section():
     kept = with_prediction_block(new, old)
     assert kept.startswith(f"{BEGIN}\nnew\n{PREDICTION_BEGIN}\nblock\n{PREDICTION_END}") and kept.endswith(END)
     assert with_prediction_block(new, f"{BEGIN}\nold\n{END}") == new
+
+
+def test_near_lc_the_self_consistent_pole_is_a_square_root():
+    # the k_min shell dominates as x = L/L_c -> 1: Eq. M4 (D = D_E) has the pole 1/(1 - x^2), while Eq. P1 gives
+    # D^2 ~ (2/3)(T/N) 6 eta/(Gamma D) D, i.e. D -> (2/k_min) sqrt(T/(N(1 - x^2))) (docs/theory.md §10, P7)
+    rho, n = 0.5, 108
+    alpha_c = float(th.critical_restitution(n, rho))
+    alpha = alpha_c + np.array([1e-5, 1e-6])
+    u = 1 - np.asarray(th.box_over_critical(n, rho, alpha)) ** 2
+    d = np.asarray(pr.diffusion_ratio_predicted(rho, alpha, n)) * np.asarray(th.diffusion_enskog(rho, alpha, 0.5, 3))
+    k_min = 2 * math.pi / float(th.box_length(n, rho, 3))
+    np.testing.assert_allclose(d * np.sqrt(u), 2 / k_min * math.sqrt(0.5 / n), rtol=3e-2)
+    slope_m4 = np.diff(np.log(np.asarray(th.mode_coupling_enhancement(rho, alpha, n)))) / np.diff(np.log(u))
+    assert float(slope_m4[0]) == pytest.approx(-1.0, abs=1e-3)
