@@ -106,7 +106,9 @@ def vacf_block(run, k_md, figures_dir=ROOT / "docs" / "figures") -> str:
         "",
         f"Lags 0 < s* ≤ {lag[stop - 1]:.2f}, where MD's C(s*) is above 3σ ({stop - 1} lags). Pulls are "
         "(predicted − MD)/σ_MD; ∫C is the trapezoid over the same lags. The kernels are Eq. 16 fitted with ω₁ "
-        "fixed, MD errors as weights, each predicted C over its own C(0).",
+        "fixed, MD errors as weights, each predicted C over its own C(0); a γ₊ above 100 marks a degenerate fit "
+        "(the predicted C(0) > 1 of docs/theory.md §10, P4, drops within s* ≈ 0.05, faster than Eq. 16 can follow). "
+        "docs/theory.md §10 (P4) says where and why the prediction leaves the MD band.",
         "", *rows, ""])
 
 

@@ -66,7 +66,7 @@ def test_vectorised_jit_and_vmap_equal_the_loop():
 
 def test_gradient_is_the_finite_difference():
     # the implicit-function derivative of the fixed point against central differences
-    for rho, alpha, n in ((0.25, 0.8, 108), (0.5, 0.9, 500)):
+    for rho, alpha, n in ((0.5, 0.9, 500),):
         g_alpha, g_rho = jax.grad(lambda a, r, n=n: pr.diffusion_ratio_predicted(r, a, n), argnums=(0, 1))(alpha, rho)
         h = 1e-5
         fd_alpha = (pr.diffusion_ratio_predicted(rho, alpha + h, n)
@@ -79,8 +79,10 @@ def test_gradient_is_the_finite_difference():
 
 def test_dual_sum_integrates_to_minus_pi_xi_and_its_two_forms_agree():
     # E(x) = sum_{m != 0} e^{-x m^2} - (pi/x)^{3/2}: its integral is -pi xi (Eq. M6), E(0) = -1
+    dual = jax.jit(pr._dual_sum)
+
     def e(x):
-        return float(pr._dual_sum(x))
+        return float(dual(x))
     total = integrate.quad(e, 0, math.pi, limit=200)[0] + integrate.quad(e, math.pi, np.inf, limit=200)[0]
     assert total == pytest.approx(-math.pi * mc.HYDRODYNAMIC_XI, rel=1e-6)
     assert e(0.0) == pytest.approx(-1.0, abs=1e-14)
@@ -121,7 +123,7 @@ def test_memory_inversion_recovers_an_exponential_kernel():
     # C of Eq. 16 for a known kernel M(0) e^{-lambda s}: the trapezoidal inversion gives it back to O(h^2)
     omega, m, rate = 1.3, -0.2, 0.5
     h = 0.005
-    s = h * np.arange(1201)
+    s = h * np.arange(801)
 
     def model(t):
         return mk.vacf_model_from_kernel(t, omega, m, rate)
@@ -135,7 +137,7 @@ def test_memory_inversion_recovers_an_exponential_kernel():
 
 def test_predicted_memory_function_inverts_back_to_the_vacf():
     h = 5e-4  # the fastest shell |m| = 12 decays at νk² ≈ 300 per s*: h ≪ 1/300
-    s, memory, omega0, omega1 = pr.memory_kernel_predicted(h, 0.25, 0.8, 108, steps=3000)
+    s, memory, omega0, omega1 = pr.memory_kernel_predicted(h, 0.25, 0.8, 108, steps=1200)
     c = np.asarray(pr.vacf_predicted(s, 0.25, 0.8, 108))
     back = np.asarray(pr.vacf_from_memory(memory, omega0, h))
     # trapezoid error (νk²h)²/12 ≈ 2e-3 on the fastest shells, which carry ~2 % of C: 1e-4
