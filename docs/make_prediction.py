@@ -49,8 +49,14 @@ def vacf_block(run, k_md, figures_dir=ROOT / "docs" / "figures") -> str:
     from analysis import memory_kernel, prediction
     from granular.report import curves
 
+    from granular import storage
+
     cv = curves(run)
     par = cv["params"]
+    with storage.open_run_file(run) as f:
+        rp = storage.read_params(f)
+    command = (f"granular run --n {rp.n} --density {rp.density:g} --restitution {rp.restitution:g} --seed {rp.seed} "
+               f"--melt {rp.melt} --equilibration {rp.equilibration} --production {rp.production}")
     n, rho, alpha, temp = par["n"], par["density"], par["restitution"], par["temperature"]
     lag = np.asarray(cv["vacf"]["lag"])
     c_md, err = np.asarray(cv["vacf"]["raw"]["C"]), np.asarray(cv["vacf"]["raw"]["C_error"])
@@ -101,6 +107,8 @@ def vacf_block(run, k_md, figures_dir=ROOT / "docs" / "figures") -> str:
                 f" | {pe:.1f} | {fe:.2f} | 1 | – | 0 | – |")
     return "\n".join([
         f"#### The memory function at N = {n}, n* = {rho:g}, α = {alpha:g} (T** = {temp:.4f}, `{Path(run).name}`)",
+        "",
+        f"The run: `{command}`, then `python docs/make_prediction.py RUN.h5md`.",
         "",
         f"![predicted and measured VACF](figures/{name})",
         "",
