@@ -643,11 +643,19 @@ def prediction_section(rows: Sequence[dict]) -> str:
     for label, x in (("α = 1", e), ("α < 1", i)):
         lines.append(f"| {label} | {x['count']} | {x['enskog']:.3f} | {x['predicted']:.3f} | "
                      f"{x['predicted'] / x['enskog']:.2f} | {x['mode_coupling']:.3f} | {x['predicted_k_md']:.3f} |")
+    def verdict(ratio, goal):
+        return "met" if ratio <= goal else "not met"
     lines += [
+        "",
+        f"Goal for D (ratio ≤ 0.3 at α = 1 and at α < 1): {verdict(e['predicted'] / e['enskog'], 0.3)} at α = 1, "
+        f"{verdict(i['predicted'] / i['enskog'], 0.3)} at α < 1 with K = 1. With K from MD the ratios would be "
+        f"{e['predicted_k_md'] / e['enskog']:.2f} and {i['predicted_k_md'] / i['enskog']:.2f} "
+        "(at α = 1 only the N = 500 points are a test; the N = 108 ones fix K).",
         "",
         f"Growth with inelasticity, [D/D_E](α)/[D/D_E](1) at the same (N, n*) ({g['count']} states): Enskog's "
         f"mean |ln g_MD| = {g['enskog']:.3f}; the prediction's mean |ln(g_pred/g_MD)| = {g['predicted']:.3f} "
-        f"(ratio {g['predicted'] / g['enskog']:.2f}, goal ≤ 0.35); the M4 sum with D = D_E, "
+        f"(ratio {g['predicted'] / g['enskog']:.2f}, goal ≤ 0.35: {verdict(g['predicted'] / g['enskog'], 0.35)}); "
+        "the M4 sum with D = D_E, "
         f"{g['mode_coupling']:.3f}. K cancels in g only to first order (it enters ν = η + D and the "
         "propagators); the α = 1 denominator of the prediction has K = 1.",
         "",

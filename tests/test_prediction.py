@@ -185,3 +185,18 @@ def test_near_lc_the_self_consistent_pole_is_a_square_root():
     np.testing.assert_allclose(d * np.sqrt(u), 2 / k_min * math.sqrt(0.5 / n), rtol=3e-2)
     slope_m4 = np.diff(np.log(np.asarray(th.mode_coupling_enhancement(rho, alpha, n)))) / np.diff(np.log(u))
     assert float(slope_m4[0]) == pytest.approx(-1.0, abs=1e-3)
+
+
+def test_vacf_vectorised_and_its_gradient_is_the_finite_difference():
+    s = np.array([0.1, 0.5, 1.0])
+    alpha = np.array([0.8, 0.9])
+    grid = np.asarray(pr.vacf_predicted(s, 0.25, alpha, 108))
+    assert grid.shape == (2, 3)
+    for i, a in enumerate(alpha):
+        np.testing.assert_allclose(grid[i], pr.vacf_predicted(s, 0.25, float(a), 108), rtol=1e-12)
+    vm = jax.vmap(lambda a: pr.vacf_predicted(s, 0.25, a, 108))(alpha)
+    np.testing.assert_allclose(vm, grid, rtol=1e-12)
+    g = jax.grad(lambda a: pr.vacf_predicted(0.5, 0.25, a, 108))(0.8)
+    h = 1e-5
+    fd = (pr.vacf_predicted(0.5, 0.25, 0.8 + h, 108) - pr.vacf_predicted(0.5, 0.25, 0.8 - h, 108)) / (2 * h)
+    assert float(g) == pytest.approx(float(fd), rel=1e-6)
