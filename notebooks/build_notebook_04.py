@@ -133,8 +133,9 @@ def cells():
             "## 3. Mode coupling: the predicted D/D_E\n\n"
             "`theory.mode_coupling_enhancement(n*, α, N)` is D/D_E = 1 + ΔD/D_E of Eq. M4: the box's transverse "
             "modes, with the HCS amplitude and rate, in excess of the infinite elastic fluid (whose finite-size part "
-            "is −ξT/(6πn(η+D)L)). It holds no kinetic (ring) part of the elastic D/D_E, so the ratio to α = 1 at "
-            "the same N and n* is the fair comparison. The MD points come from the sweep, if there is one."),
+            "is −ξT/(6πn(η+D)L)). It holds no kinetic (ring) part of the elastic D/D_E, and dividing by its α = 1 "
+            "value inflates the growth (that value is up to 24 % low); section 5 adds the kinetic part and solves D "
+            "self-consistently. The MD points come from the sweep, if there is one."),
         new_code_cell(
             "alpha = np.linspace(0.5, 1.0, 51)\n"
             "fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), layout='constrained', sharey=True)\n"
@@ -177,6 +178,43 @@ def cells():
             "    print(I.format_critical_table(I.critical_table(records)))\n"
             "else:\n"
             "    print('no sweep: run `granular sweep experiments/instability.toml` and set GRANULAR_SWEEP')"),
+        new_markdown_cell(
+            "## 5. D, the VACF and the memory function predicted without a fit\n\n"
+            "`analysis.prediction` (docs/theory.md, *Beyond the paper* §10): D = K·D_E(α) + ΔD_box(D), with the "
+            "predicted D inside the mode propagators (a fixed point). K = D_∞/D_E of the elastic fluid is 1 by "
+            "default (no checked published source); the dashed lines use K from the α = 1, N = 108 MD of "
+            "docs/results.md (1.160 at n* = 0.25, 1.353 at n* = 0.5), a test of the α and N dependence only. "
+            "Then the predicted C(s*) and its memory function M(s*) through the paper's Eq. 15."),
+        new_code_cell(
+            "from analysis import prediction\n"
+            "alpha = np.linspace(0.5, 1.0, 51)\n"
+            "fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), layout='constrained', sharey=True)\n"
+            "for ax, n in zip(axes, (108, 500)):\n"
+            "    for rho, k in ((0.25, 1.160), (0.5, 1.353)):\n"
+            "        (line,) = ax.plot(alpha, np.asarray(prediction.diffusion_ratio_predicted(rho, alpha, n)),\n"
+            "                          label=f'K = 1, n*={rho}')\n"
+            "        ax.plot(alpha, np.asarray(prediction.diffusion_ratio_predicted(rho, alpha, n, kinetic_ratio=k)),\n"
+            "                '--', color=line.get_color(), label=f'K = {k}')\n"
+            "        ax.plot(alpha, np.asarray(theory.mode_coupling_enhancement(rho, alpha, n)), ':',\n"
+            "                color=line.get_color(), lw=0.8)\n"
+            "    ax.set(title=f'N = {n} (dotted: Eq. M4, D = D_E)', xlabel=r'$\\alpha$', ylabel=r'$D/D_E$',\n"
+            "           ylim=(0.6, 4))\n"
+            "axes[0].legend(fontsize=7)\n"
+            "plt.show()"),
+        new_code_cell(
+            "rho, alpha, n = 0.25, 0.8, 108\n"
+            "s, memory, omega0, omega1 = prediction.memory_kernel_predicted(2e-3, rho, alpha, n, steps=1000)\n"
+            "c = np.asarray(prediction.vacf_predicted(s, rho, alpha, n))\n"
+            "fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), layout='constrained')\n"
+            "axes[0].semilogy(s, c, label='predicted C(s*) (over T)')\n"
+            "axes[0].semilogy(s, np.exp(-float(omega1) * s), 'k:', label='Enskog')\n"
+            "axes[0].set(xlabel=r'$s^*$', ylim=(1e-3, 1.3))\n"
+            "axes[0].legend(fontsize=7)\n"
+            "axes[1].plot(s, np.asarray(memory) / float(omega1) ** 2)\n"
+            "axes[1].set(xlabel=r'$s^*$', ylabel=r'$M(s^*)/\\omega_1^2$', xlim=(0, 1))\n"
+            "plt.show()\n"
+            "print(f'omega0 = {float(omega0):.3f}, omega1 = {float(omega1):.3f}: the paper\\'s kernel holds '\n"
+            "      f'({float(omega0) - float(omega1):.3f}) delta(s) besides M(s)')"),
     ]
 
 
