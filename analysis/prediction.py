@@ -55,7 +55,9 @@ __all__ = [
 
 #: K = D_∞/D_E of the elastic fluid at Enskog level: no ring or vortex term (Eq. P2).
 KINETIC_RATIO_ENSKOG = 1.0
-#: Newton steps of the fixed point of Eq. P1; it converges to round-off in < 15 (tested).
+#: Newton steps of the fixed point of Eq. P1. From D_kin it reaches round-off in 2–5 steps at the
+#: paper's stable states and in 8 at α − α_c = 10⁻³ (N = 108, n* = 0.5); nearer L_c the residual
+#: stops at ~10⁻¹¹ relative, the conditioning of 1/Γ(k_min).
 NEWTON_STEPS = 40
 #: T* = ½ of the paper's * units (velocities in v(t) = √(2T/m), m = 1).
 _T_STAR = 0.5
