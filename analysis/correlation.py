@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _executables, require_x64
+from . import _arguments, _executables, require_x64
 from .blocks import (  # noqa: F401  (fft_length, PoolStatistics: re-exported, public since 0.1)
     PoolStatistics,
     fft_length,
@@ -123,6 +123,7 @@ def vacf_pool(velocity, block_size: int = 1024, components: bool = False):
     trace estimates, or (n_blocks, block_size, d) with ``components=True``.
     A leading batch axis (B, n_samples, N, d) gives (B, n_blocks, ...).
     """
+    block_size = _arguments.integer_at_least("block_size", block_size, 1, "samples per block")
     v = jnp.asarray(velocity, dtype=jnp.float64)
     n = v.shape[-3]
     nblk = n // block_size
@@ -154,8 +155,11 @@ class VACF:
     Parameters
     ----------
     block_size : N_Δ, samples per estimate (the paper uses 1024).
-    dt : the sampling interval Δ** in s* (only used for :attr:`time`).
+    dt : the sampling interval Δ** in s*, finite and > 0 (used for :attr:`time` and the Green–Kubo integral).
     max_lag : keep lags 0..max_lag (default N_Δ − 1) in the pool.
+
+    A block_size below 2, a dt that is not a finite number > 0 or a negative max_lag raise
+    ValueError naming the argument.
 
     Attributes (NumPy)
     ------------------
@@ -167,11 +171,11 @@ class VACF:
     """
 
     def __init__(self, block_size: int = 1024, dt: float = 1.0, max_lag: int | None = None):
-        if block_size < 2:
-            raise ValueError("block_size must be ≥ 2")
-        self.block_size = int(block_size)
-        self.dt = float(dt)
-        self.n_lag = self.block_size if max_lag is None else min(int(max_lag) + 1, self.block_size)
+        self.block_size = _arguments.integer_at_least("block_size", block_size, 2, "samples per block")
+        self.dt = _arguments.positive_finite("dt", dt, "s*")
+        if max_lag is not None:
+            max_lag = _arguments.integer_at_least("max_lag", max_lag, 0, "the largest lag kept")
+        self.n_lag = self.block_size if max_lag is None else min(max_lag + 1, self.block_size)
         self.reset()
 
     def reset(self) -> "VACF":

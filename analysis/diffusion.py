@@ -44,7 +44,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _executables, require_x64
+from . import _arguments, _executables, require_x64
 from .blocks import (masked_mean_error, masked_normalized_mean_error, pad_rows,
                      particle_mean_autocorrelation, split_blocks)
 from .constants import LOG_CUT
@@ -172,9 +172,14 @@ def green_kubo(pool, dt: float, dimension: int = 3, noise_k: float = 2.0,
     dimension : d, for D = (1/d)∫⟨v·v⟩.
     noise_k : the whole-integral cut is the first lag with C < noise_k·σ_C.
     log_cut : the truncated cut is the first lag with ln C < log_cut (paper: −4).
+
+    Raises ValueError naming the argument for a dt that is not a finite number > 0, a
+    dimension other than 2 or 3, or a pool that is not two-dimensional.
     """
     if jnp.ndim(pool) != 2:
         raise ValueError(f"pool must be (n_blocks, n_lag), got {jnp.shape(pool)}")
+    dt = _arguments.positive_finite("dt", dt, "s*")
+    dimension = _arguments.dimension(dimension)
     padded, n = pad_rows(pool)
     return GreenKubo(*_green_kubo(padded, n, dt, dimension, noise_k, log_cut), n_blocks=n)
 
@@ -289,7 +294,10 @@ def einstein_from_pool(pool, dt: float, dimension: int = 3, fit_window=None) -> 
     (default: the second quarter of the block, [n_lag/4, n_lag/2]·dt, past the
     ballistic regime and before the lags with few origins); D = slope/(2d);
     error = std of the rows' D / √n_blocks (NaN with one row).
+    A dt that is not a finite number > 0 or a dimension other than 2 or 3 raises ValueError.
     """
+    dt = _arguments.positive_finite("dt", dt, "s*")
+    dimension = _arguments.dimension(dimension)
     p = np.asarray(pool, dtype=np.float64)
     if p.ndim == 1:
         p = p[None]
@@ -328,7 +336,7 @@ class SingleOriginMSD:
     """
 
     def __init__(self, dimension: int = 3, origin=None, fit_from: float = -np.inf):
-        self.dimension = int(dimension)
+        self.dimension = _arguments.dimension(dimension)
         self.fit_from = float(fit_from)
         self._origin = None if origin is None else np.asarray(origin, np.float64)
         self._times: list = []
@@ -473,17 +481,22 @@ class MSD:
 
     Attributes: ``pool`` (n_blocks, n_lag) in ℓ² (what storage saves), ``mean``,
     ``error``, ``time``.
+
+    A block_size below 2, a dt that is not a finite number > 0 (s*), a dimension other
+    than 2 or 3 or a negative max_lag raise ValueError naming the argument.
     """
 
     def __init__(self, block_size: int = 1024, dt: float = 1.0, mode: str = "fft",
                  dimension: int = 3, max_lag: int | None = None):
         if mode not in ("fft", "direct"):
-            raise ValueError("mode must be 'fft' or 'direct'")
-        self.block_size = int(block_size)
-        self.dt = float(dt)
+            raise ValueError(f"mode={mode!r} is not allowed: must be 'fft' or 'direct'")
+        self.block_size = _arguments.integer_at_least("block_size", block_size, 2, "samples per block")
+        self.dt = _arguments.positive_finite("dt", dt, "s*")
         self.mode = mode
-        self.dimension = int(dimension)
-        self.n_lag = self.block_size if max_lag is None else min(int(max_lag) + 1, self.block_size)
+        self.dimension = _arguments.dimension(dimension)
+        if max_lag is not None:
+            max_lag = _arguments.integer_at_least("max_lag", max_lag, 0, "the largest lag kept")
+        self.n_lag = self.block_size if max_lag is None else min(max_lag + 1, self.block_size)
         self._rows: list = []
         self._buffer = None
 

@@ -14,6 +14,18 @@ Units (paper Sec. II, Appendix A):
 Every function is a pure, jit-compiled function of arrays that broadcasts over
 ``density``, ``restitution`` and ``temperature``; ``dimension`` (2 or 3) is a
 static Python int. Everything is float64.
+
+Domain. Like a JAX function (``jnp.log(-1.0)``), a function returns NaN, not an
+exception, where an argument lies outside the domain its formula holds on, so jit,
+vmap and grad still work on arrays that mix valid and invalid points:
+
+* ``density`` n* in [0, n*_cp], from the dilute (Boltzmann) limit up to close packing
+  (``CLOSE_PACKED_DENSITY``: √2 for spheres, 2/√3 for disks);
+* ``restitution`` α in (0, 1];
+* ``temperature`` T** finite and > 0 (T**(0) and T** alike);
+* ``n`` the particle number N finite and >= 1.
+
+A ``dimension`` other than the Python int 2 or 3 is a ValueError (it is static).
 """
 from __future__ import annotations
 
@@ -31,6 +43,7 @@ from . import mode_coupling as _mode_coupling  # no cycle: it imports nothing of
 require_x64()
 
 __all__ = [
+    "CLOSE_PACKED_DENSITY",
     "packing_fraction",
     "contact_value",
     "sonine_a2",
@@ -67,6 +80,32 @@ def _f64(x):
     return jnp.asarray(x, dtype=jnp.float64)
 
 
+#: Close-packed n* = nσ^d: FCC spheres, φ = π/(3√2), n* = √2; hexagonal disks,
+#: φ = π/(2√3), n* = 2/√3. The largest density of the functions' domain.
+CLOSE_PACKED_DENSITY = {3: math.sqrt(2.0), 2: 2.0 / math.sqrt(3.0)}
+
+
+def _in_domain(value, dimension, density=None, restitution=None, temperature=None, n=None):
+    """Return `value` where every given argument is in its domain (module docstring), NaN elsewhere.
+
+    A jnp.where, so the result broadcasts like the arguments and jit/vmap/grad go through.
+    """
+    ok = jnp.asarray(True)
+    if density is not None:
+        rho = _f64(density)
+        ok = ok & (rho >= 0.0) & (rho <= CLOSE_PACKED_DENSITY[dimension])
+    if restitution is not None:
+        a = _f64(restitution)
+        ok = ok & (a > 0.0) & (a <= 1.0)
+    if temperature is not None:
+        t = _f64(temperature)
+        ok = ok & (t > 0.0) & jnp.isfinite(t)
+    if n is not None:
+        count = _f64(n)
+        ok = ok & (count >= 1.0) & jnp.isfinite(count)
+    return jnp.where(ok, value, jnp.nan)
+
+
 def _enskog_rate_prefactor(dimension: int) -> float:
     """B_d = 2π^{(d−1)/2}/(dΓ(d/2)): ζ = B_d(1−α²)χ nσ^{d−1}√(T/m) (real units).
 
@@ -97,11 +136,11 @@ def packing_fraction(density, dimension):
     Returns
     -------
     jax.Array
-        φ, dimensionless.
+        φ, dimensionless; NaN for n* outside [0, n*_cp] (module docstring).
     """
     d = _check_dimension(dimension)
     unit_ball = math.pi ** (d / 2) / math.gamma(d / 2 + 1)
-    return unit_ball / 2.0**d * _f64(density)
+    return _in_domain(unit_ball / 2.0**d * _f64(density), d, density=density)
 
 
 @_jit_d
@@ -122,7 +161,7 @@ def contact_value(density, dimension):
     Returns
     -------
     jax.Array
-        χ, dimensionless.
+        χ, dimensionless; NaN for n* outside [0, n*_cp] (module docstring).
     """
     d = _check_dimension(dimension)
     phi = packing_fraction(density, d)
@@ -148,13 +187,14 @@ def sonine_a2(restitution, dimension):
     Returns
     -------
     jax.Array
-        a2, dimensionless.
+        a2, dimensionless; NaN for α outside (0, 1].
     """
     d = _check_dimension(dimension)
     a = _f64(restitution)
-    return 16.0 * (1.0 - a) * (1.0 - 2.0 * a**2) / (
+    a2 = 16.0 * (1.0 - a) * (1.0 - 2.0 * a**2) / (
         9.0 + 24.0 * d - a * (41.0 - 8.0 * d) + 30.0 * a**2 * (1.0 - a)
     )
+    return _in_domain(a2, d, restitution=a)
 
 
 @_jit_d
@@ -176,11 +216,12 @@ def compressibility_enskog(density, restitution, dimension):
     Returns
     -------
     jax.Array
-        Z = p/(nT), dimensionless.
+        Z = p/(nT), dimensionless; NaN outside the domain (module docstring).
     """
     d = _check_dimension(dimension)
     phi = packing_fraction(density, d)
-    return 1.0 + 2.0 ** (d - 2) * (1.0 + _f64(restitution)) * phi * contact_value(density, d)
+    z = 1.0 + 2.0 ** (d - 2) * (1.0 + _f64(restitution)) * phi * contact_value(density, d)
+    return _in_domain(z, d, restitution=restitution)
 
 
 # ------------------------------------------------------- cooling and transient
@@ -209,14 +250,14 @@ def enskog_cooling_rate(density, restitution, dimension, sonine=False):
     Returns
     -------
     jax.Array
-        ζ_E* per unit s (paper * units).
+        ζ_E* per unit s (paper * units); NaN outside the domain (module docstring).
     """
     d = _check_dimension(dimension)
     a = _f64(restitution)
     zeta = _enskog_rate_prefactor(d) / math.sqrt(2.0) * (1.0 - a**2) * contact_value(density, d)
     if sonine:
         zeta = zeta * (1.0 + 3.0 * sonine_a2(a, d) / 16.0)
-    return zeta
+    return _in_domain(zeta, d, restitution=a)
 
 
 def cooling_rate(density, restitution, dimension, sonine=False):
@@ -252,9 +293,10 @@ def default_w_star(density, restitution, dimension, temperature=INITIAL_TEMPERAT
     Returns
     -------
     jax.Array
-        w* in s*⁻¹ (Eq. 8).
+        w* in s*⁻¹ (Eq. 8); NaN outside the domain (module docstring), e.g. at α = 2.
     """
-    return enskog_cooling_rate(density, restitution, dimension) * jnp.sqrt(2.0 * _f64(temperature))
+    w = enskog_cooling_rate(density, restitution, dimension) * jnp.sqrt(2.0 * _f64(temperature))
+    return _in_domain(w, dimension, temperature=temperature)
 
 
 @_executables.jit
@@ -280,16 +322,17 @@ def temperature_transient(s, w_star, cooling_rate_star, temperature0):
     Returns
     -------
     jax.Array
-        T**(s*) of Eq. (10).
+        T**(s*) of Eq. (10); NaN where s* < 0, w* < 0, ζ* < 0 or T**(0) is not finite and > 0.
     """
     s, w, zeta, t0 = _f64(s), _f64(w_star), _f64(cooling_rate_star), _f64(temperature0)
+    ok = (s >= 0.0) & (w >= 0.0) & (zeta >= 0.0) & (t0 > 0.0) & jnp.isfinite(t0)
     x = 0.5 * w * s
     small = jnp.abs(x) < 1e-8
     w_safe = jnp.where(small, 1.0, w)
     # (1 − e^{−x})/w, with its series when x → 0 (also keeps gradients finite).
     relax = jnp.where(small, 0.5 * s * (1.0 - 0.5 * x), -jnp.expm1(-x) / w_safe)
     inv_sqrt_t = jnp.exp(-x) / jnp.sqrt(t0) + math.sqrt(2.0) * zeta * relax
-    return 1.0 / inv_sqrt_t**2
+    return jnp.where(ok, 1.0 / inv_sqrt_t**2, jnp.nan)
 
 
 @_executables.jit
@@ -309,9 +352,10 @@ def star_to_double_star(value_star, temperature):
     Returns
     -------
     jax.Array
-        The same quantity in ** units.
+        The same quantity in ** units; NaN where T** is not finite and > 0.
     """
-    return _f64(value_star) * jnp.sqrt(2.0 * _f64(temperature))
+    t = _f64(temperature)
+    return jnp.where((t > 0.0) & jnp.isfinite(t), _f64(value_star) * jnp.sqrt(2.0 * t), jnp.nan)
 
 
 # ------------------------------------------------------ tagged-particle rates
@@ -341,14 +385,14 @@ def collision_frequency(density, temperature, dimension, restitution=1.0, sonine
     Returns
     -------
     jax.Array
-        Γ** per particle per unit s*.
+        Γ** per particle per unit s*; NaN outside the domain (module docstring).
     """
     d = _check_dimension(dimension)
     rate = 2.0 * math.pi ** ((d - 1) / 2) / math.gamma(d / 2) * contact_value(density, d)
     rate = rate * jnp.sqrt(_f64(temperature))
     if sonine:
         rate = rate * (1.0 - sonine_a2(restitution, d) / 16.0)
-    return rate
+    return _in_domain(rate, d, restitution=restitution, temperature=temperature)
 
 
 @functools.partial(_executables.jit, static_argnames=("dimension", "sonine"))
@@ -375,7 +419,7 @@ def velocity_relaxation_rate(density, restitution, temperature, dimension, sonin
     Returns
     -------
     jax.Array
-        ν_D** per unit s*.
+        ν_D** per unit s*; NaN outside the domain (module docstring).
     """
     d = _check_dimension(dimension)
     a = _f64(restitution)
@@ -383,7 +427,7 @@ def velocity_relaxation_rate(density, restitution, temperature, dimension, sonin
     rate = rate * jnp.sqrt(_f64(temperature))
     if sonine:
         rate = rate * (1.0 - sonine_a2(a, d) / 32.0)
-    return rate
+    return _in_domain(rate, d, restitution=a, temperature=temperature)
 
 
 @functools.partial(_executables.jit, static_argnames=("dimension", "sonine"))
@@ -411,7 +455,7 @@ def vacf_decay_rate(density, restitution, temperature, dimension, sonine=False):
     Returns
     -------
     jax.Array
-        ω₁** per unit s* (Eq. 14).
+        ω₁** per unit s* (Eq. 14); NaN outside the domain (module docstring).
     """
     d = _check_dimension(dimension)
     nu = velocity_relaxation_rate(density, restitution, temperature, d, sonine=sonine)
@@ -441,7 +485,8 @@ def diffusion_enskog(density, restitution, temperature, dimension):
     Returns
     -------
     jax.Array
-        D_E** in ℓ²/s*.
+        D_E** in ℓ²/s*; NaN outside the domain (module docstring), e.g. at n* = -1
+        or beyond close packing.
     """
     return _f64(temperature) / vacf_decay_rate(density, restitution, temperature, dimension)
 
@@ -467,7 +512,7 @@ def diffusion_sonine(density, restitution, temperature, dimension):
     Returns
     -------
     jax.Array
-        D** in ℓ²/s*.
+        D** in ℓ²/s*; NaN outside the domain (module docstring).
     """
     rate = vacf_decay_rate(density, restitution, temperature, dimension, sonine=True)
     return _f64(temperature) / rate
@@ -532,11 +577,11 @@ def shear_viscosity(density, restitution, dimension=3):
     Returns
     -------
     jax.Array
-        η* = η/(n m v(t) ℓ), dimensionless.
+        η* = η/(n m v(t) ℓ), dimensionless; NaN outside the domain (module docstring).
     """
     d = _check_dimension(dimension)
     eta, _ = _shear_viscosity_gd99(density, restitution, d)
-    return eta * _gd99_to_paper(d)
+    return _in_domain(eta * _gd99_to_paper(d), d, restitution=restitution)
 
 
 @functools.partial(_executables.jit, static_argnames=("dimension", "sonine"))
@@ -566,7 +611,7 @@ def critical_length(density, restitution, dimension=3, sonine=True, cooling_rate
     Returns
     -------
     jax.Array
-        L_c/ℓ (inf at α = 1).
+        L_c/ℓ (inf at α = 1); NaN outside the domain (module docstring).
     """
     d = _check_dimension(dimension)
     eta = shear_viscosity(density, restitution, d)
@@ -575,7 +620,8 @@ def critical_length(density, restitution, dimension=3, sonine=True, cooling_rate
     else:
         zeta = _f64(cooling_rate_star)
     zeta_safe = jnp.where(zeta > 0.0, zeta, 1.0)
-    return jnp.where(zeta > 0.0, 2.0 * math.pi * jnp.sqrt(2.0 * eta / zeta_safe), jnp.inf)
+    length = jnp.where(zeta > 0.0, 2.0 * math.pi * jnp.sqrt(2.0 * eta / zeta_safe), jnp.inf)
+    return _in_domain(length, d, density=density, restitution=restitution)
 
 
 @_jit_d
@@ -596,11 +642,11 @@ def box_length(n, density, dimension):
     Returns
     -------
     jax.Array
-        L/ℓ.
+        L/ℓ; NaN outside the domain (module docstring).
     """
     d = _check_dimension(dimension)
     rho = _f64(density)
-    return rho * (_f64(n) / rho) ** (1.0 / d)
+    return _in_domain(rho * (_f64(n) / rho) ** (1.0 / d), d, density=rho, n=n)
 
 
 @functools.partial(_executables.jit, static_argnames=("dimension", "sonine"))
@@ -625,7 +671,7 @@ def box_over_critical(n, density, restitution, dimension=3, sonine=True):
     Returns
     -------
     jax.Array
-        L/L_c, dimensionless.
+        L/L_c, dimensionless; NaN outside the domain (module docstring).
     """
     d = _check_dimension(dimension)
     return box_length(n, density, d) / critical_length(density, restitution, d, sonine=sonine)
@@ -662,7 +708,8 @@ def critical_restitution(
     Returns
     -------
     jax.Array
-        α_c, NaN where the box is stable for all α in the bracket.
+        α_c, NaN where the box is stable for all α in the bracket, and outside the
+        domain (module docstring) of ``n`` and ``density``.
     """
     d = _check_dimension(dimension)
     n, rho = jnp.broadcast_arrays(_f64(n), _f64(density))
@@ -741,7 +788,8 @@ def shear_mode_decay_rate_enskog(k, density, restitution, temperature, dimension
     ``k`` in 1/ℓ; ``temperature`` T**; ζ* is ``cooling_rate_star`` if given (the
     measured w*/√(2T**), which makes ζ** = w* exactly), else the Enskog value
     with the Sonine factor (the ζ of ``critical_length``), so Γ_E(2π/L) changes
-    sign exactly at L = critical_length. Broadcasts over all array arguments.
+    sign exactly at L = critical_length. Broadcasts over all array arguments; NaN
+    outside the domain (module docstring).
     """
     d = _check_dimension(dimension)
     eta = shear_viscosity(density, restitution, d)
@@ -749,7 +797,8 @@ def shear_mode_decay_rate_enskog(k, density, restitution, temperature, dimension
         zeta = enskog_cooling_rate(density, restitution, d, sonine=True)
     else:
         zeta = _f64(cooling_rate_star)
-    return (eta * _f64(k) ** 2 - 0.5 * zeta) * jnp.sqrt(2.0 * _f64(temperature))
+    rate = (eta * _f64(k) ** 2 - 0.5 * zeta) * jnp.sqrt(2.0 * _f64(temperature))
+    return _in_domain(rate, d, temperature=temperature)
 
 
 @functools.partial(_executables.jit, static_argnames=("dimension", "max_index"))
@@ -800,7 +849,7 @@ def enskog_mean_free_path(density, dimension=3):
     at χ = 1 these are the dilute-gas values 1/(√2 π n σ²) and 1/(2√2 n σ) of
     Chapman & Cowling. With σ = n* ℓ (d = 3; ℓ = 1/(nσ^{d−1})) it sets, with σ, the
     scale k·max(λ_E, σ) below which the box's modes are hydrodynamic
-    (granular.results_beyond).
+    (granular.results_beyond). NaN for n* outside [0, n*_cp] (module docstring).
     """
     d = _check_dimension(dimension)
     t = 1.0

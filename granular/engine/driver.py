@@ -12,7 +12,7 @@ from typing import Callable, Iterator, NamedTuple, Optional, Tuple
 import numpy as np
 
 from ..lattice import lattice_positions, maxwell_velocities
-from ..params import INITIAL_TEMPERATURE, RunParams
+from ..params import INITIAL_TEMPERATURE, ParameterError, RunParams, finite_number
 from . import kernel as K
 from .kernel import State
 
@@ -220,6 +220,21 @@ def copy_state(st: State) -> State:
     return State(*(aligned_copy(a) for a in st))
 
 
+def _count(name: str, value, minimum: int, allowed: str) -> int:
+    """`value` as an int >= `minimum` (integral floats and NumPy integers pass); else a ParameterError."""
+    if isinstance(value, (bool, np.bool_)):
+        raise ParameterError(name, value, allowed)
+    if isinstance(value, (int, np.integer)):
+        count = int(value)
+    elif isinstance(value, (float, np.floating)) and math.isfinite(value) and value == int(value):
+        count = int(value)
+    else:
+        raise ParameterError(name, value, allowed)
+    if count < minimum:
+        raise ParameterError(name, value, allowed)
+    return count
+
+
 class Engine:
     """Event-driven engine for one system.
 
@@ -301,8 +316,33 @@ class Engine:
         return float(c["kinetic"] * scale**2 / (self.n * self.dimension))
 
     def set_dynamics(self, restitution: float, w_star: float, tc: float = 0.0) -> None:
-        """Switch alpha and w* (the paper's start of the HCS dynamics)."""
-        K.set_dynamics(self.state, float(restitution), float(w_star), float(tc))
+        """Switch alpha and w* (the paper's start of the HCS dynamics).
+
+        Parameters
+        ----------
+        restitution : float
+            Coefficient of normal restitution alpha in (0, 1] (Eq. 9).
+        w_star : float
+            Acceleration rate w* >= 0 of the steady-state streaming (Eq. 8), per s*.
+        tc : float
+            TC model time in s*, >= 0 (0 turns the model off).
+
+        Raises
+        ------
+        ParameterError
+            A value outside its range (a ValueError naming the parameter): a negative or NaN
+            w* would stall the event clock, an alpha above 1 would create energy.
+        """
+        alpha = finite_number("restitution", restitution)
+        if not 0.0 < alpha <= 1.0:
+            raise ParameterError("restitution", restitution, "must be in (0, 1]")
+        w = finite_number("w_star", w_star)
+        if w < 0.0:
+            raise ParameterError("w_star", w_star, "must be >= 0 (per s*)")
+        t_c = finite_number("tc", tc)
+        if t_c < 0.0:
+            raise ParameterError("tc", tc, "must be >= 0 (in s*; 0 turns the TC model off)")
+        K.set_dynamics(self.state, alpha, w, t_c)
 
     # ----------------------------------------------------------------- loop
     def _chunk(self) -> int:
@@ -352,10 +392,16 @@ class Engine:
                 "try the TC model (--tc) or a larger restitution", good, point)
 
     def run(self, collisions: int, progress: Optional[Callable[[int], None]] = None) -> None:
-        """Advance by `collisions` collisions without sampling."""
+        """Advance by `collisions` collisions without sampling.
+
+        Raises
+        ------
+        ParameterError
+            `collisions` is not an integer >= 0.
+        """
+        left = _count("collisions", collisions, 0, "must be an integer number of collisions >= 0")
         dummy = np.empty((0, self.n, self.dimension))
         idummy = np.empty((0, self.n, self.dimension), np.int64)
-        left = int(collisions)
         while left > 0:
             step = min(left, self._chunk())
             good = copy_state(self.state)
@@ -374,8 +420,24 @@ class Engine:
                 progress(done)
 
     def start_production(self, interval: Optional[float] = None) -> None:
-        """Set the s* origin of sampling and reset the accumulators of observables."""
-        K.start_sampling(self.state, float(self.params.sample_interval if interval is None else interval))
+        """Set the s* origin of sampling and reset the accumulators of observables.
+
+        Parameters
+        ----------
+        interval : float, optional
+            Sample interval Delta** in s*, > 0 and finite; None: ``params.sample_interval``.
+
+        Raises
+        ------
+        ParameterError
+            `interval` is not a finite number > 0.
+        """
+        if interval is None:
+            interval = self.params.sample_interval
+        dt = finite_number("interval", interval)
+        if not dt > 0.0:
+            raise ParameterError("interval", interval, "must be > 0 (sample interval in s*)")
+        K.start_sampling(self.state, dt)
 
     def sample(self, collisions: int, block: Optional[int] = None,
                progress: Optional[Callable[[int], None]] = None,
@@ -384,12 +446,24 @@ class Engine:
 
         The last block holds the samples up to the last collision (it may be short).
         With start=False the sampling clock continues (used after a resume).
+
+        Raises
+        ------
+        ParameterError
+            `collisions` is not an integer >= 0 or `block` not an integer >= 1 (raised by the
+            call itself, before the first block is asked for).
         """
-        nb = int(self.params.block if block is None else block)
+        collisions = _count("collisions", collisions, 0, "must be an integer number of collisions >= 0")
+        nb = _count("block", self.params.block if block is None else block, 1,
+                    "must be an integer >= 1 (samples per block)")
+        return self._blocks(collisions, nb, progress, start)
+
+    def _blocks(self, collisions: int, nb: int, progress, start: bool) -> Iterator[SampleBlock]:
+        """Yield the blocks of :meth:`sample` (arguments already validated)."""
         n, d = self.n, self.dimension
         if start:
             self.start_production()
-        target = self.production_collisions + int(collisions)
+        target = self.production_collisions + collisions
         while True:
             out = (np.empty(nb), np.empty((nb, n, d)), np.empty((nb, n, d), np.int64),
                    np.empty((nb, n, d)), np.empty(nb), np.empty(nb, np.int64))
