@@ -25,6 +25,8 @@ from .params import DEFAULT_SAMPLE_INTERVAL, QUICK_PROTOCOL, ParameterError, Run
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
+    # help texts are plain text: "[quick]" and "[sweep]" name TOML tables, not Rich markup tags
+    rich_markup_mode=None,
     pretty_exceptions_enable=False,
     help="Exact event-driven MD of the steady-state homogeneous cooling state and its diffusion "
          "analysis (Lutsko, Brey & Dufty, PRE 65, 051304 (2002)). Reduced units throughout.",
@@ -32,6 +34,23 @@ app = typer.Typer(
 
 #: --quick preset (collisions): defined once in granular.params.
 QUICK = QUICK_PROTOCOL
+
+
+def _print_version(value: bool) -> None:
+    """Print ``granular VERSION`` (granular.__version__) and exit 0, when --version is given."""
+    if value:
+        from . import __version__
+
+        typer.echo(f"granular {__version__}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _options(
+    version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True,
+                                 help="Print the version and exit."),
+) -> None:
+    """Take the options that come before the command (``granular --version``)."""
 
 
 def _given(ctx, name: str) -> bool:
@@ -167,11 +186,15 @@ def run_command(
     from .engine import CollapseError
 
     path = Path(output) if output is not None else Path(pipeline.default_output_name(params))
-    if path.exists() and path.is_dir():
-        _fail(f"output={str(path)!r} is a directory")
     parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        _fail(f"output={str(path)!r}: folder {str(parent)!r} does not exist")
+    try:
+        if not parent.is_dir():
+            _fail(f"output={str(path)!r}: folder {str(parent)!r} does not exist")
+        _check_name_length(path, parent)
+        if path.exists() and path.is_dir():
+            _fail(f"output={str(path)!r} is a directory")
+    except OSError as exc:  # a folder name too long, a loop of links, ...
+        _fail(f"output={str(path)!r}: {exc.strerror or exc}")
     if not os.access(parent, os.W_OK):
         _fail(f"output={str(path)!r}: folder {str(parent)!r} is not writable")
 
@@ -252,6 +275,24 @@ def run_command(
         typer.echo(f"granular: error: writing {path} failed: {first}", err=True)
         raise typer.Exit(1) from exc
     _emit(res, as_json, path)
+
+
+#: Bytes the run adds to the output's name for the files it writes beside it: FILE.<pid>.new while
+#: it creates the file (a pid has at most 7 digits: Linux's pid_max is 2^22) and FILE.ckpt.tmp.
+SIDE_FILE_SUFFIX = len(".4194304.new")
+
+
+def _check_name_length(path: Path, parent: Path) -> None:
+    """Refuse, in one line, an output name that the folder's file system cannot hold with its side files."""
+    try:
+        name_max = os.pathconf(parent, "PC_NAME_MAX")
+    except (OSError, ValueError, AttributeError):
+        name_max = 255  # the common limit (ext4, xfs, btrfs, tmpfs)
+    length = len(os.fsencode(path.name))
+    if length + SIDE_FILE_SUFFIX > name_max:
+        _fail(f"output={str(path)!r}: the file name is {length} bytes long, and at most "
+              f"{name_max - SIDE_FILE_SUFFIX} fit: the folder takes names of up to {name_max} bytes, and the "
+              "run writes FILE.<pid>.new and FILE.ckpt.tmp beside FILE")
 
 
 def _warn_results(res: dict) -> None:

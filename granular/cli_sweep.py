@@ -90,6 +90,8 @@ def sweep_command(
                             retry_failed=retry_failed, progress=progress, force=force)
     except (SweepDirectoryError, SweepSchedulerError) as exc:  # SweepLockedError: another sweep holds it
         _fail(str(exc))
+    except KeyboardInterrupt as exc:  # SIGINT, or SIGTERM inside a run (granular.run.Interrupted)
+        _interrupted(exc, cfg, sweep_dir, config, out, quick)
     typer.echo(str(summary))
     rows = results_table(sweep_dir)
     if rows:
@@ -100,8 +102,36 @@ def sweep_command(
         raise typer.Exit(1)
 
 
+#: Exit codes of a sweep stopped by a signal: 128 + the signal's number, as ``granular run`` uses.
+EXIT_SIGINT, EXIT_SIGTERM = 130, 143
+
+
+def _interrupted(exc: KeyboardInterrupt, cfg, sweep_dir: Path, config: Path, out, quick: bool):
+    """Say what a stopped sweep finished and how to go on, then exit 130 (SIGINT) or 143 (SIGTERM)."""
+    import sys
+
+    from .sweep import plan_sweep
+
+    run = sys.modules.get("granular.run")  # loaded where a point was running
+    sigterm = run is not None and isinstance(exc, run.Interrupted)
+    plan = plan_sweep(cfg, sweep_dir)
+    done, todo = len(plan["done"]), len(plan["todo"]) + len(plan["failed"])
+    again = " ".join(["granular sweep", str(config), *(["--quick"] if quick else []),
+                      *(["--out", str(out)] if out is not None else [])])
+    typer.echo(f"\ngranular: sweep {cfg.name} stopped by {'SIGTERM' if sigterm else 'SIGINT'}: "
+               f"{done} of {len(cfg.points)} points finished, {todo} to do, in {sweep_dir}; the point "
+               f"that was running keeps its last checkpoint; `{again}` skips the finished points and "
+               "resumes the others", err=True)
+    raise typer.Exit(EXIT_SIGTERM if sigterm else EXIT_SIGINT)
+
+
 def _echo_warnings(rows) -> None:
-    """One line per point whose results carry warnings."""
+    """Print the legend of the flags the table shows, then one line per point whose results carry warnings."""
+    from .sweep import flag_legend
+
+    legend = flag_legend(rows)
+    if legend:
+        typer.echo(legend)
     for r in rows:
         if r.get("warnings"):
             typer.echo(f"WARNING {r['key']}: {r['warnings']}")
@@ -182,7 +212,8 @@ def report_md_command(
     sweep_dir: Optional[Path] = typer.Argument(None, help="Sweep directory of the paper's grid "
                                                "(optional with --beyond)."),
     out: Path = typer.Option(Path("docs/results.md"), "--out", "-o", help="Markdown file to write."),
-    figures: Path = typer.Option(Path("docs/figures"), "--figures", help="Folder for the (small) PNGs."),
+    figures: Optional[Path] = typer.Option(None, "--figures", help="Folder for the (small) PNGs "
+                                           "(default: figures/ beside --out, docs/figures for docs/results.md)."),
     dpi: int = typer.Option(80, "--dpi", min=20, help="PNG resolution of the embedded figures."),
     beyond: Optional[Path] = typer.Option(
         None, "--beyond", help="Instability sweep (experiments/instability-medium.toml): write the "
@@ -198,12 +229,22 @@ def report_md_command(
     """
     from .results_beyond import write_beyond_section
     from .results_doc import write_results_md
+    from .sweep import SweepDirectoryError
+    from .sweep.book import read_manifest
 
     if sweep_dir is None and beyond is None:
         _fail("give a sweep directory, --beyond SWEEP_DIR, or both")
     for label, d in (("sweep directory", sweep_dir), ("--beyond", beyond)):
         if d is not None and not d.is_dir():
             _fail(f"{label}: {d} is not a directory")
+        if d is not None:
+            try:
+                read_manifest(d)
+            except SweepDirectoryError as exc:
+                _fail(f"{label}: {exc}")
+    # the PNGs go beside the report (its image links are relative to it), never into ./docs/figures
+    # of whatever folder the command runs in
+    figures = out.parent / "figures" if figures is None else figures
     if sweep_dir is not None:
         path = write_results_md(sweep_dir, out, figures, dpi=dpi, log=typer.echo)
         typer.echo(f"wrote {path}")

@@ -24,6 +24,15 @@ from . import storage
 __all__ = ["to_json", "format_results", "ShearModeShell", "ShearModeResults", "format_shear_modes"]
 
 
+#: What ``shear_mode_label`` (analysis.local_flow.check_shear_modes: R < 1.5, 1.5-3, > 3) says
+#: of the shear-mode energy R, in words for the summary line.
+SHEAR_MODE_VERDICTS = {
+    "equipartition": "homogeneous (below 1.5)",
+    "enhanced": "enhanced long-lived shear fluctuations (1.5 to 3)",
+    "shear flow": "shear flow or vortices, not a homogeneous state (above 3)",
+}
+
+
 def _nan() -> float:
     return float("nan")
 
@@ -235,8 +244,8 @@ def format_results(res: dict) -> str:
         f"{_pm(mf.get('gamma_minus'), mf.get('gamma_minus_error'))}  M(0) "
         f"{_pm(mf.get('memory_amplitude'), mf.get('memory_amplitude_error'))}  lambda "
         f"{_pm(mf.get('memory_decay_rate'), mf.get('memory_decay_rate_error'))}  (omega1** {_pm(mf.get('omega1'))})",
-        f"L/L_c {_pm(r['L_over_Lc'])}   shear-mode energy {_pm(r['shear_mode_energy'])} x equipartition "
-        f"({r['shear_mode_label']})",
+        f"L/L_c {_pm(r['L_over_Lc'])}   shear-mode energy {_pm(r['shear_mode_energy'])} x equipartition: "
+        f"{SHEAR_MODE_VERDICTS.get(r['shear_mode_label'], r['shear_mode_label'])}",
         f"engine {_pm(r['collisions_per_second'], digits=3)} collisions/s",
     ]
     if r.get("shear_modes"):

@@ -88,8 +88,9 @@ Sweep directory layout
       config.toml          the TOML the sweep was (last) started with
       sweep.json           manifest: name, base seed, seed and key rules, git commit, points
       sweep.lock           the lock of the running sweep (holder: pid, host, UTC start)
-      runs/<key>.h5        one H5MD run file per point (granular.run.run_point)
-      runs/<key>.h5.ckpt   its checkpoint while it runs (granular.storage)
+      runs/<key>.h5md      one H5MD run file per point (granular.run.run_point; older sweeps
+                           wrote runs/<key>.h5, still read and resumed)
+      runs/<key>.h5md.ckpt its checkpoint while it runs (granular.storage)
       results/<key>.json   per finished point: params, seed, analysis dict, wall time
       errors.json          failed points: {key: {params, error_type, message, traceback, ...}}
       results.json         all finished points' records (rewritten after every point)
@@ -138,7 +139,8 @@ from .config import (DEFAULT_QUICK, GRID_AXES, PROTOCOL_KEYS, SweepConfig, Sweep
 from .execute import (RunFileBusyError, SweepSchedulerError, SweepSummary, execute_point, prepare_run_file,
                       run_sweep)
 from .keys import point_key, point_seed
-from .table import TABLE_COLUMNS, format_table, results_table, row_from_record, write_table_csv
+from .table import (FLAGS, TABLE_COLUMNS, flag_legend, format_table, results_table, row_from_record,
+                    write_table_csv)
 
 __all__ = [
     "SweepConfigError",
@@ -168,6 +170,8 @@ __all__ = [
     "write_table_csv",
     "to_jsonable",
     "TABLE_COLUMNS",
+    "FLAGS",
+    "flag_legend",
     "DEFAULT_QUICK",
     "PROTOCOL_KEYS",
     "GRID_AXES",

@@ -29,7 +29,7 @@ __all__ = [
     "SweepDirectoryError", "SweepLockedError", "SweepLock", "check_sweep_dir",
     "load_records", "load_errors", "plan_sweep", "utc_now", "utc_stamp", "to_jsonable", "nan_for_null", "write_json",
     "read_json",
-    "RUNS", "RESULTS", "ERRORS", "MANIFEST", "LOCK", "SUPERSEDED",
+    "RUNS", "RESULTS", "ERRORS", "MANIFEST", "LOCK", "SUPERSEDED", "read_manifest", "run_path",
 ]
 
 RUNS, RESULTS, ERRORS, MANIFEST, LOCK = "runs", "results", "errors.json", "sweep.json", "sweep.lock"
@@ -124,6 +124,36 @@ def read_json(path: Path, default):
 
 
 # ------------------------------------------------------------- the directory
+def read_manifest(sweep_dir) -> dict:
+    """Return a sweep's manifest ``sweep.json`` as a dict; {} where the folder has none.
+
+    Raises
+    ------
+    SweepDirectoryError
+        One line naming the file: it cannot be read, is empty, is not JSON, or holds
+        something other than a JSON object (the manifest :func:`write_manifest` writes).
+    """
+    path = Path(sweep_dir) / MANIFEST
+    if not path.exists():
+        return {}
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SweepDirectoryError(f"{path}: cannot be read ({exc})") from None
+    if not text.strip():
+        raise SweepDirectoryError(f"{path} is empty: not a sweep manifest (rerun `granular sweep` to rewrite it)")
+    try:
+        manifest = json.loads(text)
+    except ValueError as exc:
+        where = f" at line {exc.lineno} column {exc.colno}" if isinstance(exc, json.JSONDecodeError) else ""
+        raise SweepDirectoryError(f"{path} is not valid JSON{where}: not a sweep manifest "
+                                  "(rerun `granular sweep` to rewrite it)") from None
+    if not isinstance(manifest, dict):
+        raise SweepDirectoryError(f"{path} holds a JSON {type(manifest).__name__}, not the sweep manifest "
+                                  "(an object with name, points, ...; rerun `granular sweep` to rewrite it)")
+    return manifest
+
+
 def check_sweep_dir(sweep_dir, create: bool = False) -> Path:
     """Check that ``sweep_dir`` can be a sweep directory; with ``create``, make it.
 
@@ -261,6 +291,19 @@ def _record(sweep_dir: Path, pt: SweepPoint):
     return read_json(sweep_dir / RESULTS / f"{pt.key}.json", None)
 
 
+def run_path(sweep_dir: Path, pt: SweepPoint) -> Path:
+    """Return the point's run file: ``runs/<key>.h5md``, or the ``runs/<key>.h5`` of an older sweep.
+
+    The older name is kept where that file exists and the new one does not, so that an old sweep
+    folder is read, skipped and resumed as it was written.
+    """
+    path = Path(sweep_dir) / RUNS / pt.filename
+    legacy = Path(sweep_dir) / RUNS / pt.legacy_filename
+    if not path.exists() and (legacy.exists() or legacy.with_name(legacy.name + ".ckpt").exists()):
+        return legacy
+    return path
+
+
 def finished(sweep_dir: Path, pt: SweepPoint) -> bool:
     """Tell whether the point has a record with status ok and its parameters, and a run file."""
     rec = _record(sweep_dir, pt)
@@ -268,7 +311,7 @@ def finished(sweep_dir: Path, pt: SweepPoint) -> bool:
         return False
     if rec.get("params") != to_jsonable(pt.params_dict()):
         return False
-    return (sweep_dir / RUNS / pt.filename).exists()
+    return run_path(sweep_dir, pt).exists()
 
 
 def superseded(sweep_dir: Path, pt: SweepPoint) -> bool:
@@ -286,8 +329,8 @@ def move_aside(sweep_dir: Path, pt: SweepPoint) -> Optional[Path]:
     stamp = utc_stamp()
     dest = sweep_dir / SUPERSEDED
     moved = None
-    for src in (sweep_dir / RUNS / pt.filename, sweep_dir / RUNS / (pt.filename + ".ckpt"),
-                sweep_dir / RESULTS / f"{pt.key}.json"):
+    run = run_path(sweep_dir, pt)
+    for src in (run, run.with_name(run.name + ".ckpt"), sweep_dir / RESULTS / f"{pt.key}.json"):
         if src.exists():
             dest.mkdir(parents=True, exist_ok=True)
             target = dest / f"{src.name}.{stamp}"
@@ -338,7 +381,8 @@ def write_manifest(sweep_dir: Path, config: SweepConfig) -> None:
         "written_at": utc_now(),
         "git_commit": commit,
         "git_dirty": dirty,
-        "points": [{"key": p.key, "group": p.group, "replica": p.replica, "file": f"{RUNS}/{p.filename}",
+        "points": [{"key": p.key, "group": p.group, "replica": p.replica,
+                    "file": f"{RUNS}/{run_path(sweep_dir, p).name}",
                     "params": p.params_dict() if p.params is not None else p.raw, "error": p.error}
                    for p in config.points],
     })
@@ -361,7 +405,7 @@ class Book:
     def ok(self, pt: SweepPoint, info: dict) -> None:
         """Record a finished point (and drop its earlier failure)."""
         rec = {"key": pt.key, "group": pt.group, "replica": pt.replica,
-               "file": f"{RUNS}/{pt.filename}", "params": pt.params_dict(),
+               "file": f"{RUNS}/{run_path(self.dir, pt).name}", "params": pt.params_dict(),
                **{k: v for k, v in info.items() if k != "traceback"}}
         write_json(self.dir / RESULTS / f"{pt.key}.json", rec)
         if self.errors.pop(pt.key, None) is not None:
@@ -369,7 +413,7 @@ class Book:
 
     def failed(self, pt: SweepPoint, info: dict) -> None:
         """Record a failed point in errors.json."""
-        self.errors[pt.key] = {"key": pt.key, "group": pt.group, "file": f"{RUNS}/{pt.filename}",
+        self.errors[pt.key] = {"key": pt.key, "group": pt.group, "file": f"{RUNS}/{run_path(self.dir, pt).name}",
                                "params": pt.params_dict() if pt.params is not None else pt.raw, **info}
         write_json(self.dir / ERRORS, self.errors)
 

@@ -37,6 +37,13 @@ class SweepConfigError(ValueError):
     """A sweep TOML file that cannot be used (the message says which key)."""
 
 
+#: Extension of a sweep's run files, that of ``granular run``'s (granular.run.OUTPUT_EXTENSION, which
+#: imports the engine and JAX; tests/test_readme.py holds them equal); LEGACY_RUN_EXTENSION is what
+#: sweeps wrote before.
+RUN_EXTENSION = ".h5md"
+LEGACY_RUN_EXTENSION = ".h5"
+
+
 @dataclass(frozen=True)
 class SweepPoint:
     """One run of the sweep: its key, group (grid block), replica index and parameters.
@@ -54,8 +61,13 @@ class SweepPoint:
 
     @property
     def filename(self) -> str:
-        """The run file's name, ``<key>.h5``."""
-        return f"{self.key}.h5"
+        """The run file's name, ``<key>.h5md`` (H5MD 1.1, like ``granular run``'s)."""
+        return f"{self.key}{RUN_EXTENSION}"
+
+    @property
+    def legacy_filename(self) -> str:
+        """The name older sweeps gave the run file, ``<key>.h5`` (still read and resumed)."""
+        return f"{self.key}{LEGACY_RUN_EXTENSION}"
 
     @property
     def cost(self) -> float:

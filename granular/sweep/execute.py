@@ -262,11 +262,13 @@ def _run_locked(config, sweep_dir, scheduler, workers, serial, retry_failed, pro
     skipped = len(plan["done"]) + len(plan["failed"])
 
     bar = None
-    if progress:
+    if progress and sys.stderr.isatty():
         from tqdm.auto import tqdm
 
         bar = tqdm(total=total, initial=skipped + len(plan["invalid"]), unit="point",
                    desc=config.name, dynamic_ncols=True, file=sys.stderr)
+    elif progress:  # a log file or a pipe: one plain line per finished point, no terminal frames
+        bar = _LineProgress(config.name, total, skipped + len(plan["invalid"]))
 
     def record(pt: SweepPoint, info: dict) -> None:
         if info.get("status") == "ok":
@@ -279,7 +281,7 @@ def _run_locked(config, sweep_dir, scheduler, workers, serial, retry_failed, pro
             bar.set_postfix_str(f"failed={len(failed)} last={pt.key}", refresh=True)
 
     def path_of(pt):
-        return str((sweep_dir / B.RUNS / pt.filename).resolve())
+        return str(B.run_path(sweep_dir, pt).resolve())
 
     n_workers = 1
     try:
@@ -311,6 +313,24 @@ def _run_locked(config, sweep_dir, scheduler, workers, serial, retry_failed, pro
                            "load_average_end": _load_average(), "git_commit": storage.git_commit()[0]})
     B.write_json(sweep_dir / "timing.json", timing)
     return summary
+
+
+class _LineProgress:
+    """The sweep's progress where stderr is not a terminal: one line per finished point (tqdm's calls)."""
+
+    def __init__(self, name: str, total: int, initial: int):
+        self.name, self.total, self.n = name, total, initial
+
+    def update(self, k: int) -> None:
+        """Count ``k`` more finished points."""
+        self.n += k
+
+    def set_postfix_str(self, text: str, refresh: bool = True) -> None:
+        """Print ``NAME: n/total points, TEXT`` as one line."""
+        print(f"{self.name}: {self.n}/{self.total} points, {text}", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        """Nothing to clear (tqdm's call)."""
 
 
 def _run_dask(config, todo, path_of, record, point_function, client, scheduler, workers) -> int:

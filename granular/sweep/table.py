@@ -19,8 +19,37 @@ from typing import Iterable, List
 
 from .book import load_records
 
-__all__ = ["TABLE_COLUMNS", "CSV_EXTRA", "row_from_record", "results_table", "format_table",
-           "write_table_csv"]
+__all__ = ["TABLE_COLUMNS", "CSV_EXTRA", "FLAGS", "flag_legend", "row_from_record", "results_table",
+           "format_table", "write_table_csv"]
+
+#: What each mark of the ``flag`` column means. R is the shear-mode energy over equipartition
+#: (``shear_mode_energy``); the bounds 1.5 and 3 are those of analysis.local_flow.check_shear_modes
+#: (SHEAR_WARN_RATIO), which this module does not import (it reads records without JAX);
+#: tests/test_cli_polish.py holds them equal.
+FLAGS = {
+    "SHEAR": "shear-mode energy R > 3 x equipartition: shear flow or vortices, not a homogeneous "
+             "cooling state (its D is suspect)",
+    "shear+": "1.5 <= R <= 3: enhanced long-lived shear fluctuations",
+    "L>Lc": "box side beyond the Enskog critical length of the shear instability (L/L_c > 1)",
+}
+
+
+def flag_legend(rows: Iterable[dict]) -> str:
+    """Return one line that explains the flags the rows carry ("" when none carries one).
+
+    Parameters
+    ----------
+    rows : iterable of dict
+        Rows of :func:`results_table` (their ``flag`` column).
+
+    Returns
+    -------
+    str
+        ``flags: SHEAR = ...; L>Lc = ...``, in the order of :data:`FLAGS`.
+    """
+    present = {mark for r in rows for mark in str(r.get("flag") or "").split()}
+    parts = [f"{mark} = {meaning}" for mark, meaning in FLAGS.items() if mark in present]
+    return "flags: " + "; ".join(parts) if parts else ""
 
 #: (column, header, format) of the results table, in order.
 TABLE_COLUMNS = [
