@@ -91,7 +91,7 @@ def sweep_command(
     except (SweepDirectoryError, SweepSchedulerError) as exc:  # SweepLockedError: another sweep holds it
         _fail(str(exc))
     except KeyboardInterrupt as exc:  # SIGINT, or SIGTERM inside a run (granular.run.Interrupted)
-        _interrupted(exc, cfg, sweep_dir, config, out, quick)
+        _interrupted(exc, cfg, sweep_dir, config, out, quick, serial)
     typer.echo(str(summary))
     rows = results_table(sweep_dir)
     if rows:
@@ -106,7 +106,7 @@ def sweep_command(
 EXIT_SIGINT, EXIT_SIGTERM = 130, 143
 
 
-def _interrupted(exc: KeyboardInterrupt, cfg, sweep_dir: Path, config: Path, out, quick: bool):
+def _interrupted(exc: KeyboardInterrupt, cfg, sweep_dir: Path, config: Path, out, quick: bool, serial: bool):
     """Say what a stopped sweep finished and how to go on, then exit 130 (SIGINT) or 143 (SIGTERM)."""
     import sys
 
@@ -117,7 +117,7 @@ def _interrupted(exc: KeyboardInterrupt, cfg, sweep_dir: Path, config: Path, out
     plan = plan_sweep(cfg, sweep_dir)
     done, todo = len(plan["done"]), len(plan["todo"]) + len(plan["failed"])
     again = " ".join(["granular sweep", str(config), *(["--quick"] if quick else []),
-                      *(["--out", str(out)] if out is not None else [])])
+                      *(["--out", str(out)] if out is not None else []), *(["--serial"] if serial else [])])
     typer.echo(f"\ngranular: sweep {cfg.name} stopped by {'SIGTERM' if sigterm else 'SIGINT'}: "
                f"{done} of {len(cfg.points)} points finished, {todo} to do, in {sweep_dir}; the point "
                f"that was running keeps its last checkpoint; `{again}` skips the finished points and "

@@ -190,7 +190,7 @@ def test_a_stopped_serial_sweep_says_what_it_finished(runner, tmp_path, monkeypa
     assert res.exit_code == code, res.output
     (line,) = [x for x in res.stderr.splitlines() if x.strip()]
     assert f"stopped by {signal_name}" in line and "1 of 4 points finished, 3 to do" in line
-    assert f"granular sweep {cfg} --out {tmp_path / 'sw'}" in line and "Traceback" not in res.output
+    assert f"`granular sweep {cfg} --out {tmp_path / 'sw'} --serial`" in line and "Traceback" not in res.output
     # what it said holds: the rerun skips the finished point and does the rest
     res, _ = _sweep(runner, tmp_path, monkeypatch, fake_point, "--no-progress")
     assert res.exit_code == 0 and len(S.load_records(tmp_path / "sw")) == 4
