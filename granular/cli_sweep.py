@@ -8,6 +8,7 @@ Standalone (before/without granular.cli): ``python -m granular.cli_sweep --help`
 """
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 from typing import List, Optional
@@ -107,12 +108,21 @@ def _echo_warnings(rows) -> None:
             typer.echo(f"WARNING {r['key']}: {r['warnings']}")
 
 
+#: ``granular table --format``: file formats of the results table.
+TABLE_FORMATS = ("csv", "parquet", "json")
+
+
 def table_command(
     sweep_dir: Path = typer.Argument(..., help="Sweep directory."),
     csv: Optional[Path] = typer.Option(None, "--csv", help="CSV output (default SWEEP_DIR/results.csv)."),
     columns: Optional[str] = typer.Option(None, "--columns", help="Comma-separated subset of the columns."),
+    fmt: str = typer.Option("csv", "--format", help="File written: csv (the table, SWEEP_DIR/results.csv), "
+                            "parquet or json (the DataFrame of granular.sweep.load, with an error column per "
+                            "estimator, SWEEP_DIR/results.parquet|json; parquet needs pyarrow)."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output file of --format "
+                                       "(default SWEEP_DIR/results.<format>)."),
 ):
-    """Print the results table of a sweep and write it as CSV."""
+    """Print the results table of a sweep and write it as CSV, Parquet or JSON."""
     from .sweep import (
         TABLE_COLUMNS,
         format_table,
@@ -120,14 +130,25 @@ def table_command(
         results_table,
         write_table_csv,
     )
+    from .sweep.table import CSV_EXTRA
 
     if not sweep_dir.is_dir():
         _fail(f"{sweep_dir} is not a directory")
+    fmt = fmt.strip().lower()
+    if fmt not in TABLE_FORMATS:
+        _fail(f"--format must be one of {', '.join(TABLE_FORMATS)}, got {fmt!r}")
+    if csv is not None and (fmt != "csv" or out is not None):
+        _fail("--csv PATH is --format csv --out PATH: give one of them")
+    if fmt == "parquet":
+        try:
+            import pyarrow  # noqa: F401
+        except ImportError:
+            _fail("--format parquet needs pyarrow: pip install pyarrow (or granular[tables])")
     rows = results_table(sweep_dir)
     cols = None
     if columns:
         cols = tuple(c.strip() for c in columns.split(",") if c.strip())
-        known = {c[0] for c in TABLE_COLUMNS}
+        known = {c[0] for c in TABLE_COLUMNS} | set(CSV_EXTRA) | {"key"}
         bad = [c for c in cols if c not in known]
         if bad:
             _fail(f"unknown column(s) {bad}; known: {', '.join(sorted(known))}")
@@ -136,11 +157,34 @@ def table_command(
     else:
         typer.echo(format_table(rows, columns=cols))
         _echo_warnings(rows)
-    path = write_table_csv(sweep_dir, csv)
+    if fmt == "csv":
+        path = write_table_csv(sweep_dir, csv if csv is not None else out)
+    else:
+        path = _write_frame(sweep_dir, fmt, out)
     typer.echo(f"wrote {path}")
     errors = load_errors(sweep_dir)
     for key, e in errors.items():
         typer.echo(f"FAILED {key}: {e.get('error_type')}: {e.get('message')}")
+
+
+def _write_frame(sweep_dir: Path, fmt: str, out: Optional[Path]) -> Path:
+    """Write the DataFrame of granular.sweep.load as Parquet or strict JSON (NaN as null); returns the path."""
+    from .sweep import load, to_jsonable
+
+    path = out if out is not None else sweep_dir / f"results.{fmt}"
+    frame = load(sweep_dir).reset_index()
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        if fmt == "parquet":
+            frame.to_parquet(tmp, index=False)
+        else:
+            # json, not DataFrame.to_json: that rounds floats to 10 digits; NaN -> null
+            tmp.write_text(json.dumps(to_jsonable(frame.to_dict(orient="records")), indent=1) + "\n")
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        _fail(f"--out {str(path)!r}: {exc.strerror or exc}")
+    return path
 
 
 def figures_command(

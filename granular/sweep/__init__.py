@@ -5,7 +5,8 @@ points), :mod:`~granular.sweep.keys` (point keys and seeds from the exact values
 :mod:`~granular.sweep.book` (the state of every point on disk: skip / resume /
 failed records, the manifest, the directory lock),
 :mod:`~granular.sweep.execute` (the tasks, on a Dask LocalCluster, an existing
-scheduler, or serially) and :mod:`~granular.sweep.table` (the results table).
+scheduler, or serially), :mod:`~granular.sweep.table` (the results table) and
+:mod:`~granular.sweep.load` (the results as a pandas DataFrame: ``granular.sweep.load(DIR)``).
 Everything public is importable from ``granular.sweep``.
 
 A sweep is described by a TOML file (read with :mod:`tomllib`, or ``tomli`` on
@@ -138,6 +139,7 @@ from .config import (DEFAULT_QUICK, GRID_AXES, PROTOCOL_KEYS, SweepConfig, Sweep
 from .execute import (RunFileBusyError, SweepSchedulerError, SweepSummary, execute_point, prepare_run_file,
                       run_sweep)
 from .keys import point_key, point_seed
+from .load import load, to_xarray  # the function ``load`` shadows its module's name here
 from .table import TABLE_COLUMNS, format_table, results_table, row_from_record, write_table_csv
 
 __all__ = [
@@ -163,6 +165,8 @@ __all__ = [
     "load_records",
     "load_errors",
     "results_table",
+    "load",
+    "to_xarray",
     "row_from_record",
     "format_table",
     "write_table_csv",

@@ -19,7 +19,7 @@ from typing import Iterable, List
 
 from .book import load_records
 
-__all__ = ["TABLE_COLUMNS", "CSV_EXTRA", "row_from_record", "results_table", "format_table",
+__all__ = ["TABLE_COLUMNS", "CSV_EXTRA", "EXTRA_FORMATS", "row_from_record", "results_table", "format_table",
            "write_table_csv"]
 
 #: (column, header, format) of the results table, in order.
@@ -52,6 +52,10 @@ TABLE_COLUMNS = [
 ]
 #: Row keys written to the CSV after the columns.
 CSV_EXTRA = ["dimension", "wall_time", "collisions_per_second", "warnings"]
+
+#: Format of the CSV's columns outside TABLE_COLUMNS, which ``format_table(columns=...)`` shows when named.
+EXTRA_FORMATS = {"key": "s", "dimension": "d", "wall_time": ".3g", "collisions_per_second": ".3g",
+                 "warnings": "s"}
 
 #: Row key -> results key, for the columns that are results keys under another name.
 _RENAMED = {"D_cell_over_D_enskog": "D_over_D_enskog_cell",
@@ -154,9 +158,12 @@ def format_table(rows: Iterable[dict], columns=None) -> str:
     """Format ``rows`` as a fixed-width text table.
 
     All of :data:`TABLE_COLUMNS` by default, else the columns named in ``columns``,
-    in the table's order.
+    in the table's order, followed by those of :data:`EXTRA_FORMATS` (the CSV's other
+    columns, e.g. ``warnings``) that ``columns`` names.
     """
     cols = [c for c in TABLE_COLUMNS if columns is None or c[0] in columns]
+    if columns is not None:  # the CSV's other columns, after the table's, in the order given
+        cols += [(k, k, EXTRA_FORMATS[k]) for k in columns if k in EXTRA_FORMATS and k not in {c[0] for c in cols}]
     cells = [[h for _, h, _ in cols]] + [[_fmt(r.get(k), f) for k, _, f in cols] for r in rows]
     widths = [max(len(row[i]) for row in cells) for i in range(len(cols))]
     lines = ["  ".join(c.rjust(w) for c, w in zip(row, widths, strict=True)) for row in cells]
