@@ -9,12 +9,100 @@ Axes. Inputs may be NumPy or JAX arrays; lines carry exactly the data passed
 * :func:`plot_msd` — MSD vs s* (Fig. 2), optionally with the fitted line;
 * :func:`plot_theory_comparison` — D_MD/D_E vs α with error bars (Figs. 5, 8–11);
 * :func:`plot_temperature` — T**(s*) (Fig. 1).
+
+One style for every figure of the package (``granular figures``, ``granular plot``):
+:data:`PAPER_STYLE` (matplotlib rcParams: one journal column, :data:`COLUMN_WIDTH`
+inches wide, at :data:`DPI`, so a PNG is >= 1000 px wide; 8 pt text; legends placed
+where they cover the fewest data points), applied by :func:`paper_style`, and
+:func:`plain_log_ticks`, which labels a log axis with plain numbers ("6", not
+"6x10^0").
 """
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["plot_vacf", "plot_log_vacf", "plot_msd", "plot_theory_comparison", "plot_temperature"]
+__all__ = ["plot_vacf", "plot_log_vacf", "plot_msd", "plot_theory_comparison", "plot_temperature",
+           "COLUMN_WIDTH", "FIGSIZE", "DPI", "PAPER_STYLE", "paper_style", "plain_log_ticks"]
+
+#: Width of one journal column (inches): the default figure width.
+COLUMN_WIDTH = 3.4
+#: Default figure size (inches): a column wide, 3:4 high.
+FIGSIZE = (COLUMN_WIDTH, 0.75 * COLUMN_WIDTH)
+#: Default resolution of raster output (dots per inch): 3.4 in x 300 dpi = 1020 px.
+DPI = 300
+#: matplotlib rcParams of every figure (:func:`paper_style`).
+PAPER_STYLE = {
+    "figure.figsize": FIGSIZE,
+    "figure.dpi": 100,
+    "savefig.dpi": DPI,
+    "figure.constrained_layout.use": True,
+    "font.size": 8.0,
+    "axes.titlesize": 8.0,
+    "axes.labelsize": 8.0,
+    "xtick.labelsize": 7.0,
+    "ytick.labelsize": 7.0,
+    "legend.fontsize": 7.0,
+    "legend.loc": "best",
+    "legend.frameon": False,
+    "lines.linewidth": 1.0,
+    "lines.markersize": 4.0,
+    "axes.linewidth": 0.6,
+    "xtick.major.width": 0.6,
+    "ytick.major.width": 0.6,
+    "axes.formatter.use_mathtext": True,
+}
+
+
+def paper_style():
+    """Return a context manager that applies :data:`PAPER_STYLE` to the figures made inside it.
+
+    Returns
+    -------
+    contextlib.AbstractContextManager
+        ``matplotlib.rc_context(PAPER_STYLE)``.
+    """
+    import matplotlib
+
+    return matplotlib.rc_context(PAPER_STYLE)
+
+
+def _plain(value, _pos=None) -> str:
+    """Format a tick value as a plain number: 6, 0.2, 20 (never 6x10^0)."""
+    return f"{value:g}" if value > 0 else ""
+
+
+def plain_log_ticks(ax, axis: str = "y"):
+    """Label a log axis with plain numbers ("0.5", "6", "20") instead of powers of ten.
+
+    Minor ticks (2-9 times a power of ten) are labelled too when the axis spans less
+    than two decades, where major ticks alone would leave at most one label.
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes
+        The Axes.
+    axis : {"x", "y", "both"}
+        Which axis (only those on a log scale are changed).
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        ``ax``.
+    """
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    for name in ("x", "y") if axis == "both" else (axis,):
+        a = ax.xaxis if name == "x" else ax.yaxis
+        if a.get_scale() != "log":
+            continue
+        lo, hi = sorted(ax.get_xlim() if name == "x" else ax.get_ylim())
+        a.set_major_formatter(FuncFormatter(_plain))
+        if lo > 0 and hi / lo < 100.0:
+            a.set_minor_locator(LogLocator(base=10.0, subs=(2.0, 3.0, 5.0)))
+            a.set_minor_formatter(FuncFormatter(_plain))
+        else:
+            a.set_minor_formatter(NullFormatter())
+    return ax
 
 
 def _axes(ax):

@@ -1,4 +1,4 @@
-"""Command line: ``granular run | analyze | info``.
+"""Command line: ``granular run | analyze | info | plot``.
 
 JAX is configured (float64, persistent compilation cache) once, by
 :func:`granular._jax.configure`, before anything imports the analysis stack;
@@ -376,6 +376,39 @@ def info_command(
                 typer.echo(f"  {k:18s} {p[k]}")
     if info["state"] != "complete":
         raise typer.Exit(2)
+
+
+@app.command("plot")
+def plot_command(
+    file: Path = typer.Argument(..., help="Run file (.h5md, .h5)."),
+    fmt: str = typer.Option("png", "--format", help="png, pdf or svg."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output folder (default: the run file's folder)."),
+    dpi: Optional[int] = typer.Option(None, "--dpi", min=20, help="Resolution (dots per inch) of raster output "
+                                      "(default 300: PNGs of one journal column, 1020 px wide)."),
+):
+    """Draw one run's figures: ln C vs Enskog, MSD, T**(s*), C_perp(k, s), velocity distribution, memory fit.
+
+    Files RUN_<panel>.<format>; a panel whose data the file lacks is skipped with one line.
+    """
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    from . import storage
+    from .plots import DPI, render_run
+
+    fmt = fmt.strip().lower().lstrip(".")
+    if fmt not in ("png", "pdf", "svg"):
+        fail(f"--format must be one of png, pdf, svg, got {fmt!r}")
+    if out is not None and out.exists() and not out.is_dir():
+        fail(f"--out {str(out)!r} is not a folder")
+    try:
+        st = storage.file_state(file)
+        if st["state"] == "damaged":
+            fail(f"{file}: damaged run file: {st['problems'][0]}")
+        done = render_run(file, out, fmt=fmt, dpi=DPI if dpi is None else dpi, log=typer.echo)
+    except storage.RunFileError as exc:
+        fail(str(exc))
+    except OSError as exc:
+        fail(f"{file}: {exc.strerror or exc}")
+    typer.echo(f"{len(done)} figures written")
 
 
 # granular sweep | table | figures | report-md (granular/cli_sweep.py)

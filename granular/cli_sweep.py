@@ -192,10 +192,13 @@ def figures_command(
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output folder (default SWEEP_DIR/figures)."),
     only: Optional[str] = typer.Option(None, "--only", help="Comma-separated figure numbers, e.g. 1,5,9."),
     fmt: str = typer.Option("png", "--format", help="png, pdf or svg."),
-    dpi: int = typer.Option(150, "--dpi", min=20, help="Resolution (dots per inch) of raster output."),
+    dpi: Optional[int] = typer.Option(None, "--dpi", min=20, help="Resolution (dots per inch) of raster "
+                                      "output (default 300: PNGs of one journal column, 1020 px wide)."),
 ):
     """Render the paper's Figures 1-11 as PNG, PDF or SVG (a figure without data is skipped with a message)."""
-    from .figures import render_figures
+    from .figures import DPI, render_figures
+
+    dpi = DPI if dpi is None else dpi
 
     if not sweep_dir.is_dir():
         _fail(f"{sweep_dir} is not a directory")

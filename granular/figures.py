@@ -35,6 +35,7 @@ from typing import Dict, Iterable, List, Optional, Sequence
 import numpy as np
 
 from analysis.constants import INITIAL_TEMPERATURE, LOG_CUT
+from analysis.plotting import DPI, FIGSIZE, paper_style, plain_log_ticks
 
 from .replicas import replica_value
 
@@ -54,6 +55,7 @@ __all__ = [
     "fig05_theory_ratio",
     "fig06_log_vacf_elastic",
     "fig07_log_vacf_inelastic",
+    "inelastic_alpha",
     "fig08_system_size",
     "fig09_local_flow_025",
     "fig10_local_flow_050",
@@ -63,13 +65,13 @@ __all__ = [
 #: Paper densities and their Fig. 5 symbols: (marker, filled).
 DENSITY_STYLE = {0.1: ("o", True), 0.25: ("^", True), 0.5: ("o", False), 0.75: ("^", False)}
 ALPHA_COLORS = {1.0: "C0", 0.9: "C5", 0.8: "C4", 0.7: "C1", 0.6: "C6", 0.5: "C3"}
-#: Default size of one figure (inches): a single journal column at full width.
-FIGSIZE = (6.4, 4.8)
+# FIGSIZE (one journal column, inches) and DPI (>= 1000 px wide PNGs) are analysis.plotting's, the one
+# style of every figure (analysis.plotting.PAPER_STYLE, applied by render_figures).
 #: Output formats of :func:`render_figures` (matplotlib backends that need nothing extra).
 FORMATS = ("png", "pdf", "svg")
 #: A D/D_E axis turns logarithmic when its largest value exceeds its smallest by this factor.
 LOG_AXIS_SPAN = 5.0
-TITLE_SIZE, LEGEND_SIZE = 10, 8
+TITLE_SIZE, LEGEND_SIZE = 8, 7
 
 
 class MissingData(LookupError):
@@ -346,6 +348,7 @@ def _log_axis_if_wide(ax, values) -> bool:
     v = np.asarray([x for x in np.ravel(values) if np.isfinite(x) and x > 0], float)
     if v.size >= 2 and v.max() / v.min() > LOG_AXIS_SPAN:
         ax.set_yscale("log")
+        plain_log_ticks(ax, "y")  # "6", not "6x10^0"
         return True
     return False
 
@@ -714,6 +717,49 @@ def fig06_log_vacf_elastic(data: SweepData, ax=None, n=None, densities=(0.1, 0.2
     return ax
 
 
+def inelastic_alpha(data: SweepData, n=None, alpha: float = 0.7) -> float:
+    """Return the restitution Fig. 7 draws: ``alpha`` if the sweep has it at N, else the nearest α < 1.
+
+    Parameters
+    ----------
+    data : SweepData
+        The sweep.
+    n : int, optional
+        System size (default: the smallest N of the sweep).
+    alpha : float
+        The restitution asked for (the paper's 0.7).
+
+    Returns
+    -------
+    float
+        The α drawn (and named in the title and the file name).
+
+    Raises
+    ------
+    MissingData
+        Without an inelastic point at N.
+    """
+    n = data.main_size(n)
+    have = data.restitutions(n=n)
+    if any(_close(alpha, h, 1e-6) for h in have):
+        return float(alpha)
+    inel = [h for h in have if h < 1.0]
+    if not inel:
+        raise MissingData(f"no inelastic points at N={n}")
+    return float(min(inel, key=lambda h: abs(h - alpha)))
+
+
+def _file_stem(name: str, data: SweepData) -> str:
+    """Return the file name of a figure: Fig. 7's names the α it draws (fig07_log_vacf_alpha08 without 0.7)."""
+    if name == "fig07_log_vacf_alpha07":
+        try:
+            alpha = inelastic_alpha(data)
+        except MissingData:
+            return name
+        return "fig07_log_vacf_alpha" + f"{alpha:g}".replace(".", "")
+    return name
+
+
 def fig07_log_vacf_inelastic(data: SweepData, ax=None, n=None, alpha=0.7,
                              densities=(0.1, 0.25, 0.5, 0.75)):
     """Draw Fig. 7: as Fig. 6 at alpha = 0.7.
@@ -745,12 +791,7 @@ def fig07_log_vacf_inelastic(data: SweepData, ax=None, n=None, alpha=0.7,
     """
     ax = _axes(ax)
     n = data.main_size(n)
-    have = data.restitutions(n=n)
-    if not any(_close(alpha, h, 1e-6) for h in have):
-        inel = [h for h in have if h < 1.0]
-        if not inel:
-            raise MissingData(f"no inelastic points at N={n}")
-        alpha = min(inel, key=lambda h: abs(h - alpha))
+    alpha = inelastic_alpha(data, n, alpha)
     _log_vacf(data, ax, n, alpha, densities, fits=True)
     ax.set_title(fr"Fig. 7  $\alpha={alpha:g}$, N={n}", fontsize=TITLE_SIZE)
     return ax
@@ -960,7 +1001,7 @@ def _selected(only: Optional[Iterable]) -> List[str]:
     return out
 
 
-def render_figures(sweep_dir, out_dir=None, only: Optional[Sequence] = None, dpi: int = 150,
+def render_figures(sweep_dir, out_dir=None, only: Optional[Sequence] = None, dpi: int = DPI,
                    figsize=FIGSIZE, log=print, fmt: str = "png") -> Dict[str, Optional[str]]:
     """Render the paper's Figures 1-11; returns {name: path or None}.
 
@@ -969,8 +1010,9 @@ def render_figures(sweep_dir, out_dir=None, only: Optional[Sequence] = None, dpi
     sweep_dir : a sweep directory (``granular sweep``).
     out_dir : folder for the files (default ``SWEEP_DIR/figures``).
     only : figure numbers or names (default: all eleven).
-    dpi : resolution in dots per inch (raster formats; PDF/SVG embed it for markers only).
-    figsize : (width, height) in inches.
+    dpi : resolution in dots per inch (raster formats; PDF/SVG embed it for markers only); the
+        default with the default figsize gives PNGs 1020 px wide.
+    figsize : (width, height) in inches (default: one journal column, analysis.plotting.FIGSIZE).
     log : called with one line per figure (written / skipped and why).
     fmt : ``"png"``, ``"pdf"`` or ``"svg"``.
 
@@ -1003,16 +1045,17 @@ def render_figures(sweep_dir, out_dir=None, only: Optional[Sequence] = None, dpi
     out_dir.mkdir(parents=True, exist_ok=True)
     done: Dict[str, Optional[str]] = {}
     for name in names:
-        fig, ax = plt.subplots(figsize=figsize, layout="constrained")
-        try:
-            FIGURES[name](data, ax=ax)
-        except MissingData as exc:
-            plt.close(fig)
-            done[name] = None
-            log(f"skipped {name}: {exc}")
-            continue
-        path = out_dir / f"{name}.{fmt}"
-        fig.savefig(path, dpi=dpi, format=fmt)
+        with paper_style():
+            fig, ax = plt.subplots(figsize=figsize, layout="constrained")
+            try:
+                FIGURES[name](data, ax=ax)
+            except MissingData as exc:
+                plt.close(fig)
+                done[name] = None
+                log(f"skipped {name}: {exc}")
+                continue
+            path = out_dir / f"{_file_stem(name, data)}.{fmt}"
+            fig.savefig(path, dpi=dpi, format=fmt)
         plt.close(fig)
         done[name] = str(path)
         log(f"wrote {path}")
