@@ -110,6 +110,8 @@ def _echo_warnings(rows) -> None:
 
 #: ``granular table --format``: file formats of the results table.
 TABLE_FORMATS = ("csv", "parquet", "json")
+#: Their default files in the sweep folder (results.json holds the sweep's records: not that name).
+TABLE_FILES = {"csv": "results.csv", "parquet": "results.parquet", "json": "results_table.json"}
 
 
 def table_command(
@@ -118,9 +120,10 @@ def table_command(
     columns: Optional[str] = typer.Option(None, "--columns", help="Comma-separated subset of the columns."),
     fmt: str = typer.Option("csv", "--format", help="File written: csv (the table, SWEEP_DIR/results.csv), "
                             "parquet or json (the DataFrame of granular.sweep.load, with an error column per "
-                            "estimator, SWEEP_DIR/results.parquet|json; parquet needs pyarrow)."),
+                            "estimator: SWEEP_DIR/results.parquet, SWEEP_DIR/results_table.json; parquet "
+                            "needs pyarrow)."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output file of --format "
-                                       "(default SWEEP_DIR/results.<format>)."),
+                                       "(default: in SWEEP_DIR, as above)."),
 ):
     """Print the results table of a sweep and write it as CSV, Parquet or JSON."""
     from .sweep import (
@@ -171,7 +174,7 @@ def _write_frame(sweep_dir: Path, fmt: str, out: Optional[Path]) -> Path:
     """Write the DataFrame of granular.sweep.load as Parquet or strict JSON (NaN as null); returns the path."""
     from .sweep import load, to_jsonable
 
-    path = out if out is not None else sweep_dir / f"results.{fmt}"
+    path = out if out is not None else sweep_dir / TABLE_FILES[fmt]
     frame = load(sweep_dir).reset_index()
     tmp = path.with_name(path.name + ".tmp")
     try:

@@ -2,7 +2,9 @@
 
 A run file is an H5MD 1.1 file (https://www.nongnu.org/h5md/h5md.html), readable
 by pyh5md and by MDAnalysis (``convert_units=False``; the particle datasets carry
-no ``unit`` attribute because the paper's reduced units are not SI-like units).
+no ``unit`` attribute because the paper's reduced units are not SI-like units; the
+/observables datasets carry H5MD 1.1 ``unit`` attributes, :data:`OBSERVABLE_UNITS`).
+Every group and dataset is described in docs/file-format.md.
 Units everywhere are the paper's reduced units (``/parameters/units``).
 
 Layout (S samples, F trajectory frames, B analysis blocks, N particles, d dims)::
@@ -114,6 +116,13 @@ UNITS = {
     "vacf": "<v**(s*) . v**(0)> in (ell/s*)^2; C_vv* dimensionless",
     "msd": "ell^2",
 }
+
+#: H5MD 1.1 units module (``/h5md/modules/units``): the unit system, and the ``unit`` attribute of the
+#: /observables datasets with a dimension (the unit symbols ``ell``, the length of UNITS, and ``s_star``, the
+#: time s*). The /particles datasets carry none: MDAnalysis refuses a unit it does not know.
+UNIT_SYSTEM = "reduced units of Lutsko, Brey & Dufty, PRE 65, 051304 (2002): ell = 1/(n sigma^(d-1)), s_star = s*"
+OBSERVABLE_UNITS = {"time": "s_star", "temperature/value": "ell2 s_star-2", "temperature_cell/value": "ell2 s_star-2",
+                    "temperature_fourier/value": "ell2 s_star-2", "msd_single_origin/value": "ell2"}
 
 PER_SAMPLE = ("temperature", "temperature_cell", "temperature_fourier", "collisions",
               "msd_single_origin", "shear_mode_ratio")
@@ -828,6 +837,13 @@ class RunFile:
                 g["step"] = first["step"]
                 g["time"] = first["time"]
                 self._series(g, "value", shapes.get(name, ()), dtype, rows)
+        um = h.create_group("modules/units")
+        um.attrs["version"] = np.array([1, 0], dtype=np.int32)
+        um.attrs["system"] = np.bytes_(UNIT_SYSTEM)
+        obs[f"{PER_SAMPLE[0]}/time"].attrs["unit"] = np.bytes_(OBSERVABLE_UNITS["time"])  # shared by all
+        for name, unit in OBSERVABLE_UNITS.items():
+            if name != "time":
+                obs[name].attrs["unit"] = np.bytes_(unit)  # fixed-length ASCII, as H5MD 1.1 asks
 
         a = f.create_group("analysis")
         a.attrs["description"] = (

@@ -155,6 +155,10 @@ def test_table_command_formats_and_columns(sweep_dir, tmp_path, monkeypatch):
     frame = S.load(sweep_dir).reset_index()
     assert len(recs) == 8 and [x["D_green_kubo"] for x in recs] == list(frame["D_green_kubo"])
     assert all(x["a2_error"] is None for x in recs)
+    records = (sweep_dir / "results.json").read_text()
+    r = runner.invoke(app, ["table", str(sweep_dir), "--format", "json"])  # default: beside, not over, results.json
+    assert r.exit_code == 0 and (sweep_dir / "results_table.json").read_text() == text, r.output
+    assert (sweep_dir / "results.json").read_text() == records
     if __import__("importlib").util.find_spec("pyarrow") is not None:
         r = runner.invoke(app, ["table", str(sweep_dir), "--format", "parquet", "-o", str(tmp_path / "t.parquet")])
         assert r.exit_code == 0, r.output
