@@ -384,7 +384,7 @@ def plot_command(
     fmt: str = typer.Option("png", "--format", help="png, pdf or svg."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output folder (default: the run file's folder)."),
     dpi: Optional[int] = typer.Option(None, "--dpi", min=20, help="Resolution (dots per inch) of raster output "
-                                      "(default 300: PNGs of one journal column, 1020 px wide)."),
+                                      "(default: PNGs of one journal column, 1020 px wide)."),
 ):
     """Draw one run's figures: ln C vs Enskog, MSD, T**(s*), C_perp(k, s), velocity distribution, memory fit.
 

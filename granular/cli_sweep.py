@@ -196,7 +196,8 @@ def figures_command(
     only: Optional[str] = typer.Option(None, "--only", help="Comma-separated figure numbers, e.g. 1,5,9."),
     fmt: str = typer.Option("png", "--format", help="png, pdf or svg."),
     dpi: Optional[int] = typer.Option(None, "--dpi", min=20, help="Resolution (dots per inch) of raster "
-                                      "output (default 300: PNGs of one journal column, 1020 px wide)."),
+                                      "output (default: analysis.plotting.DPI, PNGs of one journal column "
+                                      "1020 px wide)."),
 ):
     """Render the paper's Figures 1-11 as PNG, PDF or SVG (a figure without data is skipped with a message)."""
     from .figures import DPI, render_figures
@@ -233,7 +234,8 @@ def report_md_command(
                                                "(optional with --beyond)."),
     out: Path = typer.Option(Path("docs/results.md"), "--out", "-o", help="Markdown file to write."),
     figures: Path = typer.Option(Path("docs/figures"), "--figures", help="Folder for the (small) PNGs."),
-    dpi: int = typer.Option(80, "--dpi", min=20, help="PNG resolution of the embedded figures."),
+    dpi: Optional[int] = typer.Option(None, "--dpi", min=20, help="PNG resolution of the embedded figures "
+                                      "(default: the figures' style, analysis.plotting.DPI: >= 1000 px wide)."),
     beyond: Optional[Path] = typer.Option(
         None, "--beyond", help="Instability sweep (experiments/instability-medium.toml): write the "
         "'Beyond the paper' section from it (alone, it replaces only that section of --out)."),
@@ -254,6 +256,8 @@ def report_md_command(
     for label, d in (("sweep directory", sweep_dir), ("--beyond", beyond)):
         if d is not None and not d.is_dir():
             _fail(f"{label}: {d} is not a directory")
+    if dpi is None:
+        from analysis.plotting import DPI as dpi
     if sweep_dir is not None:
         path = write_results_md(sweep_dir, out, figures, dpi=dpi, log=typer.echo)
         typer.echo(f"wrote {path}")
