@@ -59,14 +59,16 @@ def _stored(run_file):
 def test_every_panel_renders_at_every_format(run_file, figures, tmp_path):
     figs, lines = figures
     assert list(figs) == list(P.PANELS) and lines == []
-    for fmt in ("png", "pdf", "svg"):
-        log = []
-        done = P.render_run(run_file, tmp_path / fmt, fmt=fmt, log=log.append)
-        assert list(done) == list(P.PANELS) and len(log) == len(P.PANELS)
-        for path in done.values():
-            assert path.endswith(f".{fmt}") and open(path, "rb").read(5).startswith(MAGIC[fmt])
-    for path in (tmp_path / "png").iterdir():  # the default: a column (3.4 in) at 300 dpi
-        assert _png_size(path)[0] >= 1000
+    log = []
+    done = P.render_run(run_file, tmp_path / "png", log=log.append)  # the files granular plot writes
+    assert list(done) == list(P.PANELS) and len(log) == len(P.PANELS)
+    for path in done.values():  # the default: a column (3.4 in) at 300 dpi
+        assert path.endswith(".png") and _png_size(path)[0] >= 1000
+    for name, fig in figs.items():  # PDF here; SVG through `granular plot --format svg` (test_plot_command)
+        path = tmp_path / f"{name}.pdf"
+        with P.paper_style():
+            fig.savefig(path, format="pdf")
+        assert open(path, "rb").read(5).startswith(MAGIC["pdf"])
     with pytest.raises(ValueError, match="format must be one of"):
         P.render_run(run_file, tmp_path, fmt="jpeg")
     with pytest.raises(ValueError, match="dpi must be"):
@@ -175,7 +177,8 @@ def test_plot_command(run_file, tmp_path):
     r = runner.invoke(app, ["plot", run_file, "--format", "svg", "-o", str(tmp_path / "out")])
     assert r.exit_code == 0, r.output
     assert "6 figures written" in r.output
-    assert len(list((tmp_path / "out").glob("*.svg"))) == 6
+    svgs = sorted((tmp_path / "out").glob("*.svg"))
+    assert len(svgs) == 6 and all(p.read_bytes().startswith(MAGIC["svg"]) for p in svgs)
     for args, word in ((["plot", run_file, "--format", "gif"], "--format"),
                        (["plot", str(tmp_path / "nope.h5")], "nope.h5")):
         r = runner.invoke(app, args)
