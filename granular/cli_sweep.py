@@ -8,6 +8,7 @@ Standalone (before/without granular.cli): ``python -m granular.cli_sweep --help`
 """
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 from typing import List, Optional
@@ -137,12 +138,24 @@ def _echo_warnings(rows) -> None:
             typer.echo(f"WARNING {r['key']}: {r['warnings']}")
 
 
+#: ``granular table --format``: file formats of the results table.
+TABLE_FORMATS = ("csv", "parquet", "json")
+#: Their default files in the sweep folder (results.json holds the sweep's records: not that name).
+TABLE_FILES = {"csv": "results.csv", "parquet": "results.parquet", "json": "results_table.json"}
+
+
 def table_command(
     sweep_dir: Path = typer.Argument(..., help="Sweep directory."),
     csv: Optional[Path] = typer.Option(None, "--csv", help="CSV output (default SWEEP_DIR/results.csv)."),
     columns: Optional[str] = typer.Option(None, "--columns", help="Comma-separated subset of the columns."),
+    fmt: str = typer.Option("csv", "--format", help="File written: csv (the table, SWEEP_DIR/results.csv), "
+                            "parquet or json (the DataFrame of granular.sweep.load, with an error column per "
+                            "estimator: SWEEP_DIR/results.parquet, SWEEP_DIR/results_table.json; parquet "
+                            "needs pyarrow)."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output file of --format "
+                                       "(default: in SWEEP_DIR, as above)."),
 ):
-    """Print the results table of a sweep and write it as CSV."""
+    """Print the results table of a sweep and write it as CSV, Parquet or JSON."""
     from .sweep import (
         TABLE_COLUMNS,
         format_table,
@@ -150,14 +163,25 @@ def table_command(
         results_table,
         write_table_csv,
     )
+    from .sweep.table import CSV_EXTRA
 
     if not sweep_dir.is_dir():
         _fail(f"{sweep_dir} is not a directory")
+    fmt = fmt.strip().lower()
+    if fmt not in TABLE_FORMATS:
+        _fail(f"--format must be one of {', '.join(TABLE_FORMATS)}, got {fmt!r}")
+    if csv is not None and (fmt != "csv" or out is not None):
+        _fail("--csv PATH is --format csv --out PATH: give one of them")
+    if fmt == "parquet":
+        try:
+            import pyarrow  # noqa: F401
+        except ImportError:
+            _fail("--format parquet needs pyarrow: pip install pyarrow (or granular[tables])")
     rows = results_table(sweep_dir)
     cols = None
     if columns:
         cols = tuple(c.strip() for c in columns.split(",") if c.strip())
-        known = {c[0] for c in TABLE_COLUMNS}
+        known = {c[0] for c in TABLE_COLUMNS} | set(CSV_EXTRA) | {"key"}
         bad = [c for c in cols if c not in known]
         if bad:
             _fail(f"unknown column(s) {bad}; known: {', '.join(sorted(known))}")
@@ -166,11 +190,34 @@ def table_command(
     else:
         typer.echo(format_table(rows, columns=cols))
         _echo_warnings(rows)
-    path = write_table_csv(sweep_dir, csv)
+    if fmt == "csv":
+        path = write_table_csv(sweep_dir, csv if csv is not None else out)
+    else:
+        path = _write_frame(sweep_dir, fmt, out)
     typer.echo(f"wrote {path}")
     errors = load_errors(sweep_dir)
     for key, e in errors.items():
         typer.echo(f"FAILED {key}: {e.get('error_type')}: {e.get('message')}")
+
+
+def _write_frame(sweep_dir: Path, fmt: str, out: Optional[Path]) -> Path:
+    """Write the DataFrame of granular.sweep.load as Parquet or strict JSON (NaN as null); returns the path."""
+    from .sweep import load, to_jsonable
+
+    path = out if out is not None else sweep_dir / TABLE_FILES[fmt]
+    frame = load(sweep_dir).reset_index()
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        if fmt == "parquet":
+            frame.to_parquet(tmp, index=False)
+        else:
+            # json, not DataFrame.to_json: that rounds floats to 10 digits; NaN -> null
+            tmp.write_text(json.dumps(to_jsonable(frame.to_dict(orient="records")), indent=1) + "\n")
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        _fail(f"--out {str(path)!r}: {exc.strerror or exc}")
+    return path
 
 
 def figures_command(
@@ -178,10 +225,14 @@ def figures_command(
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output folder (default SWEEP_DIR/figures)."),
     only: Optional[str] = typer.Option(None, "--only", help="Comma-separated figure numbers, e.g. 1,5,9."),
     fmt: str = typer.Option("png", "--format", help="png, pdf or svg."),
-    dpi: int = typer.Option(150, "--dpi", min=20, help="Resolution (dots per inch) of raster output."),
+    dpi: Optional[int] = typer.Option(None, "--dpi", min=20, help="Resolution (dots per inch) of raster "
+                                      "output (default: analysis.plotting.DPI, PNGs of one journal column "
+                                      "1020 px wide)."),
 ):
     """Render the paper's Figures 1-11 as PNG, PDF or SVG (a figure without data is skipped with a message)."""
-    from .figures import render_figures
+    from .figures import DPI, render_figures
+
+    dpi = DPI if dpi is None else dpi
 
     if not sweep_dir.is_dir():
         _fail(f"{sweep_dir} is not a directory")
@@ -214,7 +265,8 @@ def report_md_command(
     out: Path = typer.Option(Path("docs/results.md"), "--out", "-o", help="Markdown file to write."),
     figures: Optional[Path] = typer.Option(None, "--figures", help="Folder for the (small) PNGs "
                                            "(default: figures/ beside --out, docs/figures for docs/results.md)."),
-    dpi: int = typer.Option(80, "--dpi", min=20, help="PNG resolution of the embedded figures."),
+    dpi: Optional[int] = typer.Option(None, "--dpi", min=20, help="PNG resolution of the embedded figures "
+                                      "(default: the figures' style, analysis.plotting.DPI: >= 1000 px wide)."),
     beyond: Optional[Path] = typer.Option(
         None, "--beyond", help="Instability sweep (experiments/instability-medium.toml): write the "
         "'Beyond the paper' section from it (alone, it replaces only that section of --out)."),
@@ -245,6 +297,8 @@ def report_md_command(
     # the PNGs go beside the report (its image links are relative to it), never into ./docs/figures
     # of whatever folder the command runs in
     figures = out.parent / "figures" if figures is None else figures
+    if dpi is None:
+        from analysis.plotting import DPI as dpi
     if sweep_dir is not None:
         path = write_results_md(sweep_dir, out, figures, dpi=dpi, log=typer.echo)
         typer.echo(f"wrote {path}")
