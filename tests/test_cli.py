@@ -236,9 +236,14 @@ def test_cli_sets_float64_before_jax(tmp_path):
     import sys
 
     env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
-    code = "import granular.cli, jax, jax.numpy as jnp; print(jax.config.jax_enable_x64, jnp.zeros(1).dtype)"
+    # importing the CLI changes nothing; its main() configures the process before any command
+    code = ("import sys, granular.cli; print('jax' in sys.modules, __import__('os').environ.get('JAX_ENABLE_X64')); "
+            "sys.argv = ['granular', '--version']\ntry:\n    granular.cli.main()\nexcept SystemExit:\n    pass\n"
+            "import jax, jax.numpy as jnp; print(jax.config.jax_enable_x64, jnp.zeros(1).dtype)")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
-    assert out.stdout.split() == ["True", "float64"], out.stderr
+    lines = out.stdout.split("\n")
+    assert lines[0].split() == ["False", "None"], out.stderr
+    assert lines[-2].split() == ["True", "float64"], out.stdout + out.stderr
 
 
 def test_analyze_of_a_finished_file_reads_its_results_without_jax(done):

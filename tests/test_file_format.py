@@ -168,7 +168,7 @@ def test_every_sweep_file_is_documented_and_every_documented_file_exists(tmp_pat
             continue  # their rows describe the folders
         have.add(KEY.sub("<key>", rel))
     assert have - doc == set(), "in the sweep folder, not in docs/file-format.md"
-    absent = {"runs/<key>.h5.ckpt", "calibration.json", "notes.md"}  # only while running / made by hand
+    absent = {"runs/<key>.h5md.ckpt", "calibration.json", "notes.md"}  # only while running / made by hand
     if __import__("importlib").util.find_spec("pyarrow") is None:
         absent.add("results.parquet")
     assert doc - have == absent
