@@ -858,6 +858,26 @@ class _Run:
             if self.eng.collisions < target_total:
                 self.checkpoint()
 
+    def _phases(self, bar: _Progress) -> None:
+        """Run what is left of the paper's melt, equilibration and production (granular.protocol: other stages)."""
+        p = self.params
+        if self.phase == "melt":
+            bar.phase("melt")
+            self._advance(p.melt, bar)
+            self.eng.set_dynamics(p.restitution, self.w_star, p.tc)
+            self.phase = "equilibration"
+            self.checkpoint()
+        if self.phase == "equilibration":
+            bar.phase("equilibration")
+            self._advance(p.melt + p.equilibration, bar)
+            self.eng.start_production()
+            self.phase = "production"
+            self.checkpoint()
+        if self.phase == "production":
+            bar.phase("production")
+            self._production(bar)
+            self.phase = "done"
+
     def execute(self) -> dict:
         p = self.params
         total = p.melt + p.equilibration + p.production
@@ -865,22 +885,7 @@ class _Run:
         bar = _Progress(self.options.progress, total, done, self.phase)
         try:
             with _sigterm_as_interrupt() as self._stop:
-                if self.phase == "melt":
-                    bar.phase("melt")
-                    self._advance(p.melt, bar)
-                    self.eng.set_dynamics(p.restitution, self.w_star, p.tc)
-                    self.phase = "equilibration"
-                    self.checkpoint()
-                if self.phase == "equilibration":
-                    bar.phase("equilibration")
-                    self._advance(p.melt + p.equilibration, bar)
-                    self.eng.start_production()
-                    self.phase = "production"
-                    self.checkpoint()
-                if self.phase == "production":
-                    bar.phase("production")
-                    self._production(bar)
-                    self.phase = "done"
+                self._phases(bar)
                 return self._finish()
         except CollapseError as exc:
             self._mark("collapsed", str(exc))
@@ -954,15 +959,24 @@ class _Run:
                 self.rf.set_status(status, error=error)
                 self.rf.flush()
 
-    def _production(self, bar: _Progress) -> None:
-        p, eng = self.params, self.eng
-        left = p.production - int(eng.state.counter[K.PROD_COLLISIONS])
+    def _production_blocks(self, bar: _Progress):
+        """Return the iterator of production's SampleBlocks still to come, or None when production is complete.
+
+        Blocks of params.block samples, or smaller chunks for a streamed correlator
+        (granular.protocol: a stage of a given s*-span instead).
+        """
+        left = self.params.production - int(self.eng.state.counter[K.PROD_COLLISIONS])
         if left <= 0:
+            return None
+        return self.eng.sample(left, self.stream.chunk, progress=lambda k: bar.update(k), start=False)
+
+    def _production(self, bar: _Progress) -> None:
+        eng = self.eng
+        blocks = self._production_blocks(bar)
+        if blocks is None:
             return
-        # blocks of params.block samples, or smaller chunks for a streamed correlator
         if self.options.compress and self.stream.overlap_mode() != "inline":
             self._beside = storage.RepackBeside(self.path).spawn()  # its imports beside production
-        blocks = eng.sample(left, self.stream.chunk, progress=lambda k: bar.update(k), start=False)
         # Blocks are analysed (a second thread, StreamingAnalysis.submit) while the engine produces
         # the next ones, up to `depth` of them waiting, and their results are written in order.
         # A checkpoint holds the engine as it was after the last block stored before it: taken when
@@ -1221,3 +1235,17 @@ def run_point(params: RunParams, path, resume: bool = True, force: bool = False,
                               "use resume=True to continue it or force=True to start it again")
     # same parameters, nothing to resume (killed before its first checkpoint, or damaged)
     return run(params, path, options, force=True)
+
+
+def run_protocol(params: RunParams, stages, path, options: Optional[RunOptions] = None,
+                 force: bool = False) -> dict:
+    """Run the protocol ``stages`` (a list of granular.protocol.Stage) into the run file ``path``.
+
+    ``params`` gives the system (N, n*, d, seed, Delta**, N_Delta); the stages give the
+    dynamics. The file is a standard run file (``granular analyze``, ``granular info``);
+    :func:`granular.protocol.paper_protocol` of ``params`` gives what :func:`run` gives.
+    Returns the report dict. See :func:`granular.protocol.run_protocol`.
+    """
+    from . import protocol
+
+    return protocol.run_protocol(params, stages, path, options, force)
