@@ -14,7 +14,7 @@ Ready-made stages and protocols:
   :func:`run_protocol` on it gives, bit for bit, the samples, pools and trajectory of
   :func:`granular.run.run`;
 * :func:`free_cooling` - melt, then sampling at w* = 0 and alpha < 1 for an s*-span:
-  the homogeneous cooling state in real time (Haff's law, docs/theory.md, "Haff's law");
+  the homogeneous cooling state in real time (Haff's law, docs/theory.md §6);
 * :func:`quench` - the steady state at one alpha, then sampling after a switch to another.
 
 A stage given as an s*-span without samples ends at the last event before s* has advanced
@@ -142,7 +142,7 @@ def free_cooling(melt: int, restitution: float, s_span: float, tc: float = 0.0) 
     """Return melt then free cooling in real time: w* = 0 at ``restitution`` for ``s_span``, sampled.
 
     With w* = 0 the streaming of Eq. (8) is plain free streaming and s* is real time;
-    T**(s*) follows Haff's law T(0)/(1 + zeta_0 s*/2)^2 (docs/theory.md, "Haff's law").
+    T**(s*) follows Haff's law T(0)/(1 + zeta_0 s*/2)^2 (docs/theory.md §6).
     """
     return [elastic_melt(melt),
             Stage(s_span=s_span, restitution=restitution, w_star=0.0, tc=tc, sample=True, name="free cooling")]

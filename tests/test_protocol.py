@@ -84,28 +84,30 @@ def test_quench_switches_alpha_at_the_same_w_star():
 HAFF = dict(n=500, density=0.1, restitution=0.9, dimension=3, block=64)
 
 
-def _haff_ratio(temperature: np.ndarray, time: np.ndarray, window: float) -> tuple:
-    """Return (zeta_0, T(s_end) / T_Haff(s_end)) of one free-cooling run.
+def _haff_fit(temperature: np.ndarray, time: np.ndarray) -> tuple:
+    """Return (zeta_0, curvature, T(s_end) / T_Haff(s_end)) of one free-cooling run (docs/theory.md §6).
 
-    zeta_0 is the measured initial cooling rate, -d ln T**/ds* at s* = 0: the slope of a
-    quadratic fit of ln T** over s* <= ``window`` (where T** falls by some 15 %).
-    T_Haff(s) = T(0) / (1 + zeta_0 s / 2)^2 is then a prediction for the rest of the run.
+    Haff's law makes 1/sqrt(T**) a straight line a + b s*; the measured cooling rate is
+    zeta_0 = -d ln T**/ds* at s* = 0 = 2b/a. ``curvature`` is c s_end / b of a quadratic fit
+    a + b s + c s^2 (0 for Haff); the ratio compares the last samples with
+    T(0) / (1 + zeta_0 s/2)^2 from the measured T(0).
     """
-    early = time <= window
-    c2, c1, c0 = np.polyfit(time[early], np.log(temperature[early]), 2)
-    zeta0 = -c1
-    t0 = math.exp(c0)
-    haff = t0 / (1.0 + 0.5 * zeta0 * time[-1]) ** 2
-    return zeta0, float(np.mean(temperature[-5:]) / haff)
+    y = 1.0 / np.sqrt(temperature)
+    b, a = np.polyfit(time, y, 1)
+    c2, c1, _ = np.polyfit(time, y, 2)
+    zeta0 = 2.0 * b / a
+    haff = temperature[0] / (1.0 + 0.5 * zeta0 * time) ** 2
+    return zeta0, c2 * time[-1] / c1, float(np.mean(temperature[-5:]) / np.mean(haff[-5:]))
 
 
 def test_free_cooling_follows_haff_in_real_time(tmp_path):
-    """Haff's law T(t) = T(0)/(1 + zeta_0 t/2)^2 in real time (w* = 0): docs/theory.md, "Haff's law".
+    """Haff's law T(t) = T(0)/(1 + zeta_0 t/2)^2 in real time (w* = 0): docs/theory.md §6.
 
-    Four seeds; each measures zeta_0 from its first s* (T** down by ~15 %) and predicts T** at the
-    end, where T** has fallen by ~6.  The mean ratio measured / predicted is 1 within 3 standard errors
-    of the four, and zeta_0 is the Enskog cooling rate zeta_E* sqrt(2 T**(0)) (Eq. 10 at w* = 0) within
-    the same kind of bound.
+    Six seeds of N = 500; T** falls by ~6. Each gives the measured zeta_0 (:func:`_haff_fit`),
+    the curvature of 1/sqrt(T**) and T**(end) against Haff's law with that zeta_0; their means
+    are Haff's (0 and 1) within 3 standard errors of the six, and zeta_0 is the Enskog
+    zeta_E* sqrt(2 T**(0)) within 3 standard errors and the few per cent by which the MD cooling
+    rate lies below Enskog's.
     """
     from analysis import theory
 
@@ -113,8 +115,8 @@ def test_free_cooling_follows_haff_in_real_time(tmp_path):
     zeta_enskog = float(theory.enskog_cooling_rate(p0.density, p0.restitution, 3)) * math.sqrt(
         2.0 * INITIAL_TEMPERATURE)
     span = 3.0 / zeta_enskog  # T** falls by (1 + 1.5)^2 ~ 6
-    ratios, zetas = [], []
-    for seed in (1, 2, 3, 4):
+    fits = []
+    for seed in range(1, 7):
         p = RunParams(**HAFF, seed=seed)
         path = tmp_path / f"cool{seed}.h5md"
         res = R.run_protocol(p, P.free_cooling(20 * p.n, p.restitution, span), path,
@@ -126,20 +128,18 @@ def test_free_cooling_follows_haff_in_real_time(tmp_path):
             assert len(s) == P.span_samples(P.free_cooling(1, 0.9, span)[-1], p.sample_interval)
             assert s[0] == 0.0 and s[-1] <= span
             assert f["parameters"].attrs["production"] == f["analysis/engine"].attrs["collisions"] > 0
-        assert T[0] == pytest.approx(INITIAL_TEMPERATURE, rel=0.1)  # the melt conserves T** = 1/2
-        zeta0, ratio = _haff_ratio(T, s, 0.3 / zeta_enskog)
-        ratios.append(ratio)
-        zetas.append(zeta0)
-    ratios, zetas = np.array(ratios), np.array(zetas)
-    err = ratios.std(ddof=1) / math.sqrt(len(ratios))
-    assert abs(ratios.mean() - 1.0) < 3.0 * err + 0.01, (ratios, err)
-    # T** itself fell: the check has power (a heated or elastic run keeps ratio ~ 6 or more)
-    zerr = zetas.std(ddof=1) / math.sqrt(len(zetas))
-    assert abs(zetas.mean() / zeta_enskog - 1.0) < 3.0 * zerr / zeta_enskog + 0.05, (zetas, zeta_enskog)
+        assert T[0] == pytest.approx(INITIAL_TEMPERATURE, rel=1e-12)  # the elastic melt conserves T** = 1/2
+        assert T[-1] < T[0] / 4  # it cooled: a heated or elastic run fails the ratio below by a factor >= 4
+        fits.append(_haff_fit(T, s))
+    zeta0, curvature, ratio = np.array(fits).T
+    se = lambda x: x.std(ddof=1) / math.sqrt(len(x))  # noqa: E731
+    assert abs(curvature.mean()) < 3.0 * se(curvature), curvature
+    assert abs(ratio.mean() - 1.0) < 3.0 * se(ratio), ratio
+    assert abs(zeta0.mean() / zeta_enskog - 1.0) < 3.0 * se(zeta0) / zeta_enskog + 0.03, (zeta0, zeta_enskog)
 
 
 def test_protocol_file_reads_with_analyze_and_info(tmp_path):
-    p = tiny_params(n=32, block=32)
+    p = tiny_params()
     path = tmp_path / "quench.h5md"
     R.run_protocol(p, P.quench(p, 0.7, 6000), path, R.RunOptions(progress=False, compress=False))
     runner = CliRunner()
