@@ -302,8 +302,20 @@ def analyze_command(
         else:
             typer.echo(f"== {path}")
             typer.echo(results_text.format_results(res))
+            typer.echo(_structure_text(path, res))
     if failed:
         raise typer.Exit(2)
+
+
+def _structure_text(path, res: dict) -> str:
+    """Return the lines of the run file's static structure (granular.structure_report), or a line why not."""
+    from . import storage, structure_report
+
+    try:
+        with storage.open_run_file(path) as f:
+            return structure_report.format_structure(structure_report.structure_results(f), int(res["dimension"]))
+    except (storage.RunFileError, KeyError, ValueError, OSError) as exc:
+        return f"structure: unreadable ({type(exc).__name__}: {exc})"
 
 
 def _analyze_one(path, recompute: bool = False) -> dict:

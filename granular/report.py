@@ -63,6 +63,7 @@ from analysis.observables import steady_temperature
 from . import results_cache, storage
 from .results_text import ShearModeResults, format_results, to_json  # noqa: F401 (re-exported)
 from .shear_report import shear_mode_results
+from .structure_report import format_structure, structure_results  # noqa: F401 (re-exported)
 
 UNITS_NOTE = (
     "Reduced units of Lutsko, Brey & Dufty, PRE 65, 051304 (2002): lengths in ell = 1/(n sigma^(d-1)) "
@@ -934,3 +935,4 @@ def curves(path) -> dict:
                          "dimension": d, "seed": params.seed, "w_star": float(f["parameters"].attrs["w_star"]),
                          "temperature": T}
     return out
+

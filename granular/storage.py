@@ -118,6 +118,15 @@ UNITS = {
 PER_SAMPLE = ("temperature", "temperature_cell", "temperature_fourier", "collisions",
               "msd_single_origin", "shear_mode_ratio")
 
+#: Per-block rows of the static structure (granular.streaming.structure_setup, analysis.structure):
+#: pair counts per bin of [0, r_max) summed over the block's structure samples (g(r)), the number of
+#: those samples, and S(k) per shell of the box's smallest wavevectors (mean over the samples).
+STRUCTURE_PATHS = {
+    "pair_histogram": "/analysis/structure/pair_histogram",
+    "samples": "/analysis/structure/samples",
+    "structure_factor": "/analysis/structure/structure_factor",
+}
+
 
 class RunFileError(RuntimeError):
     """A file that is not a (readable, complete) granular run file."""

@@ -36,6 +36,7 @@ from analysis.multitau import MultiTauCorrelator, levels_for, to_uniform_grid
 from analysis.observables import VelocityMoments
 
 from . import _malloc, cpu_load
+from .storage import STRUCTURE_PATHS
 from .engine import SampleBlock
 from .params import RunParams
 
@@ -52,6 +53,34 @@ ROW_DATASETS = {
     "msd": "/analysis/msd/pool",
     **{f"current_{key}": path for key, path in CURRENT_POOL_PATHS.items()},
 }
+
+
+#: Samples of each block whose static structure is computed (evenly spaced; analysis.structure).
+STRUCTURE_SAMPLES = 4
+#: g(r) is computed up to this N (its cost is N(N-1)/2 pair distances a sample); S(k) for every N.
+STRUCTURE_MAX_N = 2048
+#: g(r) up to this many diameters (or L/2 where the box is smaller).
+STRUCTURE_RANGE = 2.0
+#: Shells |m|^2 = 1, 2, ... of the box's wavevectors k = (2 pi/L) m at which S(k) is computed.
+STRUCTURE_SHELLS = 3
+
+
+def structure_setup(params: RunParams) -> dict:
+    """Return the structure settings of a run, a function of its parameters only.
+
+    Keys: ``r_max`` (ell; a whole number of bins of sigma / BINS_PER_DIAMETER, so that a bin edge
+    falls on sigma), ``bins`` (0: no g(r), where N > STRUCTURE_MAX_N or the box is too small
+    for the contact fit), ``wavevectors``, ``shell``, ``norms`` (analysis.structure.box_wavevectors).
+    """
+    from analysis import structure
+
+    sigma, box = params.diameter, params.box
+    per = structure.BINS_PER_DIAMETER
+    bins = int(np.floor(min(0.5 * box, STRUCTURE_RANGE * sigma) / sigma * per * (1 + 1e-12)))
+    if params.n > STRUCTURE_MAX_N or bins < per * (1.0 + structure.CONTACT_FIT_WIDTH) + 1:
+        bins = 0
+    k, shell, norms = structure.box_wavevectors(box, params.dimension, STRUCTURE_SHELLS)
+    return {"r_max": bins * sigma / per, "bins": bins, "wavevectors": k, "shell": shell, "norms": norms}
 
 
 #: Environment variable choosing the correlation estimator: 'block' (the paper's
@@ -319,6 +348,7 @@ class StreamingAnalysis:
         self._process = None  # granular.analysis_worker.AnalysisWorker, started on demand
         self._in_order: deque = deque()  # _OrderedResult of blocks at the worker process
         self._written: set = set()
+        self._structure: Optional[dict] = None  # structure_setup(params), made at the first block
 
     def compute(self, block: SampleBlock) -> tuple:
         """Analyse one SampleBlock: (per-sample series, per-block pool rows), NumPy.
@@ -370,12 +400,32 @@ class StreamingAnalysis:
             rows["/analysis/moments/weights"] = moments.weights[-1:]
         for name, row in pool.items():
             rows[ROW_DATASETS.get(name, f"/analysis/{name}/pool")] = np.asarray(row)[None]
+        rows.update(self._structure_rows(block))
         series = {
             "temperature": np.asarray(block.temperature, np.float64),
             "collisions": np.asarray(block.collisions, np.int64),
             **{k: np.asarray(v) for k, v in ser.items()},
         }
         return series, rows
+
+    def _structure_rows(self, block: SampleBlock) -> dict:
+        """Return the block's structure rows (storage.STRUCTURE_PATHS) from STRUCTURE_SAMPLES of its samples."""
+        from analysis import structure
+
+        if self._structure is None:
+            self._structure = structure_setup(self.params)
+        st = self._structure
+        nb = len(block.time)
+        pick = np.unique(np.linspace(0, nb - 1, min(STRUCTURE_SAMPLES, nb)).round().astype(np.int64))
+        x = block.position[pick]
+        sk = np.asarray(structure.structure_factor(x, st["wavevectors"]))
+        rows = {STRUCTURE_PATHS["samples"]: np.array([len(pick)], np.int64),
+                STRUCTURE_PATHS["structure_factor"]: structure.shell_means(sk, st["shell"], len(st["norms"])).mean(
+                    axis=0)[None]}
+        if st["bins"]:
+            counts = np.asarray(structure.pair_histogram(x, self.box, st["r_max"], st["bins"])).sum(axis=0)
+            rows[STRUCTURE_PATHS["pair_histogram"]] = counts[None]
+        return rows
 
     def _stream(self, block, q, mom, nb, m2, m4, rows) -> dict:
         """Multitau mode: feed the correlators; every N_Delta samples, one row of each pool.

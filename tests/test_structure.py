@@ -130,3 +130,39 @@ def test_contact_value_at_elastic_state_points(d, n):
     assert abs(chi_g.mean() - chi_v.mean()) < 3.0 * math.hypot(se(chi_g), se(chi_v)), (chi_g.mean(), chi_v.mean())
     closed = float(theory.contact_value(p.density, d))
     assert abs(chi_g.mean() / closed - 1.0) < 3.0 * se(chi_g) / closed + 0.005, (chi_g.mean(), closed)
+
+
+def test_streamed_structure_rows_equal_the_stored_trajectory(tmp_path_factory):
+    """The run file's per-block structure rows are those of the block's picked samples, recomputed here."""
+    import h5py
+    from typer.testing import CliRunner
+
+    from granular import structure_report
+    from granular.cli import app
+    from granular.storage import STRUCTURE_PATHS
+    from granular.streaming import STRUCTURE_SAMPLES, structure_setup
+    from granular_runs import completed_run, tiny_params
+
+    path, _ = completed_run(tmp_path_factory, trajectory_every=1)
+    p = tiny_params()
+    setup = structure_setup(p)
+    assert setup["bins"] == 80 and setup["r_max"] == pytest.approx(2 * p.diameter)
+    with h5py.File(path, "r") as f:
+        counts = f[STRUCTURE_PATHS["pair_histogram"]][()]
+        samples = f[STRUCTURE_PATHS["samples"]][()]
+        sk = f[STRUCTURE_PATHS["structure_factor"]][()]
+        frames = f["particles/all/position/value"]
+        blocks = len(samples)
+        assert counts.shape == (blocks, 80) and sk.shape == (blocks, 3) and blocks >= 2
+        assert np.all(samples[:-1] == STRUCTURE_SAMPLES)
+        for b in (0, blocks - 2):
+            pick = b * p.block + np.unique(np.linspace(0, p.block - 1, STRUCTURE_SAMPLES).round().astype(int))
+            x = frames[pick]
+            np.testing.assert_array_equal(counts[b], np.asarray(S.pair_histogram(x, p.box, setup["r_max"], 80)).sum(0))
+            direct = S.shell_means(np.asarray(S.structure_factor(x, setup["wavevectors"])), setup["shell"], 3)
+            np.testing.assert_allclose(sk[b], direct.mean(0), rtol=1e-13)
+        res = structure_report.structure_results(f)
+    assert res["blocks"] == blocks and res["chi_g"] > 1 and res["chi_g_error"] > 0
+    assert res["chi_theory"] == pytest.approx(float(theory.contact_value(p.density, 3)))
+    out = CliRunner().invoke(app, ["analyze", path])
+    assert out.exit_code == 0 and "chi(sigma): g(r) at contact" in out.stdout and "S(k) at k" in out.stdout
