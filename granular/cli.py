@@ -313,7 +313,10 @@ def _structure_text(path, res: dict) -> str:
 
     try:
         with storage.open_run_file(path) as f:
-            return structure_report.format_structure(structure_report.structure_results(f), int(res["dimension"]))
+            summary = structure_report.stored_structure(f)
+            if summary is None:  # a file whose run did not store it: from the rows (imports the analysis stack)
+                summary = structure_report.structure_results(f)
+            return structure_report.format_structure(summary, int(res["dimension"]))
     except (storage.RunFileError, KeyError, ValueError, OSError) as exc:
         return f"structure: unreadable ({type(exc).__name__}: {exc})"
 

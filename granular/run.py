@@ -1089,6 +1089,9 @@ class _Run:
         }
         rf.write_group("/analysis/engine", attrs={**obs, **cnt, **wall, "w_star": self.w_star,
                                                    "samples": self.samples, "blocks": self.blocks})
+        from . import structure_report
+
+        structure_report.store_structure(rf)  # from the rows and the Z just written
         beside = None
         if self.options.compress and self.stream.overlap_mode() != "inline":
             # a core is free: the compressed copy is made by a second process while the results

@@ -126,6 +126,9 @@ STRUCTURE_PATHS = {
     "samples": "/analysis/structure/samples",
     "structure_factor": "/analysis/structure/structure_factor",
 }
+#: The run's structure summary (granular.structure_report.structure_results), attributes written at
+#: the end of the run, so that ``granular analyze`` prints it without the analysis stack.
+STRUCTURE_SUMMARY = "/analysis/structure_summary"
 
 
 class RunFileError(RuntimeError):

@@ -1,8 +1,10 @@
 """The static structure of a run file, for ``granular analyze``: chi(sigma) and S(k).
 
-Reads the per-block rows that granular.streaming writes (storage.STRUCTURE_PATHS). Not
-part of the ``granular analyze --json`` contract, whose keys tests/test_report.py freezes:
-the text output of ``analyze`` shows it.
+:func:`structure_results` reads the per-block rows that granular.streaming writes
+(storage.STRUCTURE_PATHS); the run stores its summary at the end (:func:`store_structure`,
+storage.STRUCTURE_SUMMARY), which :func:`stored_structure` reads back without JAX. Not part
+of the ``granular analyze --json`` contract, whose keys tests/test_report.py freezes: the
+text output of ``analyze`` shows it.
 """
 from __future__ import annotations
 
@@ -47,7 +49,7 @@ def structure_results(f: h5py.File) -> Optional[dict]:
         ``shell_norms`` (|m|^2), ``structure_factor``, ``structure_factor_error``,
         ``structure_factor_first``, ``structure_factor_last`` (lists, one per shell), ``blocks``.
     """
-    from analysis import structure, theory
+    from analysis import structure, theory  # the analysis stack only here (stored_structure: without it)
 
     from .streaming import structure_setup
 
@@ -101,3 +103,18 @@ def format_structure(res: Optional[dict], dimension: int) -> str:
                               res["structure_factor_first"], res["structure_factor_last"], strict=True):
         lines.append(f"S(k) at k = 2 pi sqrt({m2})/L: {s:.4g} +- {e:.2g} (first quarter {a:.4g}, last {b:.4g})")
     return "\n".join(lines)
+
+
+def store_structure(rf) -> None:
+    """Write :func:`structure_results` of the open storage.RunFile ``rf`` as attributes of storage.STRUCTURE_SUMMARY."""
+    res = structure_results(rf.f)
+    if res is not None:
+        rf.write_group(storage.STRUCTURE_SUMMARY, attrs=res)
+
+
+def stored_structure(f: h5py.File) -> Optional[dict]:
+    """Return the structure summary a finished run stored (:func:`store_structure`), or None."""
+    if storage.STRUCTURE_SUMMARY not in f:
+        return None
+    out = storage.read_attrs(f[storage.STRUCTURE_SUMMARY])
+    return {k: ([x.item() for x in np.ravel(v)] if isinstance(v, np.ndarray) else v) for k, v in out.items()}

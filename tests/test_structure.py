@@ -162,7 +162,25 @@ def test_streamed_structure_rows_equal_the_stored_trajectory(tmp_path_factory):
             direct = S.shell_means(np.asarray(S.structure_factor(x, setup["wavevectors"])), setup["shell"], 3)
             np.testing.assert_allclose(sk[b], direct.mean(0), rtol=1e-13)
         res = structure_report.structure_results(f)
+        assert structure_report.stored_structure(f) == res  # what the run stored at its end
     assert res["blocks"] == blocks and res["chi_g"] > 1 and res["chi_g_error"] > 0
     assert res["chi_theory"] == pytest.approx(float(theory.contact_value(p.density, 3)))
     out = CliRunner().invoke(app, ["analyze", path])
     assert out.exit_code == 0 and "chi(sigma): g(r) at contact" in out.stdout and "S(k) at k" in out.stdout
+
+
+def test_analyze_text_of_a_finished_file_prints_the_structure_without_jax(tmp_path_factory):
+    import os
+    import subprocess
+    import sys
+
+    from granular_runs import completed_run
+
+    path, _ = completed_run(tmp_path_factory, trajectory_every=1)
+    code = ("import sys\nfrom granular.cli import main\nsys.argv = ['granular', 'analyze', sys.argv[1]]\n"
+            "try:\n    main()\nexcept SystemExit:\n    pass\nprint('jax' in sys.modules, file=sys.stderr)\n")
+    out = subprocess.run([sys.executable, "-c", code, path], env={**os.environ, "JAX_ENABLE_X64": "1"},
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "chi(sigma): g(r) at contact" in out.stdout and "Carnahan-Starling" in out.stdout
+    assert out.stderr.strip().splitlines()[-1] == "False"
