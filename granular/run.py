@@ -28,6 +28,8 @@ disk, memory and time from the parameters (:func:`estimate`) and refuses, with
 a ParameterError naming the parameter, what cannot finish, does not fit, or
 gives no full block of samples. Faults and what they cost: docs/reliability.md.
 
+Other protocols (a list of stages, granular.protocol): :func:`run_protocol`.
+
 Public API (what ``granular sweep`` builds on): :func:`run`, :func:`resume`,
 :func:`run_point`, :func:`resolve_w_star`, :func:`default_output_name`,
 :func:`estimate`, :func:`preflight`, :class:`RunOptions`, :class:`RunEstimate`

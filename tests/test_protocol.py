@@ -149,3 +149,21 @@ def test_protocol_file_reads_with_analyze_and_info(tmp_path):
     assert out.exit_code == 0, out.output
     res = json.loads(out.stdout)
     assert res["restitution"] == 0.7 and res["collisions"] == 6000
+
+
+def test_a_stage_of_an_s_span_ends_at_its_last_event_and_leaves_the_trajectory():
+    from granular.engine import Engine
+
+    p = tiny_params()
+    eng, ref = Engine(p), Engine(p)
+    eng.run(2000)
+    s0 = eng.s
+    P.advance_span(eng, 3.0)
+    mean_free_time = 2.0 / (eng.n * eng.observables()["collision_rate"])  # s* between two collisions (any pair)
+    assert s0 + 3.0 - 20 * mean_free_time < eng.s <= s0 + 3.0
+    # the same collisions without the two samples: the same trajectory (compared at a collision)
+    ref.run(eng.collisions + 1000)
+    eng.run(1000)
+    assert ref.collisions == eng.collisions and ref.s == eng.s
+    np.testing.assert_array_equal(ref.snapshot()[0], eng.snapshot()[0])
+    np.testing.assert_array_equal(ref.snapshot()[2], eng.snapshot()[2])
