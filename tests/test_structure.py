@@ -184,3 +184,33 @@ def test_analyze_text_of_a_finished_file_prints_the_structure_without_jax(tmp_pa
     assert out.returncode == 0, out.stderr[-2000:]
     assert "chi(sigma): g(r) at contact" in out.stdout and "Carnahan-Starling" in out.stdout
     assert out.stderr.strip().splitlines()[-1] == "False"
+
+
+def _smallest_k_structure(restitution, samples=320):
+    """S(k) at the box's smallest shell in free cooling (w* = 0) of N = 2000 disks at n* = 0.25: (start, end)."""
+    from granular import protocol as P
+    from granular.engine import Engine
+    from granular.params import RunParams
+
+    p = RunParams(n=2000, density=0.25, restitution=restitution, dimension=2, seed=1, block=16)
+    eng = Engine(p)
+    eng.run(10 * p.n)
+    if restitution < 1:
+        eng.set_dynamics(restitution, 0.0, 0.0)
+    eng.start_production()  # Delta** = 0.0499: 320 samples span s* = 16
+    k, shell, _ = S.box_wavevectors(p.box, 2, 1)
+    blocks = list(P.sample_count(eng, samples, 16))
+    sk = [S.shell_means(np.asarray(S.structure_factor(b.position, k)), shell, 1)[:, 0].mean() for b in blocks]
+    return float(np.mean(sk[:2])), float(np.mean(sk[-2:]))
+
+
+def test_structure_factor_grows_as_clusters_form():
+    """Free cooling at alpha = 0.5 in a box six critical lengths wide (analysis.theory.box_over_critical)
+    clusters: by s* = 16, S(k_min) is more than 5 times that of the elastic gas of the same box, which
+    relaxes from the melted lattice's ~0.15 towards the fluid's S(0) = 0.43 (Henderson's compressibility,
+    n* = 0.25; measured 0.45) and stays below 1."""
+    assert float(theory.box_over_critical(2000, 0.25, 0.5, 2)) > 5
+    _, end = _smallest_k_structure(0.5)
+    start_el, end_el = _smallest_k_structure(1.0)
+    assert start_el < end_el < 1.0
+    assert end > 5.0 * end_el, (end, end_el)
