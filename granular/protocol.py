@@ -37,6 +37,7 @@ from typing import Iterator, Optional, Sequence
 
 import numpy as np
 
+from . import run as R
 from .engine import SampleBlock
 from .engine import kernel as K
 from .params import ParameterError, RunParams, finite_number
@@ -155,9 +156,7 @@ def quench(params: RunParams, restitution_after: float, collisions_after: int) -
     ``params.restitution``), so after the switch T** relaxes by Eq. (10) from the old
     steady value towards w*^2/(2 zeta*(restitution_after)^2).
     """
-    from .run import resolve_w_star
-
-    w, _ = resolve_w_star(params)
+    w, _ = R.resolve_w_star(params)
     melt, before, _ = paper_protocol(params)
     return [melt, dataclasses.replace(before, w_star=w, name="before quench"),
             Stage(collisions=collisions_after, restitution=restitution_after, w_star=w, tc=params.tc,
@@ -215,8 +214,6 @@ def protocol_preflight(params: RunParams, stages, options=None, path=None) -> tu
     dynamics (w* = 0 with alpha < 1 is refused there: give such a stage an s*-span); one
     given as an s*-span must take at least one block of samples.
     """
-    from . import run as R
-
     stages = check_stages(stages)
     fp = file_params(params, stages)
     last = stages[-1]
@@ -233,6 +230,16 @@ def protocol_preflight(params: RunParams, stages, options=None, path=None) -> tu
         R.check_environment()
     except R.SettingError as exc:
         raise ParameterError(*exc.args) from None
+    if path is not None:  # the series and pools as R.estimate counts them, and the trajectory frames
+        d, every = params.dimension, (options.trajectory_every if options is not None else 0)
+        disk = samples * 8 * (2 + 5 + d) + samples / params.block * 8 * (3 * params.block * d + params.block + 3)
+        if every > 0:
+            disk += samples / every * 8 * (3 * params.n * d + d + 2)
+        free = R.storage.free_bytes(path)
+        if disk > free:
+            raise ParameterError("s_span", last.s_span,
+                                 f"its {samples} samples need about {R.human_bytes(disk)} on disk, more than the "
+                                 f"{R.human_bytes(free)} free for {os.fspath(path)}")
     warnings = []
     if last.w_star == 0.0 and last.restitution < 1.0:
         warnings.append("w_star=0 with restitution < 1: free cooling, T** decays in real time (Haff's law); "
@@ -287,45 +294,40 @@ def _dynamics(engine) -> tuple:
     return engine.restitution, engine.w_star, float(engine.state.param["tc"])
 
 
-def _protocol_run_class():
-    from . import run as R
+class ProtocolRun(R._Run):
+    """A run of a list of stages (granular.run's pipeline; the paper's phases are one instance)."""
 
-    class ProtocolRun(R._Run):
-        """A run of a list of stages (the paper's phases are one instance)."""
+    stages: tuple = ()
+    system: Optional[RunParams] = None  # the file's RunParams (file_params), for the stages' default w*
 
-        stages: list = []
-        system: RunParams = None
+    def _phases(self, bar) -> None:
+        eng = self.eng
+        for k, stage in enumerate(self.stages):
+            self._stop.check()
+            dynamics = (stage.restitution, stage.resolved_w_star(self.system), stage.tc)
+            if dynamics != _dynamics(eng):  # set_dynamics rebases the clock: only where they change
+                eng.set_dynamics(*dynamics)
+            bar.phase(stage.name or f"stage {k}")
+            if stage.sample:
+                eng.start_production()
+                self.phase = "production"
+                self._production(bar)
+                self.phase = "done"
+                if stage.s_span is not None:  # its collisions are known now
+                    self.rf.f["parameters"].attrs["production"] = eng.production_collisions
+            elif stage.collisions is not None:
+                self._advance(eng.collisions + stage.collisions, bar)
+            else:
+                advance_span(eng, stage.s_span)
 
-        def _phases(self, bar) -> None:
-            eng = self.eng
-            for k, stage in enumerate(self.stages):
-                self._stop.check()
-                dynamics = (stage.restitution, stage.resolved_w_star(self.system), stage.tc)
-                if dynamics != _dynamics(eng):  # set_dynamics rebases the clock: only where they change
-                    eng.set_dynamics(*dynamics)
-                bar.phase(stage.name or f"stage {k}")
-                if stage.sample:
-                    eng.start_production()
-                    self.phase = "production"
-                    self._production(bar)
-                    self.phase = "done"
-                    if stage.s_span is not None:  # its collisions are known now
-                        self.rf.f["parameters"].attrs["production"] = eng.production_collisions
-                elif stage.collisions is not None:
-                    self._advance(eng.collisions + stage.collisions, bar)
-                else:
-                    advance_span(eng, stage.s_span)
-
-        def _production_blocks(self, bar):
-            stage = self.stages[-1]
-            if stage.s_span is None:
-                return super()._production_blocks(bar)
-            left = span_samples(stage, self.params.sample_interval) - self.samples
-            if left <= 0:
-                return None
-            return sample_count(self.eng, left, self.stream.chunk, progress=lambda k: bar.update(k))
-
-    return ProtocolRun
+    def _production_blocks(self, bar):
+        stage = self.stages[-1]
+        if stage.s_span is None:
+            return super()._production_blocks(bar)
+        left = span_samples(stage, self.params.sample_interval) - self.samples
+        if left <= 0:
+            return None
+        return sample_count(self.eng, left, self.stream.chunk, progress=lambda k: bar.update(k))
 
 
 def run_protocol(params: RunParams, stages, path, options=None, force: bool = False) -> dict:
@@ -356,16 +358,14 @@ def run_protocol(params: RunParams, stages, path, options=None, force: bool = Fa
     granular.params.ParameterError
         A stage or parameter out of range (one line naming it), before anything is written.
     """
-    from . import run as R
-
     options = dataclasses.replace(options or R.RunOptions(), checkpoint_every=0)
     path = os.fspath(path)
     if os.path.exists(path) and not force:
         raise FileExistsError(f"{path} exists (use force=True / --force to overwrite)")
     stages = check_stages(stages)
     fp, _ = protocol_preflight(params, stages, options, path)
-    run = _protocol_run_class().fresh(fp, path, options, force=force)
-    run.stages, run.system = stages, fp
+    run = ProtocolRun.fresh(fp, path, options, force=force)
+    run.stages, run.system = tuple(stages), fp
     run.rf.f["parameters"].attrs["protocol"] = json.dumps([st.to_dict() for st in stages])
     run.rf.flush()
     return run.execute()

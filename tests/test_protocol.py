@@ -48,7 +48,7 @@ def test_paper_protocol_is_bit_for_bit_the_run(tmp_path):
         assert res_a[k] == res_b[k] or (math.isnan(res_a[k]) and math.isnan(res_b[k])), k
 
 
-def test_stage_checks_name_the_parameter():
+def test_stage_checks_name_the_parameter(tmp_path):
     with pytest.raises(ParameterError, match="collisions"):
         P.Stage(restitution=0.9)
     with pytest.raises(ParameterError, match="s_span"):
@@ -67,6 +67,10 @@ def test_stage_checks_name_the_parameter():
         P.protocol_preflight(p, [P.elastic_melt(10), P.Stage(collisions=10 ** 6, restitution=0.9, sample=True)])
     with pytest.raises(ParameterError, match="s_span"):
         P.protocol_preflight(p, P.free_cooling(1000, 0.9, s_span=10 * p.sample_interval))
+    with pytest.raises(ParameterError, match="s_span=.*on disk"):
+        P.protocol_preflight(p, P.free_cooling(1000, 0.9, s_span=1e15), path=tmp_path / "cool.h5md")
+    fp, warnings = P.protocol_preflight(p, P.free_cooling(1000, 0.9, s_span=10.0), path=tmp_path / "cool.h5md")
+    assert fp.w_star == 0.0 and fp.production == 0 and any("Haff" in w for w in warnings)
 
 
 def test_quench_switches_alpha_at_the_same_w_star():
