@@ -74,15 +74,15 @@ def pair_histogram(positions, box: float, r_max: float, bins: int):
 @functools.partial(jax.jit, static_argnums=(1, 2, 3))
 def _pair_histogram(x, box, r_max, bins):
     n = x.shape[1]
-    iu, ju = np.triu_indices(n, 1)
+    upper = jnp.arange(n)[:, None] < jnp.arange(n)[None, :]  # each pair once, i < j
 
     def one(xs):
-        dr = xs[iu] - xs[ju]
+        dr = xs[:, None, :] - xs[None, :, :]
         dr = dr - box * jnp.round(dr / box)
         r = jnp.sqrt(jnp.sum(dr * dr, axis=-1))
         idx = jnp.floor(r * (bins / r_max)).astype(jnp.int32)
-        idx = jnp.where(r < r_max, idx, bins)  # beyond r_max: the dropped overflow bin
-        return jnp.zeros(bins + 1, jnp.float64).at[idx].add(1.0)[:bins]
+        idx = jnp.where(upper & (r < r_max), idx, bins)  # other pairs: the dropped overflow bin
+        return jnp.zeros(bins + 1, jnp.float64).at[idx.ravel()].add(1.0)[:bins]
 
     return jax.lax.map(one, x)
 
