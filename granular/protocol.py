@@ -21,7 +21,8 @@ A stage given as an s*-span without samples ends at the last event before s* has
 by the span (the engine switches dynamics at an event); a sampling stage given as an
 s*-span takes exactly ``floor(span / Delta**) + 1`` samples.
 
-The run file records the protocol (``/parameters`` attribute ``protocol``, JSON) and the
+The run file records the protocol (``/parameters`` attribute ``protocol``, JSON; read back
+by :func:`stored_protocol`) and the
 sampling stage's dynamics as its restitution, w* and TC time. A protocol run writes no
 checkpoints (it cannot be resumed); the paper's protocol through :func:`granular.run.run`
 can.
@@ -119,6 +120,18 @@ class Stage:
     def to_dict(self) -> dict:
         """Return the stage as a JSON-ready dict (the run file's ``protocol`` attribute)."""
         return dataclasses.asdict(self)
+
+
+def stored_protocol(f) -> Optional[list]:
+    """Return the stages a run file was made with (``/parameters`` attribute ``protocol``), or None.
+
+    None for a file of :func:`granular.run.run` (the paper's protocol of its stored
+    parameters, :func:`paper_protocol`).
+    """
+    raw = f["parameters"].attrs.get("protocol")
+    if raw is None:
+        return None
+    return [Stage(**st) for st in json.loads(raw.decode() if isinstance(raw, bytes) else str(raw))]
 
 
 # ====================================================================== ready-made stages

@@ -44,6 +44,7 @@ def test_paper_protocol_is_bit_for_bit_the_run(tmp_path):
             assert ea[k] == eb[k], k
         assert [s["name"] for s in json.loads(fb["parameters"].attrs["protocol"])] == \
             ["melt", "equilibration", "production"]
+        assert P.stored_protocol(fb) == stages and P.stored_protocol(fa) is None
     for k in ("D_green_kubo", "temperature", "a2", "collisions", "compressibility"):
         assert res_a[k] == res_b[k] or (math.isnan(res_a[k]) and math.isnan(res_b[k])), k
 
