@@ -52,6 +52,8 @@ from .constants import LOG_CUT
 require_x64()
 
 __all__ = [
+    "vacf_pool_problem",
+    "VACF_ZERO_SIGMAS",
     "simpson",
     "cumulative_simpson",
     "GreenKubo",
@@ -562,3 +564,70 @@ class MSD:
     def fit(self, fit_window=None) -> EinsteinFit:
         """Einstein D** over ``fit_window`` (s_min, s_max) in s*; see :func:`einstein_from_pool`."""
         return einstein_from_pool(self.pool, self.dt, self.dimension, fit_window)
+
+
+# ------------------------------------------------------------------ physical bounds of a pool
+#: How many standard errors the pooled C(0) may lie from d T** before the pool is refused.
+VACF_ZERO_SIGMAS = 6.0
+#: Relative slack of the Cauchy-Schwarz bound |C_b(s)| <= d max T** (float64 sums of
+#: ~1e6 terms round to ~1e-12 relative; far below any physical violation).
+BOUND_ROUNDOFF = 1.0e-9
+
+
+def vacf_pool_problem(pool, dimension: int, temperature: float, temperature_error: float,
+                      temperature_max: float, n_particles: int):
+    """Check a VACF trace pool against the bounds physics sets; return the first violation, or None.
+
+    Checks, in order (each in ** units, C in v**²):
+
+    * every entry finite;
+    * |C_b(s)| <= d max_t T**(t) in every row b and lag s: per particle
+      |v(t)·v(t+s)| <= (v(t)² + v(t+s)²)/2, so the mean over particles and origins
+      is at most the largest d T** of the series (exact, up to round-off
+      :data:`BOUND_ROUNDOFF`);
+    * the pooled C(0) = d T** (v(0)·v(0) = v², T** = ⟨v²⟩/d) within
+      :data:`VACF_ZERO_SIGMAS` standard errors, the error combining the spread of
+      the rows' C_b(0) and d δT**; with one row (no spread) the fluctuation of one
+      instantaneous T**, √(2/(dN)) T**, stands in for it.
+
+    Parameters
+    ----------
+    pool : (n_blocks, n_lag) array of ⟨v(0)·v(s)⟩ per block (v**²).
+    dimension : 2 or 3.
+    temperature, temperature_error : mean T** of the same velocities over production
+        and its standard error (NaN error allowed).
+    temperature_max : the largest sampled T** of those velocities.
+    n_particles : N.
+
+    Returns
+    -------
+    str or None
+        One phrase naming the failed check and the value, or None when the pool is sound.
+    """
+    p = np.asarray(pool, np.float64)
+    d = int(dimension)
+    if p.ndim != 2 or p.shape[0] < 1 or p.shape[1] < 1:
+        return f"the pool has shape {p.shape}, not (blocks >= 1, lags >= 1)"
+    bad = ~np.isfinite(p)
+    if bad.any():
+        b, s = np.argwhere(bad)[0]
+        return f"it holds {int(bad.sum())} NaN or inf entries (first: block {b}, lag {s}: {float(p[b, s])!r})"
+    if np.isfinite(temperature_max) and temperature_max > 0:
+        bound = d * temperature_max * (1.0 + BOUND_ROUNDOFF)
+        over = np.abs(p) > bound
+        if over.any():
+            b, s = np.unravel_index(int(np.argmax(np.abs(p))), p.shape)
+            return (f"|C(s)| <= d max T** = {bound:.6g} fails: block {b}, lag {s} holds {p[b, s]:.6g} "
+                    f"({int(over.sum())} entries beyond the bound)")
+    if np.isfinite(temperature) and temperature > 0:
+        c0 = p[:, 0]
+        n = c0.size
+        spread = float(np.std(c0, ddof=1) / np.sqrt(n)) if n > 1 else \
+            d * temperature * float(np.sqrt(2.0 / (d * max(int(n_particles), 1))))
+        t_err = d * temperature_error if np.isfinite(temperature_error) else 0.0
+        sigma = float(np.hypot(spread, t_err))
+        mean = float(np.mean(c0))
+        if abs(mean - d * temperature) > VACF_ZERO_SIGMAS * sigma + BOUND_ROUNDOFF * d * temperature:
+            return (f"C(0) = d T** fails: the pooled C(0) is {mean:.6g}, d T** = {d * temperature:.6g} "
+                    f"(± {sigma:.2g}, {VACF_ZERO_SIGMAS:g} standard errors allowed)")
+    return None

@@ -40,6 +40,11 @@ from . import _executables, require_x64
 require_x64()
 
 __all__ = [
+    "current_pool_problem",
+    "fit_flags",
+    "chi2_null",
+    "CHI2_P_VALUE",
+    "CHI2_MIN_BLOCKS",
     "ShearModeFit",
     "fit_window",
     "fit_decay_rate",
@@ -248,3 +253,134 @@ def effective_viscosity(wavenumber, rate, rate_error, w_star, temperature) -> Ef
     mean = jnp.where(sw > 0, jnp.sum(w * jnp.where(good, eta, 0.0)) / jnp.where(sw > 0, sw, 1.0), jnp.nan)
     return EffectiveViscosity(mean, jnp.where(sw > 0, 1.0 / jnp.sqrt(jnp.where(sw > 0, sw, 1.0)), jnp.nan),
                               eta, err)
+
+
+def current_pool_problem(pool, dimension: int, n_particles: int, temperature_max: float):
+    """Check a current-correlation pool against its physical bounds; the first violation, or None.
+
+    * every entry finite;
+    * |C_⊥(k, s)| <= N d max T**/(d − 1): by Cauchy-Schwarz |j(k)|² <= N Σ_i v_i² =
+      N² d T**, and C_⊥ = Re⟨j_⊥(s)·j_⊥(0)*⟩/((d − 1)N) with |j_⊥| <= |j|; so the
+      mode energy C_⊥(k, 0)/T** is at most N d/(d − 1) (equipartition: 1).
+
+    Parameters
+    ----------
+    pool : (n_blocks, n_shells, n_lag) block estimates of C_⊥ (v**²).
+    dimension : 2 or 3.
+    n_particles : N.
+    temperature_max : the largest sampled T** of the run (NaN: the bound is skipped).
+
+    Returns
+    -------
+    str or None
+        One phrase naming the failed check and the value, or None when the pool is sound.
+    """
+    p = np.asarray(pool, np.float64)
+    bad = ~np.isfinite(p)
+    if bad.any():
+        first = tuple(int(i) for i in np.argwhere(bad)[0])
+        return f"it holds {int(bad.sum())} NaN or inf entries (first at {first}: {float(p[first])!r})"
+    d = int(dimension)
+    if np.isfinite(temperature_max) and temperature_max > 0 and p.size:
+        bound = n_particles * d * temperature_max / (d - 1) * (1.0 + 1.0e-9)
+        worst = tuple(int(i) for i in np.unravel_index(int(np.argmax(np.abs(p))), p.shape))
+        if abs(p[worst]) > bound:
+            return (f"the mode energy bound |C_perp| <= N d max T**/(d-1) = {bound:.6g} fails: "
+                    f"entry {worst} holds {p[worst]:.6g}")
+    return None
+
+
+#: Fewest blocks for the chi2 test of a shell fit (the lags' covariance comes from their spread).
+CHI2_MIN_BLOCKS = 10
+#: A shell's fit is rejected when its chi2 exceeds the (1 - CHI2_P_VALUE) quantile of its
+#: distribution for a model that holds (:func:`fit_flags`).
+CHI2_P_VALUE = 1.0e-3
+
+
+def chi2_null(pool, start, stop, dt):
+    """Scale c and degrees of freedom ν of each shell fit's chi2 when the exponential holds.
+
+    The fit (``_fit_one``) minimises Q = Σ w (y − a + Γs)² over the window with
+    y = ln C̄, w = (C̄/σ)². If the model holds, the residuals are (I − H)ε with H the
+    weighted hat matrix of the line and ε the noise of ln C̄, whose covariance Σ
+    (lags are correlated) is estimated from the pool's rows: Σ = cov_b(C_b)/(n_blocks C̄ C̄ᵀ).
+    Then Q is a sum of χ²₁ variables weighted by the eigenvalues of
+    M = W^½(I − H)Σ(I − H)ᵀW^½, and Satterthwaite's approximation Q ≈ c χ²(ν), with
+    c = tr M²/tr M and ν = (tr M)²/tr M², matches its mean and variance. Uncorrelated
+    lags give c = 1, ν = n_points − 2: the textbook χ² test.
+
+    Parameters
+    ----------
+    pool : (n_blocks, n_shells, n_lag) block estimates of C_⊥.
+    start, stop : (n_shells,) lag indices of each fit window.
+    dt : Δ** (s*); only the lag times' scale.
+
+    Returns
+    -------
+    (c, nu) : (n_shells,) arrays; NaN (no test) with fewer than :data:`CHI2_MIN_BLOCKS`
+        blocks, fewer than 3 lags in a window, or fewer blocks than lags + 2 (the estimated
+        covariance would be singular, and the test's tail too short).
+    """
+    p = np.asarray(pool, np.float64)
+    n_blocks, n_shells, _ = p.shape
+    c_out, nu_out = np.full(n_shells, np.nan), np.full(n_shells, np.nan)
+    if n_blocks < CHI2_MIN_BLOCKS:
+        return c_out, nu_out
+    for i in range(n_shells):
+        x = p[:, i, int(start[i]):int(stop[i])]
+        mean = x.mean(axis=0)
+        keep = mean > 0
+        x, mean = x[:, keep], mean[keep]
+        m = x.shape[1]
+        if m < 3 or n_blocks < m + 2:  # the rows' covariance of m lags is singular below m + 1 rows
+            continue
+        cov = np.cov(x, rowvar=False, ddof=1) / n_blocks / np.outer(mean, mean)
+        w = 1.0 / np.diag(cov)
+        s = dt * np.arange(int(start[i]), int(stop[i]))[keep]
+        design = np.stack([np.ones(m), -s], axis=1)
+        hat = design @ np.linalg.solve(design.T @ (w[:, None] * design), (w[:, None] * design).T)
+        proj = np.eye(m) - hat
+        half = np.sqrt(w)
+        mat = half[:, None] * (proj @ cov @ proj.T) * half[None, :]
+        t1, t2 = float(np.trace(mat)), float(np.sum(mat * mat))
+        if t1 > 0 and t2 > 0:
+            c_out[i], nu_out[i] = t2 / t1, t1 * t1 / t2
+    return c_out, nu_out
+
+
+def fit_flags(chi2_dof, n_points, scale=1.0, nu=None, p_value: float = CHI2_P_VALUE):
+    """Which fits the single exponential does not describe: chi2 beyond its (1 − p) quantile.
+
+    For a model that holds, chi2 = (chi2/dof)·dof (dof = n_points − 2: ln A and Γ) is
+    about ``scale`` · χ²(``nu``) (:func:`chi2_null`; uncorrelated lags: 1 and dof). A
+    chi2 beyond ``scale`` times the (1 − ``p_value``) quantile of χ²(ν) happens by
+    chance with probability ``p_value``: a flag says that the decay is not one
+    exponential (or that its errors are far too small), not a fluctuation.
+
+    Parameters
+    ----------
+    chi2_dof : array of reduced chi2 per fit (ShearModeFit.chi2_dof).
+    n_points : array of lags in each fit window.
+    scale, nu : the null distribution's scale and degrees of freedom per fit
+        (:func:`chi2_null`); ``nu`` None means uncorrelated lags (scale 1, dof), and a
+        NaN ``nu`` means no test (never rejected, threshold NaN).
+    p_value : false-alarm probability of a fit that holds.
+
+    Returns
+    -------
+    (rejected, threshold) : bool array, and the chi2/dof threshold of each fit (NaN where dof < 1).
+    """
+    from scipy.stats import chi2 as chi2_distribution
+
+    dof = np.asarray(n_points, np.float64) - 2.0
+    if nu is None:
+        nu_, c = np.maximum(dof, 1.0), np.ones(dof.shape)
+    else:
+        nu_ = np.broadcast_to(np.asarray(nu, np.float64), dof.shape)
+        c = np.broadcast_to(np.asarray(scale, np.float64), dof.shape)
+    tested = (dof >= 1) & np.isfinite(nu_) & (nu_ > 0) & np.isfinite(c)
+    quantile = chi2_distribution.isf(p_value, np.where(tested, nu_, 1.0))
+    threshold = np.where(tested, c * quantile / np.maximum(dof, 1.0), np.nan)
+    x = np.asarray(chi2_dof, np.float64)
+    rejected = np.isfinite(x) & np.isfinite(threshold) & (x > threshold)
+    return rejected, threshold

@@ -20,7 +20,7 @@ import typer
 
 from ._jax import configure as _configure_jax
 from .cli_messages import fail, warn
-from .params import DEFAULT_SAMPLE_INTERVAL, QUICK_PROTOCOL, ParameterError, RunParams, finite_number
+from .params import BLOCK_RANGE, DEFAULT_SAMPLE_INTERVAL, QUICK_PROTOCOL, ParameterError, RunParams, finite_number
 
 app = typer.Typer(
     add_completion=False,
@@ -149,7 +149,7 @@ def run_command(
             equilibration=_integer("equilibration", counts["equilibration"], COUNT),
             production=_integer("production", counts["production"], COUNT),
             sample_interval=_number("sample_interval", sample_interval),
-            block=_integer("block", block, "must be an integer >= 2 (samples per block)"),
+            block=_integer("block", block, BLOCK_RANGE),
             w_star=None if w_star is None else _number("w_star", w_star),
             tc=_number("tc", tc),
         )
@@ -216,7 +216,7 @@ def run_command(
     from analysis import theory
 
     ratio = float(theory.box_over_critical(params.n, params.density, params.restitution, params.dimension))
-    if ratio > 1.0:
+    if resume and ratio > 1.0:  # a fresh run's preflight said so already
         _warn(f"L/L_c = {ratio:.3g} > 1: the box is beyond the shear instability (Enskog estimate); "
               "the homogeneous cooling state is unstable and diffusion results are suspect")
 
@@ -374,6 +374,8 @@ def info_command(
         for k in keys:
             if k in p:
                 typer.echo(f"  {k:18s} {p[k]}")
+        for note in info.get("warnings") or []:  # the preflight's, or the results' (storage.stored_warnings)
+            typer.echo(f"  warning: {note}")
     if info["state"] != "complete":
         raise typer.Exit(2)
 

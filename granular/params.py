@@ -114,6 +114,10 @@ MIN_BOX_DIAMETERS = 3.0
 MAX_BOX_DIAMETERS = 1.0e5
 #: Seeds are stored as 64-bit signed integers in the run file (HDF5 attribute).
 MAX_SEED = 2**63 - 1
+#: Fewest samples per block: the shear-mode fit of C_perp(k, s) needs 4 lags
+#: (analysis.shear_modes.fit_decay_rate), the memory fit 3 points above ln C = -4.
+MIN_BLOCK = 4
+BLOCK_RANGE = f"must be an integer >= {MIN_BLOCK} (samples per block; the shear-mode fit needs {MIN_BLOCK} lags)"
 
 
 @dataclass(frozen=True)
@@ -194,7 +198,7 @@ class RunParams:
         if not dt > 0:
             raise ParameterError("sample_interval", self.sample_interval, "must be > 0 (in s*)")
         set_("sample_interval", dt)
-        set_("block", _integer("block", self.block, 2, "must be an integer >= 2 (samples per block)"))
+        set_("block", _integer("block", self.block, MIN_BLOCK, BLOCK_RANGE))
         if self.w_star is not None:
             w = finite_number("w_star", self.w_star)
             if w < 0:

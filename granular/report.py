@@ -54,7 +54,8 @@ import numpy as np
 from analysis import theory
 from analysis.constants import FREEZING_PACKING_FRACTION, LOG_CUT
 from analysis.correlation import normalized_vacf
-from analysis.diffusion import SingleOriginMSD, einstein_from_pool, green_kubo
+from analysis.currents import CURRENT_POOL_PATHS
+from analysis.diffusion import SingleOriginMSD, einstein_from_pool, green_kubo, vacf_pool_problem
 from analysis.local_flow import check_shear_modes
 from analysis.memory_kernel import fit_memory_kernel, truncation_mask
 from analysis.observables import VelocityMoments, measured_cooling_rate
@@ -62,7 +63,7 @@ from analysis.observables import steady_temperature
 
 from . import results_cache, storage
 from .results_text import ShearModeResults, format_results, to_json  # noqa: F401 (re-exported)
-from .shear_report import shear_mode_results
+from .shear_report import current_pool_check, shear_mode_results
 
 UNITS_NOTE = (
     "Reduced units of Lutsko, Brey & Dufty, PRE 65, 051304 (2002): lengths in ell = 1/(n sigma^(d-1)) "
@@ -654,8 +655,189 @@ DRIFT_MIN_SAMPLES, DRIFT_BLOCKING_SAMPLES = 32, 256  # steady_temperature needs 
 UNSTEADY_WARNING = "not a steady state"
 
 
+#: The raw VACF pool (D_green_kubo, D/D_E, the memory fit).
+RAW_VACF_POOL = "/analysis/vacf_raw/pool_components"
+#: Datasets a run with at least one full block writes, and the results that go without each.
+EXPECTED_DATASETS = {
+    RAW_VACF_POOL: "D_green_kubo, D_over_D_enskog and the memory fit are",
+    "/analysis/vacf_cell/pool_components": "D_green_kubo_cell is",
+    "/analysis/vacf_fourier/pool_components": "D_green_kubo_fourier is",
+    "/analysis/msd/pool": "D_einstein_multi_origin is",
+    "/analysis/msd_single_origin": "D_einstein (single origin) is",
+    "/analysis/moments/pool": "a2 is",
+    "/analysis/moments/weights": "a2 is",
+    CURRENT_POOL_PATHS["transverse"]: "the shear modes, eta_eff and D_mode_coupling are",
+}
+
+
+def preflight_warnings(f: h5py.File) -> List[str]:
+    """Return the warnings of the checks before the run, as the run file stores them (storage.PREFLIGHT_WARNINGS).
+
+    Parameters
+    ----------
+    f : an open run file.
+
+    Returns
+    -------
+    list of str
+        Empty for a file written before they were stored.
+    """
+    raw = storage._py(f.attrs.get(storage.PREFLIGHT_WARNINGS, []))
+    return [str(x) for x in (raw if isinstance(raw, list) else [raw]) if str(x)]
+
+
+#: Estimators with an error bar, grouped by what they are computed from: group -> (value key,
+#: error key) pairs of the results dict ("a.b": key b of the sub-dict a).
+ERROR_BAR_GROUPS = {
+    "temperature": (("temperature", "temperature_error"), ("cooling_rate", "cooling_rate_error")),
+    "temperature_cell": (("temperature_cell", "temperature_cell_error"),),
+    "temperature_fourier": (("temperature_fourier", "temperature_fourier_error"),),
+    "vacf_raw": (("D_green_kubo", "D_green_kubo_error"), ("D_green_kubo_truncated", "D_green_kubo_truncated_error"),
+                 ("D_over_D_enskog", "D_over_D_enskog_error")),
+    "vacf_cell": (("D_green_kubo_cell", "D_green_kubo_cell_error"),),
+    "vacf_fourier": (("D_green_kubo_fourier", "D_green_kubo_fourier_error"),),
+    "einstein": (("D_einstein", "D_einstein_error"),),
+    "msd": (("D_einstein_multi_origin", "D_einstein_multi_origin_error"),),
+    "moments": (("a2", "a2_error"),),
+    "memory_fit": (("memory_fit.D_model", "memory_fit.D_model_error"),
+                   ("memory_fit.memory_decay_rate", "memory_fit.memory_decay_rate_error")),
+    "shear": (("shear_mode_decay_rate", "shear_mode_decay_rate_error"),
+              ("shear_viscosity_measured", "shear_viscosity_measured_error"),
+              ("shear_viscosity_all_shells", "shear_viscosity_all_shells_error")),
+    "mode_coupling": (("D_mode_coupling", "D_mode_coupling_error"),),
+}
+
+
+def _lookup(res: dict, key: str):
+    for part in key.split("."):
+        if not isinstance(res, dict) or part not in res:
+            return None
+        res = res[part]
+    return res
+
+
+def _finite(x) -> bool:
+    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool) \
+        and math.isfinite(float(x))
+
+
+def uncertainty_warnings(res: dict, causes: Dict[str, str]) -> List[str]:
+    """One warning per group of :data:`ERROR_BAR_GROUPS` whose value or error is not a number.
+
+    Parameters
+    ----------
+    res : a results dict (:meth:`RunResults.to_dict`).
+    causes : {group: why its numbers are missing, in words}; a group without a cause says
+        that the error could not be estimated from the data. A group absent from ``res``
+        (no such key) is skipped, and so is one whose cause is None (absent by design).
+
+    Returns
+    -------
+    list of str
+        E.g. "D_green_kubo, D_over_D_enskog have no error bar: only 1 VACF block, ...".
+    """
+    out = []
+    for group, pairs in ERROR_BAR_GROUPS.items():
+        if group in causes and causes[group] is None:
+            continue
+        no_value, no_error = [], []
+        for vk, ek in pairs:
+            v, e = _lookup(res, vk), _lookup(res, ek)
+            if v is None and e is None and vk.split(".")[0] not in res:
+                continue
+            if not _finite(v):
+                no_value.append(vk)
+            elif not _finite(e):
+                no_error.append(f"{vk} = {float(v):.4g}")
+        if not (no_value or no_error):
+            continue
+        why = causes.get(group) or "the data gave no estimate of its statistical error"
+        said = []
+        if no_value:
+            said.append(f"{', '.join(no_value)} not measured")
+        if no_error:
+            said.append(f"{', '.join(no_error)} without an error bar")
+        out.append(f"{' and '.join(said)}: {why}")
+    return out
+
+
+def rejected_fit_warnings(modes: Optional[ShearModeResults]) -> List[str]:
+    """One warning naming the shells whose single-exponential fit of C_⊥ is rejected (chi2 test).
+
+    Parameters
+    ----------
+    modes : the shear-mode results (granular.shear_report), or None.
+
+    Returns
+    -------
+    list of str
+        Empty when every fit passes (analysis.shear_modes.fit_flags, false alarms 1e-3 per shell).
+    """
+    if modes is None:
+        return []
+    bad = [s for s in modes.shells if s.fit_rejected]
+    if not bad:
+        return []
+    where = ", ".join(f"|k| = {s.wavenumber:.3g} (chi2/dof {s.chi2_dof:.3g}, {s.n_points} lags)" for s in bad)
+    first = "" if modes.shells[0].fit_rejected else "; Gamma and eta_eff at the smallest k are not affected"
+    return [f"the single-exponential fit of C_perp(k, s) is rejected by its chi2 test at {where}: the decay is "
+            f"not one exponential there, so those shells' Gamma, eta and their share of eta_eff (all shells) "
+            f"and D_mode_coupling are a model's, not a measurement{first}"]
+
+
+def _error_causes(f, run: RunInfo, gk, missing, dropped, pools_finite, modes, moments_pool,
+                  memory_note: Optional[str] = None) -> Dict[str, str]:
+    """Why the estimators of each :data:`ERROR_BAR_GROUPS` group have no value or no error, in words."""
+    causes: Dict[str, Optional[str]] = {}
+    few = f"only {run.samples} samples, fewer than the 16 a blocking error needs"
+    if run.samples < 16:
+        causes.update({g: few for g in ("temperature", "temperature_cell", "temperature_fourier")})
+
+    def pool_cause(path, name, rows):
+        if path in missing:
+            return f"dataset {path} is missing"
+        if name in dropped:
+            return f"{name} fails a physical bound ({dropped[name]})"
+        if pools_finite.get(name) is False:
+            return f"the stored pool {name} holds NaN or inf"
+        if rows == 0:
+            return f"no full block of {run.block} samples ({run.samples} samples)"
+        if rows == 1:
+            return "only 1 block: the error is the spread over blocks and needs at least 2"
+        return None
+
+    for k in VELOCITY_KINDS:
+        causes[f"vacf_{k}"] = pool_cause(f"/analysis/vacf_{k}/pool_components", f"vacf_{k}", gk[k].blocks)
+    rows = lambda path: int(f[path].shape[0]) if path in f else 0  # noqa: E731
+    causes["msd"] = pool_cause("/analysis/msd/pool", "msd", rows("analysis/msd/pool"))
+    causes["moments"] = pool_cause("/analysis/moments/pool", "moments",
+                                   0 if moments_pool is None else int(moments_pool.shape[0]))
+    if "/analysis/moments/weights" in missing:
+        causes["moments"] = "dataset /analysis/moments/weights is missing"
+    if "/analysis/msd_single_origin" in missing:
+        causes["einstein"] = "dataset /analysis/msd_single_origin is missing"
+    elif run.samples < 3:
+        causes["einstein"] = f"only {run.samples} samples for the single-origin line"
+    causes["memory_fit"] = causes["vacf_raw"] or (f"no memory fit ({memory_note})" if memory_note else None)
+    trans_path = CURRENT_POOL_PATHS["transverse"]
+    if trans_path in missing:
+        shear = f"dataset {trans_path} is missing"
+    elif "currents" in dropped:
+        shear = f"the current pool fails a physical bound ({dropped['currents']})"
+    elif modes is not None and modes.n_blocks < 3:
+        shear = (f"only {modes.n_blocks} block{'' if modes.n_blocks == 1 else 's'} of current correlations; "
+                 "the jackknife error of the decay rate needs at least 3")
+    elif modes is not None and modes.shells and not math.isfinite(modes.shells[0].decay_rate):
+        shear = "the fit window at the smallest k holds fewer than 3 lags (C_perp is lost in its noise)"
+    else:
+        shear = None
+    causes["shear"] = shear
+    causes["mode_coupling"] = shear if run.dimension == 3 else None  # Eq. M4 is evaluated in d = 3 only
+    return causes
+
+
 def run_warnings(run: RunInfo, gk: Dict[str, GreenKuboEstimate], pools_finite: Dict[str, bool],
-                 temperature_series) -> List[str]:
+                 temperature_series, missing=(), bounds: Optional[Dict[str, str]] = None) -> List[str]:
     """Plain-English warnings about a run's results (empty when all is well).
 
     Parameters
@@ -664,6 +846,9 @@ def run_warnings(run: RunInfo, gk: Dict[str, GreenKuboEstimate], pools_finite: D
     gk : the Green-Kubo estimates per velocity kind.
     pools_finite : {stored pool name: whether it holds only finite numbers}.
     temperature_series : the sampled T** of production (for the steady-state check).
+    missing : paths of datasets the estimators read that the file lacks (EXPECTED_DATASETS).
+    bounds : {pool name: the physical bound it fails} (analysis.diffusion.vacf_pool_problem,
+        analysis.shear_modes.current_pool_problem); its results are not numbers.
 
     Returns
     -------
@@ -674,9 +859,17 @@ def run_warnings(run: RunInfo, gk: Dict[str, GreenKuboEstimate], pools_finite: D
     """
     out: List[str] = []
     raw = gk["raw"]
+    for path in missing:
+        out.append(f"dataset {path} is missing (the file is damaged or from an older version): "
+                   f"{EXPECTED_DATASETS[path]} not measured")
+    for name, problem in sorted((bounds or {}).items()):
+        out.append(f"the stored pool {name} fails a physical bound, so its results are not given: {problem}")
+    raw_gone = RAW_VACF_POOL in missing or "vacf_raw" in (bounds or {})
     if run.samples == 0:
         out.append(f"no samples in production ({run.collisions:,} collisions, sample interval "
                    f"{run.sample_interval:g} s*): nothing was measured; run longer or sample more often")
+    elif raw_gone:
+        pass  # said above
     elif raw.blocks == 0:
         out.append(f"no full VACF block: {run.samples:,} samples, fewer than one block of {run.block}; "
                    "D is not measured; run longer (--production) or use a shorter --block")
@@ -751,7 +944,10 @@ def compute_typed_results(f: h5py.File) -> RunResults:
         _f(theory.collision_frequency(rho, T, d)) if T > 0 else _NAN, int(eng.get("tc_elastic_collisions", 0)))
 
     pools_finite: Dict[str, bool] = {}
-    mom = _pool(f, "moments/pool")
+    # what a run with a full block writes (the datasets are made at the first block)
+    missing = [p for p in EXPECTED_DATASETS if p.lstrip("/") not in f] \
+        if int(eng.get("blocks", 0)) >= 1 and int(T_series.shape[0]) >= params.block else []
+    mom = _pool(f, "moments/pool") if "analysis/moments/weights" in f else None
     if mom is not None:
         pools_finite["moments"] = bool(np.all(np.isfinite(mom)))
         vm = VelocityMoments.from_state({"dimension": d, "pool": mom, "weights": f["analysis/moments/weights"][()]})
@@ -762,15 +958,29 @@ def compute_typed_results(f: h5py.File) -> RunResults:
 
     # Green-Kubo, raw and relative to the local flow, each against D_E at its own T**
     kind_T = {"raw": T, "cell": T_cell, "fourier": T_four}
+    # the sampled T** of each kind of velocity: C(0) = d T** and |C(s)| <= d max T** (vacf_pool_problem)
+    kind_series = {"raw": (T_samp, T_err, T_series), "cell": (T_cell, T_cell_err, obs["temperature_cell/value"]),
+                   "fourier": (T_four, T_four_err, obs["temperature_fourier/value"])}
     traces = {}
     gk = {}
+    bounds: Dict[str, str] = {}
     for k in VELOCITY_KINDS:
         p = _pool(f, f"vacf_{k}/pool_components")
         traces[k] = None if p is None else p.sum(axis=-1)
+        if traces[k] is not None:
+            t_mean, t_err, series = kind_series[k]
+            series = np.asarray(series[()], np.float64)
+            t_max = float(np.max(series)) if series.size and np.all(np.isfinite(series)) else _NAN
+            problem = vacf_pool_problem(traces[k], d, t_mean, t_err, t_max, n)
+            if problem is not None:
+                pools_finite[f"vacf_{k}"] = bool(np.all(np.isfinite(traces[k])))
+                if pools_finite[f"vacf_{k}"]:  # NaN and inf have their own warning
+                    bounds[f"vacf_{k}"] = problem
+                traces[k] = None  # a pool beyond its bounds gives no number
         Tk = kind_T[k]
         de = _f(theory.diffusion_enskog(rho, alpha, Tk, d)) if Tk > 0 else _NAN
         gk[k] = green_kubo_estimate(k, traces[k], dt, d, de)
-        if p is not None:
+        if p is not None and traces[k] is not None:
             pools_finite[f"vacf_{k}"] = gk[k].finite
     D_sonine = _f(theory.diffusion_sonine(rho, alpha, T, d)) if T > 0 else _NAN
 
@@ -792,10 +1002,19 @@ def compute_typed_results(f: h5py.File) -> RunResults:
 
     prov = Provenance(_f(eng.get("collisions_per_second")), _f(eng.get("analysis_seconds_per_block")),
                       str(pa.get("software_version", "")), str(pa.get("git_commit", "")))
-    warns = run_warnings(run, gk, pools_finite, T_series)
     modes = shear_mode_results(f)
-    return RunResults(run, temps, cooling, coll, moments, gk, D_sonine, einstein, mf, shear, prov, tuple(warns),
-                      modes)
+    currents_problem = current_pool_check(f)
+    dropped = {k: v for k, v in bounds.items()}
+    if currents_problem is not None and "is missing" not in currents_problem:
+        dropped["currents"] = currents_problem
+    warns = preflight_warnings(f)
+    warns += [w for w in run_warnings(run, gk, pools_finite, T_series, missing=missing, bounds=dropped)
+              if w not in warns]
+    res = RunResults(run, temps, cooling, coll, moments, gk, D_sonine, einstein, mf, shear, prov, (), modes)
+    warns += [w for w in rejected_fit_warnings(modes) if w not in warns]
+    causes = _error_causes(f, run, gk, missing, dropped, pools_finite, modes, mom, mf.note)
+    warns += [w for w in uncertainty_warnings(res.to_dict(), causes) if w not in warns]
+    return dataclasses.replace(res, warnings=tuple(warns))
 
 
 def compute_results(f: h5py.File) -> dict:

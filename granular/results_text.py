@@ -44,6 +44,9 @@ class ShearModeShell:
     chi2_dof: float
     n_points: int
     viscosity: float
+    #: chi2 beyond its 1e-3 quantile for the fit's dof: one exponential does not describe C_⊥
+    #: (analysis.shear_modes.fit_flags)
+    fit_rejected: bool = False
 
     def to_json(self) -> dict:
         """Return the shell as one entry of the ``shear_modes`` list of ``granular analyze --json``."""
@@ -52,7 +55,7 @@ class ShearModeShell:
                 "decay_rate_enskog": self.decay_rate_enskog, "mode_energy": self.mode_energy,
                 "mode_energy_error": self.mode_energy_error, "longitudinal_energy": self.longitudinal_energy,
                 "window": list(self.window), "chi2_dof": self.chi2_dof, "n_points": self.n_points,
-                "viscosity": self.viscosity}
+                "viscosity": self.viscosity, "fit_rejected": bool(self.fit_rejected)}
 
 
 @dataclass(frozen=True)
@@ -120,7 +123,8 @@ class ShearModeResults:
             rows = [dict(zip(keys, vals, strict=True)) for vals in zip(*(rows[k] for k in keys), strict=True)]
         shells = []
         for r in rows:
-            vals = {k: (_nan() if r[k] is None else r[k]) for k in ShearModeShell.__dataclass_fields__}
+            vals = {k: (_nan() if r[k] is None else r[k]) for k in ShearModeShell.__dataclass_fields__ if k in r}
+            vals["fit_rejected"] = bool(vals.get("fit_rejected", False))  # records from before the flag: False
             vals["window"] = tuple(float(x) for x in vals["window"])
             vals["index_squared"], vals["n_points"] = int(vals["index_squared"]), int(vals["n_points"])
             shells.append(ShearModeShell(**vals))
@@ -155,7 +159,8 @@ def format_shear_modes(res: ShearModeResults) -> str:
     for s in res.shells:
         lines.append(f"  |k| = {s.wavenumber:.4g}: Gamma = {s.decay_rate:.4g} ± {s.decay_rate_error:.2g} "
                      f"(Enskog {s.decay_rate_enskog:.4g}), energy {s.mode_energy:.3g} x equipartition, "
-                     f"window [{s.window[0]:.3g}, {s.window[1]:.3g}] s*, chi2/dof {s.chi2_dof:.3g}")
+                     f"window [{s.window[0]:.3g}, {s.window[1]:.3g}] s*, chi2/dof {s.chi2_dof:.3g}"
+                     + (" (rejected: not one exponential)" if s.fit_rejected else ""))
     return "\n".join(lines)
 
 

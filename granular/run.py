@@ -294,6 +294,11 @@ CLOCK_BITS = 40
 #: free time (Delta** Gamma ~ 1/4, Sec. II); a thousand samples per mean free time
 #: already resolve the free flights, and finer sampling only fills the disk.
 MIN_SAMPLES_PER_FREE_TIME = 1.0e-3
+#: Fewest particles of a run, by dimension: the cell-flow VACF subtracts the mean velocity of
+#: each of the LOCAL_FLOW_CELLS^d cells, so with N <= 3^d most particles are alone in their cell
+#: (relative velocity zero), and with N = 2 momentum conservation makes both displacements equal
+#: (the single-origin error std(D_i)/sqrt(N) is then 0).
+MIN_PARTICLES = {d: LOCAL_FLOW_CELLS ** d + 1 for d in (2, 3)}
 #: Runs estimated longer than this are refused as "cannot finish" (one year).
 MAX_SECONDS = 365.25 * 86400.0
 #: Hard-sphere freezing densities n* (the fluid's upper limit): spheres 0.943
@@ -451,10 +456,16 @@ def _check_clock(p: RunParams, w: float) -> None:
     alpha = 1 and w* > 0 the heated gas, whose collisions since the switch number
     C = (N Gamma_0 / w*)(exp(w* s*/2) - 1), so Gamma/Gamma_0 = 1 + C w*/(N Gamma_0).
     """
-    if w <= 0:
-        return
     budget = 2.0 ** CLOCK_BITS
     rest = p.equilibration + p.production
+    if p.melt + rest > budget:  # beyond the clock at any w*: the collision counts are what is wrong
+        name = max(("melt", "equilibration", "production"), key=lambda k: getattr(p, k))
+        raise ParameterError(
+            name, getattr(p, name),
+            f"melt + equilibration + production = {p.melt + rest:.3g} collisions, more than the 2^{CLOCK_BITS} "
+            f"= {budget:.3g} whose times the float64 s* clock resolves; use fewer collisions")
+    if w <= 0:
+        return
     if p.restitution < 1.0:
         w_paper = float(theory.default_w_star(p.density, p.restitution, p.dimension))
         r = w / w_paper
@@ -487,6 +498,8 @@ def preflight(params: RunParams, options: Optional["RunOptions"] = None, path=No
       to 0, production never ends);
     * w* beyond the clock: a collision at the steady state would advance s* by
       less than 2**-CLOCK_BITS of the run's s* (float64 time resolution);
+    * fewer particles than :data:`MIN_PARTICLES` (the estimators need them);
+    * more collisions than the float64 s* clock resolves (2**CLOCK_BITS);
     * fewer samples than one full block (no VACF, no D);
     * memory beyond the machine's (:func:`machine_memory`);
     * disk beyond the free space of the output folder (``path`` given);
@@ -513,7 +526,9 @@ def preflight(params: RunParams, options: Optional["RunOptions"] = None, path=No
     Warned (returned as plain-English strings): densities above the fluid's
     freezing density, alpha = 1 with w* > 0 (heated, no steady state), a TC time
     longer than the mean free time, a block shorter than the Enskog VACF's decay to
-    ln C = LOG_CUT, fewer than 10 full blocks.
+    ln C = LOG_CUT, a box beyond the shear instability (L > L_c), fewer than 10 full
+    blocks. :func:`run` stores them in the run file (storage.PREFLIGHT_WARNINGS), so the
+    results' ``warnings`` begin with them.
     """
     options = options or RunOptions(progress=False)
     try:
@@ -521,8 +536,13 @@ def preflight(params: RunParams, options: Optional["RunOptions"] = None, path=No
         write_seconds()
     except SettingError as exc:
         raise ParameterError(*exc.args) from None
-    est = estimate(params, options)
     p, d = params, params.dimension
+    if p.n < MIN_PARTICLES[d]:
+        raise ParameterError(
+            "n", p.n, f"must be >= {MIN_PARTICLES[d]} in d={d} for the estimators: the cell-flow VACF needs more "
+            f"particles than its {LOCAL_FLOW_CELLS}^{d} cells, and per-particle errors need more than the 2 "
+            "whose displacements momentum conservation ties together")
+    est = estimate(params, options)
     warnings = []
     w, _ = resolve_w_star(p)
     if p.restitution < 1.0 and est.steady_temperature == 0.0:
@@ -601,6 +621,10 @@ def preflight(params: RunParams, options: Optional["RunOptions"] = None, path=No
                 f"block={p.block} samples span {p.block * p.sample_interval:.3g} s*, shorter than the VACF's "
                 f"decay to ln C = {LOG_CUT:g} (about {decay:.3g} s*, Enskog Eq. 14): the Green-Kubo D is cut "
                 f"short and biased low; use block >= {math.ceil(decay / p.sample_interval)}")
+    ratio = float(theory.box_over_critical(p.n, p.density, p.restitution, d))
+    if ratio > 1.0:
+        warnings.append(f"L/L_c = {ratio:.3g} > 1: the box is beyond the shear instability (Enskog estimate); "
+                        "the homogeneous cooling state is unstable and diffusion results are suspect")
     if 1 <= est.full_blocks < 10:
         warnings.append(f"only about {est.full_blocks:.0f} full blocks of {p.block} samples: "
                         "the error bars of D rest on very few blocks")
@@ -674,12 +698,15 @@ class _Run:
 
     # ----------------------------------------------------------- construction
     @classmethod
-    def fresh(cls, params: RunParams, path, options: RunOptions, force: bool = False) -> "_Run":
+    def fresh(cls, params: RunParams, path, options: RunOptions, force: bool = False,
+              warnings: tuple = ()) -> "_Run":
         """Start a new run writing the run file ``path``.
 
         The file is built under a temporary name and moved into place
         (storage.publish) only once its header is complete: an existing ``path`` is
         replaced only with ``force`` and only if no live writer holds it.
+        ``warnings`` (those of :func:`preflight`) are stored in the file
+        (storage.PREFLIGHT_WARNINGS) and so reach its results.
         """
         path = os.fspath(path)
         if os.path.exists(path) and not force:
@@ -692,6 +719,7 @@ class _Run:
         rf = storage.RunFile.create(tmp, params, w_star, source, options.trajectory_every,
                                     options.checkpoint_every, settings, compress=options.compress)
         try:
+            storage.write_attrs(rf.f, {storage.PREFLIGHT_WARNINGS: [str(w) for w in warnings]})
             rf.flush()
             storage.publish(tmp, path, replace=force)
         except BaseException:
@@ -1155,8 +1183,8 @@ def run(params: RunParams, path, options: Optional[RunOptions] = None, force: bo
     path = os.fspath(path)
     if os.path.exists(path) and not force:
         raise FileExistsError(f"{path} exists (use force=True / --force to overwrite)")
-    preflight(params, options, path)
-    return _Run.fresh(params, path, options, force=force).execute()
+    _, warnings = preflight(params, options, path)
+    return _Run.fresh(params, path, options, force=force, warnings=tuple(warnings)).execute()
 
 
 def resume(path, progress: bool = True) -> dict:

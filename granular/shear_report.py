@@ -22,7 +22,8 @@ measured Γ(k) and mode energies), ``D_mode_coupling_error``,
 ``shear_state`` (granular.instability.classify_state), ``shear_mode_dominance``
 and ``shear_modes``: a list, one dict per |k| shell (wavenumber, index_squared,
 decay_rate, decay_rate_error, decay_rate_enskog, mode_energy, mode_energy_error,
-longitudinal_energy, window [start, stop] in s*, chi2_dof, n_points, viscosity).
+longitudinal_energy, window [start, stop] in s*, chi2_dof, n_points, viscosity, fit_rejected:
+chi2 beyond its 1e-3 quantile, analysis.shear_modes.fit_flags).
 ``to_attrs()`` is the same with ``shear_modes`` as a dict of per-shell arrays
 (what storage.write_attrs can store in /analysis/results).
 
@@ -39,7 +40,8 @@ import numpy as np
 from analysis import theory
 from analysis.currents import CURRENT_POOL_PATHS, current_wavevectors
 from analysis.mode_coupling import mode_coupling_excess_measured, mode_coupling_excess_measured_gradient
-from analysis.shear_modes import effective_viscosity, fit_decay_rate
+from analysis.shear_modes import (current_pool_problem, effective_viscosity, fit_decay_rate, fit_flags,
+                                  chi2_null)
 
 from . import storage
 from .instability import classify_state
@@ -51,6 +53,25 @@ def _pool(f, key):
     if path not in f or f[path].shape[0] == 0:
         return None
     return f[path][()]
+
+
+def current_pool_check(f: h5py.File):
+    """Return why /analysis/currents/transverse_pool of a run file cannot be used, or None.
+
+    Missing (named), or beyond its physical bounds (analysis.shear_modes.current_pool_problem:
+    finite entries, mode energy at most N d/(d − 1)).
+    """
+    path = CURRENT_POOL_PATHS["transverse"]
+    if path.lstrip("/") not in f:
+        return f"dataset {path} is missing"
+    trans = _pool(f, "transverse")
+    if trans is None:
+        return None
+    params = storage.read_params(f)
+    series = f["observables/temperature/value"][()] if "observables/temperature/value" in f else np.zeros(0)
+    t_max = float(np.max(series)) if series.size and np.all(np.isfinite(series)) else float("nan")
+    problem = current_pool_problem(trans, params.dimension, params.n, t_max)
+    return None if problem is None else f"{path}: {problem}"
 
 
 def shear_mode_results(f: h5py.File) -> ShearModeResults:
@@ -75,6 +96,8 @@ def shear_mode_results(f: h5py.File) -> ShearModeResults:
     if trans is None or trans.shape[0] < 2 or not T > 0:
         return ShearModeResults(n_blocks=0 if trans is None else int(trans.shape[0]),
                                 state="no current pools" if trans is None else "too few blocks")
+    if current_pool_check(f) is not None:  # no number from a pool beyond its bounds (report warns why)
+        return ShearModeResults(n_blocks=int(trans.shape[0]), state="current pool fails its bounds")
     longi = _pool(f, "longitudinal")
     dirs = _pool(f, "transverse_directions")
     n_blocks = int(trans.shape[0])
@@ -93,11 +116,16 @@ def shear_mode_results(f: h5py.File) -> ShearModeResults:
     ev = effective_viscosity(k, rate, rate_err, w, T)
     eta_shell = np.asarray(ev.per_shell)
     eta_e = float(theory.shear_viscosity(rho, alpha, d))
+    dt = params.sample_interval
+    scale, nu = chi2_null(trans, np.rint(np.asarray(fit.window_start) / dt), np.rint(np.asarray(fit.window_stop) / dt),
+                          dt)
+    rejected, _ = fit_flags(np.asarray(fit.chi2_dof), np.asarray(fit.n_points), scale, nu)
     shells = tuple(
         ShearModeShell(float(k[i]), int(index_squared[i]), float(rate[i]), float(rate_err[i]), float(rate_e[i]),
                        float(energy[i]), float(energy_err[i]), float(longi_energy[i]),
                        (float(np.asarray(fit.window_start)[i]), float(np.asarray(fit.window_stop)[i])),
-                       float(np.asarray(fit.chi2_dof)[i]), int(np.asarray(fit.n_points)[i]), float(eta_shell[i]))
+                       float(np.asarray(fit.chi2_dof)[i]), int(np.asarray(fit.n_points)[i]), float(eta_shell[i]),
+                       bool(rejected[i]))
         for i in range(len(k)))
     dominance = _nan()
     if dirs is not None and dirs.size:

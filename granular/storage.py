@@ -115,6 +115,29 @@ UNITS = {
     "msd": "ell^2",
 }
 
+#: Root attribute of a run file: the warnings of the checks before the run
+#: (granular.run.preflight), stored so that the results, ``analyze``, ``info`` and the
+#: sweep table show them (granular.report adds them to the results' ``warnings``).
+PREFLIGHT_WARNINGS = "preflight_warnings"
+
+
+def stored_warnings(f: h5py.File) -> list:
+    """Return the warnings a run file holds: its results' (/analysis/results), else its preflight's.
+
+    The results' ``warnings`` begin with the preflight's, so either way nothing said
+    before the run is lost. Plain attribute reads (``granular info`` uses it).
+    """
+    try:
+        if "analysis/results" in f and "warnings" in f["analysis/results"].attrs:
+            raw = f["analysis/results"].attrs["warnings"]
+        else:
+            raw = f.attrs.get(PREFLIGHT_WARNINGS, [])
+        v = _py(raw)
+    except (KeyError, OSError, RuntimeError, TypeError):
+        return []
+    return [str(x) for x in (v if isinstance(v, (list, tuple)) else [v]) if str(x)]
+
+
 PER_SAMPLE = ("temperature", "temperature_cell", "temperature_fourier", "collisions",
               "msd_single_origin", "shear_mode_ratio")
 
@@ -472,6 +495,7 @@ def file_state(path) -> dict:
         except (OSError, RuntimeError):
             par = {}
         info["problems"] = [] if locked else validate(f, complete=info["complete"])
+        info["warnings"] = stored_warnings(f)
     ck = checkpoint_path(path)
     info["checkpoint"] = None
     info["resumable"] = False

@@ -744,7 +744,9 @@ def test_report_warnings_are_printed_one_line_each(runner, done, monkeypatch):
         assert warn == ["granular: warning: block shorter than the VACF decay", "granular: warning: no full block"]
     monkeypatch.undo()
     res = runner.invoke(app, ["analyze", path])
-    assert res.exit_code == 0 and "warning" not in res.stderr
+    # the tiny run's only own warning: its higher shells' C_perp is not one exponential (N = 32, k sigma > 2)
+    assert res.exit_code == 0 and all("rejected by its chi2 test" in ln for ln in res.stderr.splitlines()
+                                      if "warning" in ln), res.stderr
 
 
 def test_json_has_null_never_nan():

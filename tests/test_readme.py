@@ -43,4 +43,4 @@ def test_report_block_runs(capsys, tmp_path, monkeypatch):
     ratio, err, n_warnings = (float(x) for x in capsys.readouterr().out.split())
     assert (tmp_path / "tour.h5").exists()
     assert 0.8 < ratio < 1.5 and 0 < err < 0.2 * ratio
-    assert n_warnings == 0
+    assert n_warnings <= 1  # shortened to 1e5 collisions, the tour has ~5 blocks: the preflight says so

@@ -75,7 +75,9 @@ def test_typed_results_equal_the_legacy_dict_key_by_key(which, request):
 
 def test_no_warning_on_a_healthy_run(tiny):
     res = report.results(tiny)
-    assert res["warnings"] == [], res["warnings"]
+    # at N = 32 (k sigma ~ 2-3 beyond k_min) the higher shells' C_perp is not one exponential: that
+    # flag (analysis.shear_modes.fit_flags) is the only warning a healthy tiny run may carry
+    assert [w for w in res["warnings"] if "rejected by its chi2 test" not in w] == [], res["warnings"]
     assert res["green_kubo_truncated_reached"]
 
 
@@ -152,7 +154,7 @@ def test_empty_production_warns(tmp_path, monkeypatch):
     with pytest.raises(ParameterError, match="production"):
         run(p, path, RunOptions(progress=False))
     # ... but a file made without that check (an older version, a library caller) is still flagged
-    monkeypatch.setattr(run_module, "preflight", lambda *a, **k: ())
+    monkeypatch.setattr(run_module, "preflight", lambda *a, **k: (None, []))
     run(p, path, RunOptions(progress=False))
     res = report.results(path)
     assert res["vacf_blocks"] == 0
