@@ -117,17 +117,18 @@ def run_command(
     checkpoint_every: str = typer.Option("20", "--checkpoint-every", metavar="K",
                                          help="Checkpoint every K production blocks (0: never)."),
     quick: bool = typer.Option(False, "--quick",
-                               help="Preset: melt 5e4, equilibration 2e5, production 2e5 collisions "
-                                    "(well under a minute); explicit counts win."),
+                               help="Preset: melt 5e4, equilibration 2e5, production 4e5 collisions "
+                                    "(seconds once compiled); explicit counts win."),
     as_json: bool = typer.Option(False, "--json", help="Print the results as one JSON line."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar (only on a terminal)."),
 ):
     """Run one state point with the paper's protocol and write an H5MD file.
 
     Without arguments this is the paper's protocol at N=108, n*=0.5, alpha=0.9:
-    1e5 melt + 1e7 equilibration + 1e7 production collisions. That takes about
-    2 minutes on one core of a current CPU (engine ~3e5 collisions/s plus the
-    streaming analysis); --quick runs a 2e5 + 2e5 version in well under a minute.
+    1e5 melt + 1e7 equilibration + 1e7 production collisions: about 25 s of engine
+    on one core (8.5e5 collisions/s at N=108, docs/performance.md), with the
+    streaming analysis beside it; the estimate printed before a long run says more.
+    --quick runs a 2e5 + 4e5 version (about 13 VACF blocks) in seconds once compiled.
     """
     _EXIT["without_hdf5_cleanup"] = False
     explicit = {name for name in ("n", "density", "restitution", "dimension", "seed", "melt", "equilibration",

@@ -18,8 +18,10 @@ from analysis.constants import INITIAL_TEMPERATURE  # noqa: F401  (T**(0) = 1/2,
 DEFAULT_SAMPLE_INTERVAL = math.sqrt(2.0) / (16.0 * math.sqrt(math.pi))
 
 #: The --quick protocol (collisions), shared by `granular run --quick` and a sweep's
-#: `--quick`: a smoke test of the whole pipeline in seconds, not a measurement.
-QUICK_PROTOCOL = {"melt": 50_000, "equilibration": 200_000, "production": 200_000}
+#: `--quick`: a smoke test of the whole pipeline in seconds, not a measurement. Its
+#: production gives about 13 VACF blocks of 1024 samples at N = 108, n* = 0.5 (Enskog
+#: estimate, granular.run.estimate), past the 10 below which the preflight warns.
+QUICK_PROTOCOL = {"melt": 50_000, "equilibration": 200_000, "production": 400_000}
 
 
 class ParameterError(ValueError):

@@ -278,9 +278,13 @@ def default_output_name(params: RunParams) -> str:
 
 
 # ====================================================================== pre-run estimate
-#: Engine speed used by :func:`estimate` (collisions per second on one core; N = 108
-#: gives about 3e5: benchmarks/). Only for the time estimate, never a refusal by itself.
-COLLISIONS_PER_SECOND = 3.0e5
+#: Engine speed by N (collisions per second on one core, HCS at n* = 0.5, alpha = 0.9):
+#: benchmarks/engine_scaling.py on the development machine, docs/performance.md ("Engine").
+#: :func:`engine_rate` interpolates it in log N. Only for the time estimate, never a refusal.
+ENGINE_RATES = ((108, 8.47e5), (500, 7.97e5), (4000, 7.09e5), (32000, 4.99e5), (108000, 3.05e5),
+                (1000188, 2.06e5))
+#: The rate at N = 108 (the paper's N), for time budgets that need one number.
+COLLISIONS_PER_SECOND = ENGINE_RATES[0][1]
 #: Analysis cost per sampled velocity component (s): the streaming analysis of a block
 #: of N_Delta samples is O(N_Delta N d log N_Delta).
 ANALYSIS_SECONDS_PER_COMPONENT = 2.0e-8
@@ -319,12 +323,13 @@ class RunEstimate(NamedTuple):
     duration            s* of production, 2 production / (N collision_rate)
     samples             production samples, duration / Delta** + 1 (inf: never ends)
     full_blocks         samples // block
-    file_bytes          the run file without trajectory (observables, pools), uncompressed
+    file_bytes          the run file without trajectory (observables, pools), uncompressed,
+                        from its layout (:func:`file_bytes`)
     trajectory_bytes    the trajectory frames (0 without --trajectory)
     checkpoint_bytes    one checkpoint file
     memory_bytes        peak memory: the correlator's buffers + engine (block mode:
                         streaming.BLOCK_PROGRAM_FIELDS x block x N x d x 8; multitau: multitau_bytes_per_particle x N)
-    seconds             wall time on one core (COLLISIONS_PER_SECOND, ANALYSIS_SECONDS_PER_COMPONENT)
+    seconds             wall time on one core (engine_rate(N), ANALYSIS_SECONDS_PER_COMPONENT)
     """
 
     steady_temperature: float
@@ -338,6 +343,83 @@ class RunEstimate(NamedTuple):
     memory_bytes: float
     seconds: float
     correlator: str = "block"  # what the run will use (granular.streaming.choose_correlator)
+
+
+#: Bytes of a run file that do not grow with the samples: HDF5 superblock, groups, the
+#: attributes of /parameters, /h5md, /analysis/engine and /analysis/results (measured: an
+#: N = 32 file with one block holds about 90 kB besides its datasets' chunks).
+FILE_OVERHEAD_BYTES = 96 << 10
+
+
+def engine_rate(n: int) -> float:
+    """Return the engine's collisions per second on one core at N = ``n`` (:data:`ENGINE_RATES`, log-log).
+
+    Parameters
+    ----------
+    n : number of particles (clamped to the measured range).
+
+    Returns
+    -------
+    float
+        Collisions per second.
+    """
+    x = [math.log(k) for k, _ in ENGINE_RATES]
+    y = [math.log(r) for _, r in ENGINE_RATES]
+    return float(math.exp(np.interp(math.log(max(int(n), 1)), x, y)))
+
+
+def file_layout(params: RunParams) -> dict:
+    """Return the growing datasets of a run file, as granular.storage lays them out (float64, int64).
+
+    Returns
+    -------
+    dict
+        {path: (row bytes, rows per chunk, "sample" or "block")}: one row per sample of
+        production (/observables, their step and time shared) or per full VACF block
+        (/analysis pools; analysis.block_program.ROWS, the current pools of
+        analysis.currents included).
+    """
+    from analysis.currents import CURRENT_POOL_PATHS, current_wavevectors
+
+    d, nb = params.dimension, params.block
+    shells = len(current_wavevectors(d)[2])
+    per_sample = {"observables/temperature/step": 8, "observables/temperature/time": 8,
+                  **{f"observables/{k}/value": 8 * (d if k == "shear_mode_ratio" else 1) for k in storage.PER_SAMPLE}}
+    per_block = {**{f"analysis/vacf_{k}/pool_components": 8 * nb * d for k in ("raw", "cell", "fourier")},
+                 "analysis/msd/pool": 8 * nb, "analysis/moments/pool": 16, "analysis/moments/weights": 8,
+                 **{CURRENT_POOL_PATHS[k].lstrip("/"): b for k, b in (
+                     ("transverse", 8 * shells * nb), ("longitudinal", 8 * shells * nb),
+                     ("transverse_directions", 8 * d), ("wavenumber", 8 * shells))}}
+    out = {k: (b, 4096, "sample") for k, b in per_sample.items()}
+    out.update({k: (b, storage._chunk_rows(b, target=1 << 16, cap=1024), "block") for k, b in per_block.items()})
+    return out
+
+
+def file_bytes(params: RunParams, samples: float) -> float:
+    """Bytes of an uncompressed run file of ``samples`` production samples, without trajectory.
+
+    Each growing dataset of :func:`file_layout` takes whole chunks (storage writes them
+    uncompressed while the run goes); the single-origin MSD moments take 8 N (d + 2)
+    bytes, and :data:`FILE_OVERHEAD_BYTES` the rest.
+
+    Parameters
+    ----------
+    params : RunParams
+    samples : production samples (a float estimate is rounded up; inf gives inf).
+
+    Returns
+    -------
+    float
+        Bytes.
+    """
+    if not math.isfinite(samples):
+        return math.inf
+    rows = {"sample": math.ceil(samples), "block": math.floor(samples / params.block)}
+    total = 0.0
+    for row_bytes, chunk, per in file_layout(params).values():
+        n = rows[per]
+        total += math.ceil(n / chunk) * chunk * row_bytes if n > 0 else 0.0
+    return total + 8.0 * params.n * (params.dimension + 2) + FILE_OVERHEAD_BYTES
 
 
 def _enskog_cooling_rate(density, restitution, dimension) -> float:
@@ -386,9 +468,7 @@ def estimate(params: RunParams, options: Optional["RunOptions"] = None) -> RunEs
         duration = math.inf
     samples = duration / params.sample_interval + 1.0 if params.production else 0.0
     full_blocks = math.floor(samples / params.block) if math.isfinite(samples) else math.inf
-    per_sample = 8 * (2 + 5 + d)  # step, time; five scalar series; shear ratios [d]
-    per_block = 8 * (3 * params.block * d + params.block + 3)  # 3 VACF pools, MSD pool, moments
-    file_bytes = samples * per_sample + full_blocks * per_block + (1 << 16)
+    disk = file_bytes(params, samples)
     k = options.trajectory_every
     traj = (samples / k) * (8 * (3 * n * d + d + 2)) if k > 0 else 0.0
     ckpt = ENGINE_BYTES_PER_PARTICLE * n + 8 * (d + 2) * n + (1 << 16)
@@ -398,9 +478,9 @@ def estimate(params: RunParams, options: Optional["RunOptions"] = None) -> RunEs
     else:  # and the blocks that wait for the analysis (at most PIPELINE_BYTES beyond one)
         memory = float(block_bytes(params)) + ENGINE_BYTES_PER_PARTICLE * n \
             + (pipeline_depth(params, params.block) - 1) * sample_block_bytes(params, params.block)
-    seconds = ((params.melt + params.equilibration + params.production) / COLLISIONS_PER_SECOND
+    seconds = ((params.melt + params.equilibration + params.production) / engine_rate(n)
                + samples * n * d * ANALYSIS_SECONDS_PER_COMPONENT)
-    return RunEstimate(t_ss, rate, duration, samples, full_blocks, file_bytes, traj, ckpt, memory, seconds,
+    return RunEstimate(t_ss, rate, duration, samples, full_blocks, disk, traj, ckpt, memory, seconds,
                        correlator)
 
 

@@ -258,3 +258,52 @@ def test_bad_run_parameters_are_one_line_before_the_run(tmp_path, monkeypatch, a
     assert len(lines) == 1 and lines[0].startswith(f"granular: error: {name}=") and words in lines[0], res.stderr
     assert "None" not in lines[0]
     assert os.listdir(tmp_path) == []
+
+
+def test_quick_preset_has_enough_blocks_for_no_few_blocks_warning():
+    from granular.params import QUICK_PROTOCOL
+
+    est, notes = R.preflight(RunParams(**QUICK_PROTOCOL))
+    assert est.full_blocks >= 10 and not any("full blocks" in n for n in notes), notes
+
+
+# ------------------------------------------------------------------ 6. estimates
+def test_disk_estimate_is_the_file_s_layout_within_10_percent(tmp_path):
+    """An uncompressed small run: the estimate from its parameters, and the layout at its samples."""
+    p = granular_runs.tiny_params(production=8000)
+    path = tmp_path / "size.h5md"
+    res = R.run(p, path, R.RunOptions(progress=False, compress=False))
+    written = os.path.getsize(path)
+    assert R.file_bytes(p, res["samples"]) == pytest.approx(written, rel=0.10)
+    assert R.estimate(p).file_bytes == pytest.approx(written, rel=0.10)
+    # every growing dataset the file holds is in the layout, with the row size the layout says
+    layout = R.file_layout(p)
+    with h5py.File(path, "r") as f:
+        grown = []
+        f.visititems(lambda name, obj: grown.append(name) if isinstance(obj, h5py.Dataset)
+                     and obj.maxshape and obj.maxshape[0] is None else None)
+        # step and time are hard links shared by every series: the layout counts them once
+        grown = [n for n in grown if not n.endswith(("/step", "/time"))]
+        assert {"observables/temperature/step", "observables/temperature/time"} <= set(layout)
+        for name in grown:
+            assert name in layout, name
+            ds = f[name]
+            assert layout[name][0] == ds.dtype.itemsize * int(np.prod(ds.shape[1:], dtype=np.int64)), name
+    # the engine part of the time estimate against the same run's engine time: loosely (a shared machine)
+    engine_estimate = (p.melt + p.equilibration + p.production) / R.engine_rate(p.n)
+    with h5py.File(path, "r") as f:
+        engine_seconds = float(f["analysis/engine"].attrs["engine_seconds"])
+    assert 0.1 < engine_estimate / engine_seconds < 10.0, (engine_estimate, engine_seconds)
+
+
+def test_engine_rate_follows_the_measured_table():
+    for n, rate in R.ENGINE_RATES:
+        assert R.engine_rate(n) == pytest.approx(rate)
+    assert R.ENGINE_RATES[0][1] > R.engine_rate(300) > R.ENGINE_RATES[1][1]
+    assert R.COLLISIONS_PER_SECOND == pytest.approx(R.engine_rate(108))
+
+
+def test_run_help_states_the_engine_rate_of_the_model():
+    res = CliRunner().invoke(app, ["run", "--help"])
+    assert "3e5" not in res.stdout and "2 minutes" not in res.stdout
+    assert "8.5e5 collisions/s" in res.stdout  # engine_rate(108) = 8.47e5, docs/performance.md
