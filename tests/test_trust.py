@@ -307,3 +307,28 @@ def test_run_help_states_the_engine_rate_of_the_model():
     res = CliRunner().invoke(app, ["run", "--help"])
     assert "3e5" not in res.stdout and "2 minutes" not in res.stdout
     assert "8.5e5 collisions/s" in res.stdout  # engine_rate(108) = 8.47e5, docs/performance.md
+
+
+# ------------------------------------------------------------------ 7. replica pulls
+def _replicas_module():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "replicas.py"
+    spec = importlib.util.spec_from_file_location("replicas_benchmark", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_rms_pull_is_one_for_right_error_bars_and_two_for_halved_ones():
+    pulls = _replicas_module().pulls
+    rng = np.random.default_rng(5)
+    sigma = rng.uniform(0.5, 2.0, 2000)
+    x = 3.0 + sigma * rng.normal(size=sigma.size)
+    right = pulls(x, sigma)
+    assert right["count"] == 2000 and right["expected_spread"] == pytest.approx(1 / math.sqrt(2 * 1999))
+    assert abs(right["rms_pull"] - 1.0) < 4 * right["expected_spread"]
+    assert pulls(x, sigma / 2)["rms_pull"] == pytest.approx(2 * right["rms_pull"])
+    assert pulls([1.0, math.nan, 2.0], [0.1, 0.1, math.nan])["count"] == 1  # one finite pair: no pull
+    assert math.isnan(pulls([1.0], [0.1])["rms_pull"])
