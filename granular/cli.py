@@ -252,19 +252,23 @@ def run_command(
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         typer.echo(f"granular: error: writing {path} failed: {first}", err=True)
         raise typer.Exit(1) from exc
-    _emit(res, as_json, path)
+    _emit(res, as_json, path, said=() if resume else tuple(notes))
 
 
-def _warn_results(res: dict) -> None:
-    """Each of the report's plain-English warnings as one stderr line (exit status unchanged)."""
+def _warn_results(res: dict, said=()) -> None:
+    """Each of the report's plain-English warnings as one stderr line (exit status unchanged).
+
+    Those in ``said`` (the preflight's, printed before the run) are not printed again.
+    """
     for note in res.get("warnings", []) or []:
-        _warn(str(note))
+        if str(note) not in said:
+            _warn(str(note))
 
 
-def _emit(res: dict, as_json: bool, path) -> None:
+def _emit(res: dict, as_json: bool, path, said=()) -> None:
     from . import results_text
 
-    _warn_results(res)
+    _warn_results(res, said)
     if as_json:
         typer.echo(results_text.to_json(res))
     else:

@@ -64,6 +64,18 @@ def test_preflight_warnings_reach_the_results_the_file_analyze_and_info(few_bloc
     assert row["n_warnings"] == len(res["warnings"]) >= len(notes)
 
 
+def test_granular_run_prints_each_preflight_warning_once_and_stores_it(tmp_path):
+    out = tmp_path / "cli.h5md"
+    res = CliRunner().invoke(app, ["run", "--n", "32", "--density", "0.5", "--restitution", "0.8", "--melt", "5e3",
+                                   "--equilibration", "2e4", "--production", "4e3", "--block", "64",
+                                   "--no-progress", "--output", str(out)])
+    assert res.exit_code == 0, res.output
+    few = [ln for ln in res.stderr.splitlines() if "full blocks" in ln]
+    assert len(few) == 1 and few[0].startswith("granular: warning: only about"), res.stderr
+    with h5py.File(out, "r") as f:
+        assert any("full blocks" in w for w in storage.stored_warnings(f))
+
+
 # ------------------------------------------------------------------ 1. physical bounds of the pools
 def _vacf_pool(rng, blocks=20, lags=32, d=3, temperature=0.5):
     s = np.arange(lags)
