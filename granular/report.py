@@ -35,10 +35,17 @@ Estimators (keys of the results dict):
 * ``memory_fit``: analysis.memory_kernel fitted to the normalised raw VACF up to
   ln C ~ -4 with omega_1** = theory.vacf_decay_rate at the measured T**; weights
   1/sigma(C); errors by a delete-a-group jackknife over the blocks.
-* ``warnings``: plain-English sentences, empty when all is well (:func:`run_warnings`):
-  no samples or no full VACF block; a block shorter than the VACF's decay (ln C never
-  reaches LOG_CUT, so D is cut short); NaN or inf in a stored pool; a density above
-  the freezing point; a T** that drifts between the halves of production.
+* ``warnings``: plain-English sentences, empty when all is well. First those of the
+  checks before the run (granular.run.preflight, stored in the file), then
+  :func:`run_warnings`: a dataset the estimators read that is missing (named); a pool
+  that fails a physical bound (analysis.diffusion.vacf_pool_problem,
+  analysis.shear_modes.current_pool_problem: its results are not numbers); no samples
+  or no full VACF block; a block shorter than the VACF's decay (ln C never reaches
+  LOG_CUT, so D is cut short); NaN or inf in a stored pool; a density above the
+  freezing point; a T** that drifts between the halves of production. Then the
+  shear-mode shells whose exponential fit the chi2 test rejects
+  (:func:`rejected_fit_warnings`), and one sentence for every group of estimators
+  with a value or an error that is not a number, saying why (:func:`uncertainty_warnings`).
 """
 from __future__ import annotations
 
@@ -820,7 +827,9 @@ def _error_causes(f, run: RunInfo, gk, missing, dropped, pools_finite, modes, mo
         causes["einstein"] = f"only {run.samples} samples for the single-origin line"
     causes["memory_fit"] = causes["vacf_raw"] or (f"no memory fit ({memory_note})" if memory_note else None)
     trans_path = CURRENT_POOL_PATHS["transverse"]
-    if trans_path in missing:
+    if "analysis/multitau_lags" in f and trans_path.lstrip("/") not in f:
+        shear = "the multiple-tau correlator (chosen for large N) stores no current correlations"
+    elif trans_path in missing:
         shear = f"dataset {trans_path} is missing"
     elif "currents" in dropped:
         shear = f"the current pool fails a physical bound ({dropped['currents']})"
@@ -945,7 +954,9 @@ def compute_typed_results(f: h5py.File) -> RunResults:
 
     pools_finite: Dict[str, bool] = {}
     # what a run with a full block writes (the datasets are made at the first block)
-    missing = [p for p in EXPECTED_DATASETS if p.lstrip("/") not in f] \
+    streamed = "analysis/multitau_lags" in f  # the multiple-tau correlator: no current pools
+    missing = [p for p in EXPECTED_DATASETS if p.lstrip("/") not in f
+               and not (streamed and p == CURRENT_POOL_PATHS["transverse"])] \
         if int(eng.get("blocks", 0)) >= 1 and int(T_series.shape[0]) >= params.block else []
     mom = _pool(f, "moments/pool") if "analysis/moments/weights" in f else None
     if mom is not None:

@@ -28,7 +28,9 @@ chi2 beyond its 1e-3 quantile, analysis.shear_modes.fit_flags).
 (what storage.write_attrs can store in /analysis/results).
 
 A run without the pools (older files) gives NaN numbers, an empty
-``shear_modes`` and ``shear_state`` "no current pools".
+``shear_modes`` and ``shear_state`` "no current pools"; a transverse pool that fails
+its physical bounds (:func:`current_pool_check`) gives NaN numbers and ``shear_state``
+"current pool fails its bounds" (granular.report says why in ``warnings``).
 """
 from __future__ import annotations
 

@@ -168,6 +168,14 @@ def test_a_deleted_dataset_is_named(few_blocks, tmp_path, group, dataset, quanti
     assert not any("fewer than one block" in w for w in res["warnings"])
 
 
+def test_the_streamed_correlator_says_why_there_are_no_shear_modes(tmp_path, monkeypatch):
+    monkeypatch.setenv("GRANULAR_CORRELATOR", "multitau")
+    res = R.run(granular_runs.tiny_params(production=8000, block=32), tmp_path / "mt.h5md",
+                R.RunOptions(progress=False))
+    assert math.isfinite(res["D_green_kubo"]) and not any("is missing" in w for w in res["warnings"])
+    assert any("D_mode_coupling not measured" in w and "multiple-tau" in w for w in res["warnings"])
+
+
 def test_every_value_without_an_error_bar_carries_a_warning():
     res = {"D_green_kubo": 0.1, "D_green_kubo_error": math.nan, "D_green_kubo_truncated": 0.09,
            "D_green_kubo_truncated_error": math.nan, "D_over_D_enskog": 42.6, "D_over_D_enskog_error": None,
