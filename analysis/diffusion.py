@@ -53,7 +53,7 @@ require_x64()
 
 __all__ = [
     "vacf_pool_problem",
-    "VACF_ZERO_SIGMAS",
+    "BOUND_ROUNDOFF",
     "simpson",
     "cumulative_simpson",
     "GreenKubo",
@@ -567,37 +567,31 @@ class MSD:
 
 
 # ------------------------------------------------------------------ physical bounds of a pool
-#: How many standard errors the pooled C(0) may lie from d T** before the pool is refused.
-VACF_ZERO_SIGMAS = 6.0
-#: Relative slack of the Cauchy-Schwarz bound |C_b(s)| <= d max T** (float64 sums of
-#: ~1e6 terms round to ~1e-12 relative; far below any physical violation).
+#: Relative slack of the exact bounds below: float64 sums of ~1e6 terms round to ~1e-12
+#: relative, far below any physical violation.
 BOUND_ROUNDOFF = 1.0e-9
 
 
-def vacf_pool_problem(pool, dimension: int, temperature: float, temperature_error: float,
-                      temperature_max: float, n_particles: int):
+def vacf_pool_problem(pool, dimension: int, temperature_series, block: int):
     """Check a VACF trace pool against the bounds physics sets; return the first violation, or None.
 
-    Checks, in order (each in ** units, C in v**²):
+    Row b of the pool is the block estimate over samples [b·block, (b + 1)·block) of
+    production (all origins of the block, no wrap-around), so with T**(t) the sampled
+    temperature of the same velocities (raw, or relative to the cell or Fourier flow):
 
-    * every entry finite;
-    * |C_b(s)| <= d max_t T**(t) in every row b and lag s: per particle
-      |v(t)·v(t+s)| <= (v(t)² + v(t+s)²)/2, so the mean over particles and origins
-      is at most the largest d T** of the series (exact, up to round-off
-      :data:`BOUND_ROUNDOFF`);
-    * the pooled C(0) = d T** (v(0)·v(0) = v², T** = ⟨v²⟩/d) within
-      :data:`VACF_ZERO_SIGMAS` standard errors, the error combining the spread of
-      the rows' C_b(0) and d δT**; with one row (no spread) the fluctuation of one
-      instantaneous T**, √(2/(dN)) T**, stands in for it.
+    * every entry is finite;
+    * C_b(0) = ⟨v²⟩ = d · mean_t T**(t) over the block's samples, exactly (to
+      :data:`BOUND_ROUNDOFF`): lag 0 averages v(t)·v(t) over every sample of the block;
+    * |C_b(s)| <= d · max_t T**(t) over the block: per particle
+      |v(t)·v(t+s)| <= (v(t)² + v(t+s)²)/2 (Cauchy-Schwarz), and the mean over particles
+      and origins of the right side is at most the block's largest d T**.
 
     Parameters
     ----------
     pool : (n_blocks, n_lag) array of ⟨v(0)·v(s)⟩ per block (v**²).
     dimension : 2 or 3.
-    temperature, temperature_error : mean T** of the same velocities over production
-        and its standard error (NaN error allowed).
-    temperature_max : the largest sampled T** of those velocities.
-    n_particles : N.
+    temperature_series : the sampled T** of production (at least n_blocks · block samples).
+    block : samples per block N_Δ.
 
     Returns
     -------
@@ -605,29 +599,31 @@ def vacf_pool_problem(pool, dimension: int, temperature: float, temperature_erro
         One phrase naming the failed check and the value, or None when the pool is sound.
     """
     p = np.asarray(pool, np.float64)
-    d = int(dimension)
+    d, nb = int(dimension), int(block)
     if p.ndim != 2 or p.shape[0] < 1 or p.shape[1] < 1:
         return f"the pool has shape {p.shape}, not (blocks >= 1, lags >= 1)"
     bad = ~np.isfinite(p)
     if bad.any():
         b, s = np.argwhere(bad)[0]
         return f"it holds {int(bad.sum())} NaN or inf entries (first: block {b}, lag {s}: {float(p[b, s])!r})"
-    if np.isfinite(temperature_max) and temperature_max > 0:
-        bound = d * temperature_max * (1.0 + BOUND_ROUNDOFF)
-        over = np.abs(p) > bound
-        if over.any():
-            b, s = np.unravel_index(int(np.argmax(np.abs(p))), p.shape)
-            return (f"|C(s)| <= d max T** = {bound:.6g} fails: block {b}, lag {s} holds {p[b, s]:.6g} "
-                    f"({int(over.sum())} entries beyond the bound)")
-    if np.isfinite(temperature) and temperature > 0:
-        c0 = p[:, 0]
-        n = c0.size
-        spread = float(np.std(c0, ddof=1) / np.sqrt(n)) if n > 1 else \
-            d * temperature * float(np.sqrt(2.0 / (d * max(int(n_particles), 1))))
-        t_err = d * temperature_error if np.isfinite(temperature_error) else 0.0
-        sigma = float(np.hypot(spread, t_err))
-        mean = float(np.mean(c0))
-        if abs(mean - d * temperature) > VACF_ZERO_SIGMAS * sigma + BOUND_ROUNDOFF * d * temperature:
-            return (f"C(0) = d T** fails: the pooled C(0) is {mean:.6g}, d T** = {d * temperature:.6g} "
-                    f"(± {sigma:.2g}, {VACF_ZERO_SIGMAS:g} standard errors allowed)")
+    t = np.asarray(temperature_series, np.float64)
+    rows = p.shape[0]
+    if t.size < rows * nb:
+        return (f"it has {rows} rows of {nb} samples, but production holds only {t.size} samples of T** "
+                f"({t.size // nb} blocks)")
+    t = t[: rows * nb].reshape(rows, nb)
+    if not np.all(np.isfinite(t)):
+        return None  # the T** series is damaged (its own warning), not the pool
+    c0 = d * t.mean(axis=1)
+    off = np.abs(p[:, 0] - c0) > BOUND_ROUNDOFF * np.abs(c0)
+    if off.any():
+        b = int(np.argmax(off))
+        return (f"C(0) = d T** fails: block {b} has C(0) = {p[b, 0]:.6g}, d T** = {c0[b]:.6g} "
+                f"({int(off.sum())} blocks off)")
+    bound = d * t.max(axis=1)[:, None] * (1.0 + BOUND_ROUNDOFF)
+    over = np.abs(p) > bound
+    if over.any():
+        b, s = np.unravel_index(int(np.argmax(np.abs(p) - bound)), p.shape)
+        return (f"|C(s)| <= d max T** fails: block {b}, lag {s} holds {p[b, s]:.6g}, the bound is "
+                f"{bound[b, 0]:.6g} ({int(over.sum())} entries beyond it)")
     return None

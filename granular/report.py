@@ -969,9 +969,8 @@ def compute_typed_results(f: h5py.File) -> RunResults:
 
     # Green-Kubo, raw and relative to the local flow, each against D_E at its own T**
     kind_T = {"raw": T, "cell": T_cell, "fourier": T_four}
-    # the sampled T** of each kind of velocity: C(0) = d T** and |C(s)| <= d max T** (vacf_pool_problem)
-    kind_series = {"raw": (T_samp, T_err, T_series), "cell": (T_cell, T_cell_err, obs["temperature_cell/value"]),
-                   "fourier": (T_four, T_four_err, obs["temperature_fourier/value"])}
+    # the sampled T** of each kind of velocity: per block C(0) = d T** and |C(s)| <= d max T** (vacf_pool_problem)
+    kind_series = {"raw": T_series, "cell": obs["temperature_cell/value"], "fourier": obs["temperature_fourier/value"]}
     traces = {}
     gk = {}
     bounds: Dict[str, str] = {}
@@ -979,10 +978,7 @@ def compute_typed_results(f: h5py.File) -> RunResults:
         p = _pool(f, f"vacf_{k}/pool_components")
         traces[k] = None if p is None else p.sum(axis=-1)
         if traces[k] is not None:
-            t_mean, t_err, series = kind_series[k]
-            series = np.asarray(series[()], np.float64)
-            t_max = float(np.max(series)) if series.size and np.all(np.isfinite(series)) else _NAN
-            problem = vacf_pool_problem(traces[k], d, t_mean, t_err, t_max, n)
+            problem = vacf_pool_problem(traces[k], d, kind_series[k][()], params.block)
             if problem is not None:
                 pools_finite[f"vacf_{k}"] = bool(np.all(np.isfinite(traces[k])))
                 if pools_finite[f"vacf_{k}"]:  # NaN and inf have their own warning

@@ -77,32 +77,47 @@ def test_granular_run_prints_each_preflight_warning_once_and_stores_it(tmp_path)
 
 
 # ------------------------------------------------------------------ 1. physical bounds of the pools
-def _vacf_pool(rng, blocks=20, lags=32, d=3, temperature=0.5):
-    s = np.arange(lags)
-    c = d * temperature * np.exp(-0.2 * s)
-    return c[None] * (1 + 0.01 * rng.normal(size=(blocks, 1))) + 0.01 * rng.normal(size=(blocks, lags)) * (s > 0)
+def _vacf_pool(rng, blocks=20, lags=32, nb=32, d=3):
+    """A pool whose rows obey the exact relations to a T** series: C_b(0) = d <T**>_b, |C_b| below d max T**."""
+    series = 0.5 * (1 + 0.05 * rng.normal(size=blocks * nb))
+    c0 = d * series.reshape(blocks, nb).mean(axis=1)
+    pool = c0[:, None] * np.exp(-0.2 * np.arange(lags))[None] * (1 + 0.01 * rng.normal(size=(blocks, lags)))
+    pool[:, 0] = c0
+    return pool, series
 
 
 def test_vacf_bounds_pass_a_sound_pool_and_name_each_failure():
     rng = np.random.default_rng(3)
-    pool = _vacf_pool(rng)
-    t, t_max = 0.5, 0.6
-    assert vacf_pool_problem(pool, 3, t, 0.001, t_max, 108) is None
+    pool, series = _vacf_pool(rng)
+    assert vacf_pool_problem(pool, 3, series, 32) is None
     absurd = pool.copy()
     absurd[4, 7] = 1e300
-    msg = vacf_pool_problem(absurd, 3, t, 0.001, t_max, 108)
+    msg = vacf_pool_problem(absurd, 3, series, 32)
     assert "|C(s)| <= d max T**" in msg and "1e+300" in msg and "block 4, lag 7" in msg
-    # a C(0) 10 % above d T** (nothing beyond the max-T** bound): that check fails
-    assert "C(0) = d T**" in vacf_pool_problem(pool * 1.1, 3, t, 0.001, 2.0, 108)
+    # C(0) is d <T**> of its block to round-off: 1e-6 off fails
+    off = pool.copy()
+    off[2, 0] *= 1 + 1e-6
+    assert "C(0) = d T** fails: block 2" in vacf_pool_problem(off, 3, series, 32)
     nan = pool.copy()
     nan[2, 3] = np.nan
-    assert "NaN" in vacf_pool_problem(nan, 3, t, 0.001, t_max, 108)
-    # the bound is exact: a pool that touches d max T** passes, one 1e-6 beyond does not
+    assert "NaN" in vacf_pool_problem(nan, 3, series, 32)
+    # the bound is exact: a lag that touches its block's d max T** passes, one 1e-6 beyond does not
     edge = pool.copy()
-    edge[0, 5] = 3 * t_max
-    assert vacf_pool_problem(edge, 3, t, 0.001, t_max, 108) is None
-    edge[0, 5] = 3 * t_max * (1 + 1e-6)
-    assert "fails" in vacf_pool_problem(edge, 3, t, 0.001, t_max, 108)
+    edge[0, 5] = 3 * series[:32].max()
+    assert vacf_pool_problem(edge, 3, series, 32) is None
+    edge[0, 5] *= 1 + 1e-6
+    assert "fails" in vacf_pool_problem(edge, 3, series, 32)
+    # more rows than the T** series has blocks: said
+    assert "only" in vacf_pool_problem(pool, 3, series[:100], 32)
+
+
+def test_the_stored_pools_meet_their_bounds_exactly(few_blocks):
+    path, _ = few_blocks
+    with h5py.File(path, "r") as f:
+        nb = int(f["parameters"].attrs["block"])
+        for kind, series in (("raw", "temperature"), ("cell", "temperature_cell"), ("fourier", "temperature_fourier")):
+            trace = f[f"analysis/vacf_{kind}/pool_components"][()].sum(axis=-1)
+            assert vacf_pool_problem(trace, 3, f[f"observables/{series}/value"][()], nb) is None, kind
 
 
 def test_current_pool_bounds():
