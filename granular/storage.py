@@ -7,7 +7,8 @@ Units everywhere are the paper's reduced units (``/parameters/units``).
 
 Layout (S samples, F trajectory frames, B analysis blocks, N particles, d dims)::
 
-    /                                 attrs: granular_format, status, complete, run_id (+ wall clock)
+    /                                 attrs: granular_format, status, complete, run_id (+ wall clock),
+                                      preflight_warnings (the checks' warnings before the run)
     /h5md                             attrs: version = [1, 1]
     /h5md/author                      attrs: name
     /h5md/creator                     attrs: name = "granular", version
