@@ -56,6 +56,10 @@ def test_preflight_warnings_reach_the_results_the_file_analyze_and_info(few_bloc
     runner = CliRunner()
     info = runner.invoke(app, ["info", path])
     assert info.exit_code == 0 and any(f"warning: {n}" in info.stdout for n in notes), info.stdout
+    import json
+
+    as_json = json.loads(runner.invoke(app, ["info", path, "--json"]).stdout)
+    assert as_json["warnings"] == res["warnings"]
     out = runner.invoke(app, ["analyze", path])
     assert out.exit_code == 0 and all(n in out.stderr for n in notes)
     from granular.sweep.table import row_from_record
