@@ -841,7 +841,13 @@ def _error_causes(f, run: RunInfo, gk, missing, dropped, pools_finite, modes, mo
     else:
         shear = None
     causes["shear"] = shear
-    causes["mode_coupling"] = shear if run.dimension == 3 else None  # Eq. M4 is evaluated in d = 3 only
+    unfitted = [sh for sh in (modes.shells if modes is not None else ()) if not math.isfinite(sh.decay_rate)]
+    mc = shear
+    if mc is None and unfitted:
+        where = ", ".join(f"{sh.wavenumber:.3g}" for sh in unfitted)
+        mc = (f"the fit of C_perp found no window of 3 lags above its noise at |k| = {where} (1/l), and "
+              "Eq. M4 needs the decay rate of every shell")
+    causes["mode_coupling"] = mc if run.dimension == 3 else None  # Eq. M4 is evaluated in d = 3 only
     return causes
 
 

@@ -195,6 +195,21 @@ def test_the_streamed_correlator_says_why_there_are_no_shear_modes(tmp_path, mon
     assert any("D_mode_coupling not measured" in w and "multiple-tau" in w for w in res["warnings"])
 
 
+def test_a_shell_without_a_fit_is_named_as_the_cause_of_no_mode_coupling_d(few_blocks, tmp_path):
+    path, _ = few_blocks
+
+    def edit(f):  # the highest shell's C_perp lost in its noise from the first lag on
+        ds = f["analysis/currents/transverse_pool"]
+        x = ds[()]
+        x[:, -1, 1:] = np.random.default_rng(0).normal(0.0, 1e-3, x[:, -1, 1:].shape)
+        ds[...] = x
+
+    res = _damaged(path, tmp_path, edit)
+    assert math.isnan(res["shear_modes"][-1]["decay_rate"]) and math.isnan(res["D_mode_coupling"])
+    said = [w for w in res["warnings"] if w.startswith("D_mode_coupling not measured")]
+    assert said and "no window of 3 lags" in said[0], res["warnings"]
+
+
 def test_every_value_without_an_error_bar_carries_a_warning():
     res = {"D_green_kubo": 0.1, "D_green_kubo_error": math.nan, "D_green_kubo_truncated": 0.09,
            "D_green_kubo_truncated_error": math.nan, "D_over_D_enskog": 42.6, "D_over_D_enskog_error": None,
