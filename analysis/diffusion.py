@@ -52,6 +52,8 @@ from .constants import LOG_CUT
 require_x64()
 
 __all__ = [
+    "vacf_pool_problem",
+    "BOUND_ROUNDOFF",
     "simpson",
     "cumulative_simpson",
     "GreenKubo",
@@ -575,3 +577,66 @@ class MSD:
     def fit(self, fit_window=None) -> EinsteinFit:
         """Einstein D** over ``fit_window`` (s_min, s_max) in s*; see :func:`einstein_from_pool`."""
         return einstein_from_pool(self.pool, self.dt, self.dimension, fit_window)
+
+
+# ------------------------------------------------------------------ physical bounds of a pool
+#: Relative slack of the exact bounds below: float64 sums of ~1e6 terms round to ~1e-12
+#: relative, far below any physical violation.
+BOUND_ROUNDOFF = 1.0e-9
+
+
+def vacf_pool_problem(pool, dimension: int, temperature_series, block: int):
+    """Check a VACF trace pool against the bounds physics sets; return the first violation, or None.
+
+    Row b of the pool is the block estimate over samples [b·block, (b + 1)·block) of
+    production (all origins of the block, no wrap-around), so with T**(t) the sampled
+    temperature of the same velocities (raw, or relative to the cell or Fourier flow):
+
+    * every entry is finite;
+    * C_b(0) = ⟨v²⟩ = d · mean_t T**(t) over the block's samples, exactly (to
+      :data:`BOUND_ROUNDOFF`): lag 0 averages v(t)·v(t) over every sample of the block;
+    * |C_b(s)| <= d · max_t T**(t) over the block: per particle
+      |v(t)·v(t+s)| <= (v(t)² + v(t+s)²)/2 (Cauchy-Schwarz), and the mean over particles
+      and origins of the right side is at most the block's largest d T**.
+
+    Parameters
+    ----------
+    pool : (n_blocks, n_lag) array of ⟨v(0)·v(s)⟩ per block (v**²).
+    dimension : 2 or 3.
+    temperature_series : the sampled T** of production (at least n_blocks · block samples).
+    block : samples per block N_Δ.
+
+    Returns
+    -------
+    str or None
+        One phrase naming the failed check and the value, or None when the pool is sound.
+    """
+    p = np.asarray(pool, np.float64)
+    d, nb = int(dimension), int(block)
+    if p.ndim != 2 or p.shape[0] < 1 or p.shape[1] < 1:
+        return f"the pool has shape {p.shape}, not (blocks >= 1, lags >= 1)"
+    bad = ~np.isfinite(p)
+    if bad.any():
+        b, s = np.argwhere(bad)[0]
+        return f"it holds {int(bad.sum())} NaN or inf entries (first: block {b}, lag {s}: {float(p[b, s])!r})"
+    t = np.asarray(temperature_series, np.float64)
+    rows = p.shape[0]
+    if t.size < rows * nb:
+        return (f"it has {rows} rows of {nb} samples, but production holds only {t.size} samples of T** "
+                f"({t.size // nb} blocks)")
+    t = t[: rows * nb].reshape(rows, nb)
+    if not np.all(np.isfinite(t)):
+        return None  # the T** series is damaged (its own warning), not the pool
+    c0 = d * t.mean(axis=1)
+    off = np.abs(p[:, 0] - c0) > BOUND_ROUNDOFF * np.abs(c0)
+    if off.any():
+        b = int(np.argmax(off))
+        return (f"C(0) = d T** fails: block {b} has C(0) = {p[b, 0]:.6g}, d T** = {c0[b]:.6g} "
+                f"({int(off.sum())} blocks off)")
+    bound = d * t.max(axis=1)[:, None] * (1.0 + BOUND_ROUNDOFF)
+    over = np.abs(p) > bound
+    if over.any():
+        b, s = np.unravel_index(int(np.argmax(np.abs(p) - bound)), p.shape)
+        return (f"|C(s)| <= d max T** fails: block {b}, lag {s} holds {p[b, s]:.6g}, the bound is "
+                f"{bound[b, 0]:.6g} ({int(over.sum())} entries beyond it)")
+    return None

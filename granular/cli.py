@@ -20,7 +20,7 @@ import typer
 
 from . import configure as _configure_process
 from .cli_messages import fail, warn
-from .params import DEFAULT_SAMPLE_INTERVAL, QUICK_PROTOCOL, ParameterError, RunParams, finite_number
+from .params import BLOCK_RANGE, DEFAULT_SAMPLE_INTERVAL, QUICK_PROTOCOL, ParameterError, RunParams, finite_number
 
 app = typer.Typer(
     add_completion=False,
@@ -136,17 +136,18 @@ def run_command(
     checkpoint_every: str = typer.Option("20", "--checkpoint-every", metavar="K",
                                          help="Checkpoint every K production blocks (0: never)."),
     quick: bool = typer.Option(False, "--quick",
-                               help="Preset: melt 5e4, equilibration 2e5, production 2e5 collisions "
-                                    "(well under a minute); explicit counts win."),
+                               help="Preset: melt 5e4, equilibration 2e5, production 4e5 collisions "
+                                    "(seconds once compiled); explicit counts win."),
     as_json: bool = typer.Option(False, "--json", help="Print the results as one JSON line."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar (only on a terminal)."),
 ):
     """Run one state point with the paper's protocol and write an H5MD file.
 
     Without arguments this is the paper's protocol at N=108, n*=0.5, alpha=0.9:
-    1e5 melt + 1e7 equilibration + 1e7 production collisions. That takes about
-    2 minutes on one core of a current CPU (engine ~3e5 collisions/s plus the
-    streaming analysis); --quick runs a 2e5 + 2e5 version in well under a minute.
+    1e5 melt + 1e7 equilibration + 1e7 production collisions: about 25 s of engine
+    on one core (8.5e5 collisions/s at N=108, docs/performance.md), with the
+    streaming analysis beside it; the estimate printed before a long run says more.
+    --quick runs a 2e5 + 4e5 version (about 13 VACF blocks) in seconds once compiled.
     """
     _EXIT["without_hdf5_cleanup"] = False
     explicit = {name for name in ("n", "density", "restitution", "dimension", "seed", "melt", "equilibration",
@@ -168,7 +169,7 @@ def run_command(
             equilibration=_integer("equilibration", counts["equilibration"], COUNT),
             production=_integer("production", counts["production"], COUNT),
             sample_interval=_number("sample_interval", sample_interval),
-            block=_integer("block", block, "must be an integer >= 2 (samples per block)"),
+            block=_integer("block", block, BLOCK_RANGE),
             w_star=None if w_star is None else _number("w_star", w_star),
             tc=_number("tc", tc),
         )
@@ -239,7 +240,7 @@ def run_command(
     from analysis import theory
 
     ratio = float(theory.box_over_critical(params.n, params.density, params.restitution, params.dimension))
-    if ratio > 1.0:
+    if resume and ratio > 1.0:  # a fresh run's preflight said so already
         _warn(f"L/L_c = {ratio:.3g} > 1: the box is beyond the shear instability (Enskog estimate); "
               "the homogeneous cooling state is unstable and diffusion results are suspect")
 
@@ -274,7 +275,7 @@ def run_command(
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         typer.echo(f"granular: error: writing {path} failed: {first}", err=True)
         raise typer.Exit(1) from exc
-    _emit(res, as_json, path)
+    _emit(res, as_json, path, said=() if resume else tuple(notes))
 
 
 #: Bytes the run adds to the output's name for the files it writes beside it: FILE.<pid>.new while
@@ -295,16 +296,20 @@ def _check_name_length(path: Path, parent: Path) -> None:
               "run writes FILE.<pid>.new and FILE.ckpt.tmp beside FILE")
 
 
-def _warn_results(res: dict) -> None:
-    """Each of the report's plain-English warnings as one stderr line (exit status unchanged)."""
+def _warn_results(res: dict, said=()) -> None:
+    """Each of the report's plain-English warnings as one stderr line (exit status unchanged).
+
+    Those in ``said`` (the preflight's, printed before the run) are not printed again.
+    """
     for note in res.get("warnings", []) or []:
-        _warn(str(note))
+        if str(note) not in said:
+            _warn(str(note))
 
 
-def _emit(res: dict, as_json: bool, path) -> None:
+def _emit(res: dict, as_json: bool, path, said=()) -> None:
     from . import results_text
 
-    _warn_results(res)
+    _warn_results(res, said)
     if as_json:
         typer.echo(results_text.to_json(res))
     else:
@@ -430,6 +435,8 @@ def info_command(
         for k in keys:
             if k in p:
                 typer.echo(f"  {k:18s} {p[k]}")
+        for note in info.get("warnings") or []:  # the preflight's, or the results' (storage.stored_warnings)
+            typer.echo(f"  warning: {note}")
     if info["state"] != "complete":
         raise typer.Exit(2)
 

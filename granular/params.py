@@ -18,8 +18,10 @@ from analysis.constants import INITIAL_TEMPERATURE  # noqa: F401  (T**(0) = 1/2,
 DEFAULT_SAMPLE_INTERVAL = math.sqrt(2.0) / (16.0 * math.sqrt(math.pi))
 
 #: The --quick protocol (collisions), shared by `granular run --quick` and a sweep's
-#: `--quick`: a smoke test of the whole pipeline in seconds, not a measurement.
-QUICK_PROTOCOL = {"melt": 50_000, "equilibration": 200_000, "production": 200_000}
+#: `--quick`: a smoke test of the whole pipeline in seconds, not a measurement. Its
+#: production gives about 13 VACF blocks of 1024 samples at N = 108, n* = 0.5 (Enskog
+#: estimate, granular.run.estimate), past the 10 below which the preflight warns.
+QUICK_PROTOCOL = {"melt": 50_000, "equilibration": 200_000, "production": 400_000}
 
 
 class ParameterError(ValueError):
@@ -114,6 +116,10 @@ MIN_BOX_DIAMETERS = 3.0
 MAX_BOX_DIAMETERS = 1.0e5
 #: Seeds are stored as 64-bit signed integers in the run file (HDF5 attribute).
 MAX_SEED = 2**63 - 1
+#: Fewest samples per block: the shear-mode fit of C_perp(k, s) needs 4 lags
+#: (analysis.shear_modes.fit_decay_rate), the memory fit 3 points above ln C = -4.
+MIN_BLOCK = 4
+BLOCK_RANGE = f"must be an integer >= {MIN_BLOCK} (samples per block; the shear-mode fit needs {MIN_BLOCK} lags)"
 
 
 @dataclass(frozen=True)
@@ -194,7 +200,7 @@ class RunParams:
         if not dt > 0:
             raise ParameterError("sample_interval", self.sample_interval, "must be > 0 (in s*)")
         set_("sample_interval", dt)
-        set_("block", _integer("block", self.block, 2, "must be an integer >= 2 (samples per block)"))
+        set_("block", _integer("block", self.block, MIN_BLOCK, BLOCK_RANGE))
         if self.w_star is not None:
             w = finite_number("w_star", self.w_star)
             if w < 0:

@@ -280,9 +280,13 @@ def default_output_name(params: RunParams) -> str:
 
 
 # ====================================================================== pre-run estimate
-#: Engine speed used by :func:`estimate` (collisions per second on one core; N = 108
-#: gives about 3e5: benchmarks/). Only for the time estimate, never a refusal by itself.
-COLLISIONS_PER_SECOND = 3.0e5
+#: Engine speed by N (collisions per second on one core, HCS at n* = 0.5, alpha = 0.9):
+#: benchmarks/engine_scaling.py on the development machine, docs/performance.md ("Engine").
+#: :func:`engine_rate` interpolates it in log N. Only for the time estimate, never a refusal.
+ENGINE_RATES = ((108, 8.47e5), (500, 7.97e5), (4000, 7.09e5), (32000, 4.99e5), (108000, 3.05e5),
+                (1000188, 2.06e5))
+#: The rate at N = 108 (the paper's N), for time budgets that need one number.
+COLLISIONS_PER_SECOND = ENGINE_RATES[0][1]
 #: Analysis cost per sampled velocity component (s): the streaming analysis of a block
 #: of N_Delta samples is O(N_Delta N d log N_Delta).
 ANALYSIS_SECONDS_PER_COMPONENT = 2.0e-8
@@ -296,6 +300,11 @@ CLOCK_BITS = 40
 #: free time (Delta** Gamma ~ 1/4, Sec. II); a thousand samples per mean free time
 #: already resolve the free flights, and finer sampling only fills the disk.
 MIN_SAMPLES_PER_FREE_TIME = 1.0e-3
+#: Fewest particles of a run, by dimension: the cell-flow VACF subtracts the mean velocity of
+#: each of the LOCAL_FLOW_CELLS^d cells, so with N <= 3^d most particles are alone in their cell
+#: (relative velocity zero), and with N = 2 momentum conservation makes both displacements equal
+#: (the single-origin error std(D_i)/sqrt(N) is then 0).
+MIN_PARTICLES = {d: LOCAL_FLOW_CELLS ** d + 1 for d in (2, 3)}
 #: Runs estimated longer than this are refused as "cannot finish" (one year).
 MAX_SECONDS = 365.25 * 86400.0
 #: Hard-sphere freezing densities n* (the fluid's upper limit): spheres 0.943
@@ -316,12 +325,13 @@ class RunEstimate(NamedTuple):
     duration            s* of production, 2 production / (N collision_rate)
     samples             production samples, duration / Delta** + 1 (inf: never ends)
     full_blocks         samples // block
-    file_bytes          the run file without trajectory (observables, pools), uncompressed
+    file_bytes          the run file without trajectory (observables, pools), uncompressed,
+                        from its layout (:func:`file_bytes`)
     trajectory_bytes    the trajectory frames (0 without --trajectory)
     checkpoint_bytes    one checkpoint file
     memory_bytes        peak memory: the correlator's buffers + engine (block mode:
                         streaming.BLOCK_PROGRAM_FIELDS x block x N x d x 8; multitau: multitau_bytes_per_particle x N)
-    seconds             wall time on one core (COLLISIONS_PER_SECOND, ANALYSIS_SECONDS_PER_COMPONENT)
+    seconds             wall time on one core (engine_rate(N), ANALYSIS_SECONDS_PER_COMPONENT)
     """
 
     steady_temperature: float
@@ -335,6 +345,83 @@ class RunEstimate(NamedTuple):
     memory_bytes: float
     seconds: float
     correlator: str = "block"  # what the run will use (granular.streaming.choose_correlator)
+
+
+#: Bytes of a run file that do not grow with the samples: HDF5 superblock, groups, the
+#: attributes of /parameters, /h5md, /analysis/engine and /analysis/results (measured: an
+#: N = 32 file with one block holds about 90 kB besides its datasets' chunks).
+FILE_OVERHEAD_BYTES = 96 << 10
+
+
+def engine_rate(n: int) -> float:
+    """Return the engine's collisions per second on one core at N = ``n`` (:data:`ENGINE_RATES`, log-log).
+
+    Parameters
+    ----------
+    n : number of particles (clamped to the measured range).
+
+    Returns
+    -------
+    float
+        Collisions per second.
+    """
+    x = [math.log(k) for k, _ in ENGINE_RATES]
+    y = [math.log(r) for _, r in ENGINE_RATES]
+    return float(math.exp(np.interp(math.log(max(int(n), 1)), x, y)))
+
+
+def file_layout(params: RunParams) -> dict:
+    """Return the growing datasets of a run file, as granular.storage lays them out (float64, int64).
+
+    Returns
+    -------
+    dict
+        {path: (row bytes, rows per chunk, "sample" or "block")}: one row per sample of
+        production (/observables, their step and time shared) or per full VACF block
+        (/analysis pools; analysis.block_program.ROWS, the current pools of
+        analysis.currents included).
+    """
+    from analysis.currents import CURRENT_POOL_PATHS, current_wavevectors
+
+    d, nb = params.dimension, params.block
+    shells = len(current_wavevectors(d)[2])
+    per_sample = {"observables/temperature/step": 8, "observables/temperature/time": 8,
+                  **{f"observables/{k}/value": 8 * (d if k == "shear_mode_ratio" else 1) for k in storage.PER_SAMPLE}}
+    per_block = {**{f"analysis/vacf_{k}/pool_components": 8 * nb * d for k in ("raw", "cell", "fourier")},
+                 "analysis/msd/pool": 8 * nb, "analysis/moments/pool": 16, "analysis/moments/weights": 8,
+                 **{CURRENT_POOL_PATHS[k].lstrip("/"): b for k, b in (
+                     ("transverse", 8 * shells * nb), ("longitudinal", 8 * shells * nb),
+                     ("transverse_directions", 8 * d), ("wavenumber", 8 * shells))}}
+    out = {k: (b, 4096, "sample") for k, b in per_sample.items()}
+    out.update({k: (b, storage._chunk_rows(b, target=1 << 16, cap=1024), "block") for k, b in per_block.items()})
+    return out
+
+
+def file_bytes(params: RunParams, samples: float) -> float:
+    """Bytes of an uncompressed run file of ``samples`` production samples, without trajectory.
+
+    Each growing dataset of :func:`file_layout` takes whole chunks (storage writes them
+    uncompressed while the run goes); the single-origin MSD moments take 8 N (d + 2)
+    bytes, and :data:`FILE_OVERHEAD_BYTES` the rest.
+
+    Parameters
+    ----------
+    params : RunParams
+    samples : production samples (a float estimate is rounded up; inf gives inf).
+
+    Returns
+    -------
+    float
+        Bytes.
+    """
+    if not math.isfinite(samples):
+        return math.inf
+    rows = {"sample": math.ceil(samples), "block": math.floor(samples / params.block)}
+    total = 0.0
+    for row_bytes, chunk, per in file_layout(params).values():
+        n = rows[per]
+        total += math.ceil(n / chunk) * chunk * row_bytes if n > 0 else 0.0
+    return total + 8.0 * params.n * (params.dimension + 2) + FILE_OVERHEAD_BYTES
 
 
 def _enskog_cooling_rate(density, restitution, dimension) -> float:
@@ -383,9 +470,7 @@ def estimate(params: RunParams, options: Optional["RunOptions"] = None) -> RunEs
         duration = math.inf
     samples = duration / params.sample_interval + 1.0 if params.production else 0.0
     full_blocks = math.floor(samples / params.block) if math.isfinite(samples) else math.inf
-    per_sample = 8 * (2 + 5 + d)  # step, time; five scalar series; shear ratios [d]
-    per_block = 8 * (3 * params.block * d + params.block + 3)  # 3 VACF pools, MSD pool, moments
-    file_bytes = samples * per_sample + full_blocks * per_block + (1 << 16)
+    disk = file_bytes(params, samples)
     k = options.trajectory_every
     traj = (samples / k) * (8 * (3 * n * d + d + 2)) if k > 0 else 0.0
     ckpt = ENGINE_BYTES_PER_PARTICLE * n + 8 * (d + 2) * n + (1 << 16)
@@ -395,9 +480,9 @@ def estimate(params: RunParams, options: Optional["RunOptions"] = None) -> RunEs
     else:  # and the blocks that wait for the analysis (at most PIPELINE_BYTES beyond one)
         memory = float(block_bytes(params)) + ENGINE_BYTES_PER_PARTICLE * n \
             + (pipeline_depth(params, params.block) - 1) * sample_block_bytes(params, params.block)
-    seconds = ((params.melt + params.equilibration + params.production) / COLLISIONS_PER_SECOND
+    seconds = ((params.melt + params.equilibration + params.production) / engine_rate(n)
                + samples * n * d * ANALYSIS_SECONDS_PER_COMPONENT)
-    return RunEstimate(t_ss, rate, duration, samples, full_blocks, file_bytes, traj, ckpt, memory, seconds,
+    return RunEstimate(t_ss, rate, duration, samples, full_blocks, disk, traj, ckpt, memory, seconds,
                        correlator)
 
 
@@ -453,10 +538,16 @@ def _check_clock(p: RunParams, w: float) -> None:
     alpha = 1 and w* > 0 the heated gas, whose collisions since the switch number
     C = (N Gamma_0 / w*)(exp(w* s*/2) - 1), so Gamma/Gamma_0 = 1 + C w*/(N Gamma_0).
     """
-    if w <= 0:
-        return
     budget = 2.0 ** CLOCK_BITS
     rest = p.equilibration + p.production
+    if p.melt + rest > budget:  # beyond the clock at any w*: the collision counts are what is wrong
+        name = max(("melt", "equilibration", "production"), key=lambda k: getattr(p, k))
+        raise ParameterError(
+            name, getattr(p, name),
+            f"melt + equilibration + production = {p.melt + rest:.3g} collisions, more than the 2^{CLOCK_BITS} "
+            f"= {budget:.3g} whose times the float64 s* clock resolves; use fewer collisions")
+    if w <= 0:
+        return
     if p.restitution < 1.0:
         w_paper = float(theory.default_w_star(p.density, p.restitution, p.dimension))
         r = w / w_paper
@@ -489,6 +580,8 @@ def preflight(params: RunParams, options: Optional["RunOptions"] = None, path=No
       to 0, production never ends);
     * w* beyond the clock: a collision at the steady state would advance s* by
       less than 2**-CLOCK_BITS of the run's s* (float64 time resolution);
+    * fewer particles than :data:`MIN_PARTICLES` (the estimators need them);
+    * more collisions than the float64 s* clock resolves (2**CLOCK_BITS);
     * fewer samples than one full block (no VACF, no D);
     * memory beyond the machine's (:func:`machine_memory`);
     * disk beyond the free space of the output folder (``path`` given);
@@ -515,7 +608,9 @@ def preflight(params: RunParams, options: Optional["RunOptions"] = None, path=No
     Warned (returned as plain-English strings): densities above the fluid's
     freezing density, alpha = 1 with w* > 0 (heated, no steady state), a TC time
     longer than the mean free time, a block shorter than the Enskog VACF's decay to
-    ln C = LOG_CUT, fewer than 10 full blocks.
+    ln C = LOG_CUT, a box beyond the shear instability (L > L_c), fewer than 10 full
+    blocks. :func:`run` stores them in the run file (storage.PREFLIGHT_WARNINGS), so the
+    results' ``warnings`` begin with them.
     """
     options = options or RunOptions(progress=False)
     try:
@@ -523,8 +618,13 @@ def preflight(params: RunParams, options: Optional["RunOptions"] = None, path=No
         write_seconds()
     except SettingError as exc:
         raise ParameterError(*exc.args) from None
-    est = estimate(params, options)
     p, d = params, params.dimension
+    if p.n < MIN_PARTICLES[d]:
+        raise ParameterError(
+            "n", p.n, f"must be >= {MIN_PARTICLES[d]} in d={d} for the estimators: the cell-flow VACF needs more "
+            f"particles than its {LOCAL_FLOW_CELLS}^{d} cells, and per-particle errors need more than the 2 "
+            "whose displacements momentum conservation ties together")
+    est = estimate(params, options)
     warnings = []
     w, _ = resolve_w_star(p)
     if p.restitution < 1.0 and est.steady_temperature == 0.0:
@@ -603,6 +703,10 @@ def preflight(params: RunParams, options: Optional["RunOptions"] = None, path=No
                 f"block={p.block} samples span {p.block * p.sample_interval:.3g} s*, shorter than the VACF's "
                 f"decay to ln C = {LOG_CUT:g} (about {decay:.3g} s*, Enskog Eq. 14): the Green-Kubo D is cut "
                 f"short and biased low; use block >= {math.ceil(decay / p.sample_interval)}")
+    ratio = float(theory.box_over_critical(p.n, p.density, p.restitution, d))
+    if ratio > 1.0:
+        warnings.append(f"L/L_c = {ratio:.3g} > 1: the box is beyond the shear instability (Enskog estimate); "
+                        "the homogeneous cooling state is unstable and diffusion results are suspect")
     if 1 <= est.full_blocks < 10:
         warnings.append(f"only about {est.full_blocks:.0f} full blocks of {p.block} samples: "
                         "the error bars of D rest on very few blocks")
@@ -676,12 +780,15 @@ class _Run:
 
     # ----------------------------------------------------------- construction
     @classmethod
-    def fresh(cls, params: RunParams, path, options: RunOptions, force: bool = False) -> "_Run":
+    def fresh(cls, params: RunParams, path, options: RunOptions, force: bool = False,
+              warnings: tuple = ()) -> "_Run":
         """Start a new run writing the run file ``path``.
 
         The file is built under a temporary name and moved into place
         (storage.publish) only once its header is complete: an existing ``path`` is
         replaced only with ``force`` and only if no live writer holds it.
+        ``warnings`` (those of :func:`preflight`) are stored in the file
+        (storage.PREFLIGHT_WARNINGS) and so reach its results.
         """
         path = os.fspath(path)
         if os.path.exists(path) and not force:
@@ -694,6 +801,7 @@ class _Run:
         rf = storage.RunFile.create(tmp, params, w_star, source, options.trajectory_every,
                                     options.checkpoint_every, settings, compress=options.compress)
         try:
+            storage.write_attrs(rf.f, {storage.PREFLIGHT_WARNINGS: [str(w) for w in warnings]})
             rf.flush()
             storage.publish(tmp, path, replace=force)
         except BaseException:
@@ -1175,8 +1283,8 @@ def run(params: RunParams, path, options: Optional[RunOptions] = None, force: bo
     path = os.fspath(path)
     if os.path.exists(path) and not force:
         raise FileExistsError(f"{path} exists (use force=True / --force to overwrite)")
-    preflight(params, options, path)
-    return _Run.fresh(params, path, options, force=force).execute()
+    _, warnings = preflight(params, options, path)
+    return _Run.fresh(params, path, options, force=force, warnings=tuple(warnings)).execute()
 
 
 def resume(path, progress: bool = True) -> dict:
