@@ -365,6 +365,10 @@ def info_command(
         if info["error"]:
             typer.echo(f"  last error: {info['error']}")
         ck = info["checkpoint"]
+        if info["state"] == "complete":
+            typer.echo("  checksum: SHA-256 of the parameters, observables and pools verified"
+                       if info.get("checksum") == "stored" else
+                       "  checksum: no checksum (a file written before they were stored; not verified)")
         if isinstance(ck, dict):
             typer.echo(f"  checkpoint: phase {ck.get('phase')}, {ck.get('collisions', 0):,} collisions in all, "
                        f"{ck.get('production_collisions', 0):,} in production, written {ck.get('written')}")

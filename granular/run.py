@@ -729,6 +729,10 @@ class _Run:
             pos = tree["positions"]
             positions = {str(n.decode() if isinstance(n, bytes) else n): int(k)
                          for n, k in zip(pos["names"], pos["lengths"], strict=True)}
+            # only rows proven intact are continued from (a checkpoint written before the
+            # checksums has none: its rows are taken as they are)
+            crcs = dict(zip(positions, (int(c) for c in pos["crc32"]), strict=True)) if "crc32" in pos else {}
+            rf.verify_digests(positions, crcs)
             rf.trim(positions, drop=("/analysis/msd_single_origin", "/analysis/engine", "/analysis/results"))
             rf.f.attrs["resumes"] = int(rf.f.attrs.get("resumes", 0)) + 1
             commit, _ = storage.git_commit()
@@ -827,12 +831,14 @@ class _Run:
             accumulators = snapshot.accumulators.result()
         pos = self.rf.positions()
         names = sorted(pos)
+        crcs = self.rf.digests(pos)  # a resume continues only from rows that still match these
         tree = {
             "engine": snapshot.engine,
             "driver": snapshot.driver,
             "accumulators": accumulators,
             "positions": {"names": np.array(names, dtype=object).astype("S"),
-                          "lengths": np.array([pos[n] for n in names], np.int64)},
+                          "lengths": np.array([pos[n] for n in names], np.int64),
+                          "crc32": np.array([crcs[n] for n in names], np.int64)},
             "run": {"phase": self.phase, "samples": self.samples, "blocks": self.blocks,
                     "engine_seconds": snapshot.engine_seconds, "engine_collisions": snapshot.engine_collisions,
                     "analysis_seconds": self.analysis_seconds, "analysis_blocks": self.analysis_blocks},
@@ -1087,6 +1093,7 @@ class _Run:
             if beside is not None:
                 beside.wait()
             report.store_results(rf.f, res)
+            storage.write_checksums(rf.f)  # the parameters, observables and pools as finished
             rf.set_status("complete", complete=True, completed=storage.utc_now())
             if "error" in rf.f.attrs:
                 del rf.f.attrs["error"]

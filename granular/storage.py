@@ -71,6 +71,7 @@ import contextlib
 import datetime as _dt
 import errno
 import glob
+import hashlib
 import json
 import math
 import os
@@ -363,6 +364,12 @@ def validate(f: h5py.File, complete: Optional[bool] = None) -> list:
     problems = []
     complete = is_complete(f) if complete is None else complete
     try:
+        summed, read_already = verify_checksums(f)
+    except (OSError, RuntimeError) as exc:
+        summed, read_already = [f"damaged HDF5 metadata ({str(exc).strip().splitlines()[0]})"], set()
+    if summed:
+        return summed
+    try:
         params = read_params(f)
     except DamagedFileError as exc:
         return [str(exc).split("damaged run file: ", 1)[-1]]
@@ -416,7 +423,7 @@ def validate(f: h5py.File, complete: Optional[bool] = None) -> list:
         return problems
 
     def read(name, obj):
-        if isinstance(obj, h5py.Dataset):
+        if isinstance(obj, h5py.Dataset) and obj.name not in read_already:
             try:
                 obj[()]
             except (OSError, RuntimeError, ValueError) as exc:
@@ -428,6 +435,101 @@ def validate(f: h5py.File, complete: Optional[bool] = None) -> list:
     except (OSError, RuntimeError) as exc:
         problems.append(f"damaged HDF5 metadata ({str(exc).splitlines()[0]})")
     return problems
+
+
+#: Root attribute holding the SHA-256 of the finished file's parameters, observables and pools (JSON).
+CHECKSUMS_ATTRIBUTE = "checksums"
+
+#: Groups whose attributes the checksums cover (wall-clock ones, VOLATILE_ATTRIBUTES, aside).
+CHECKSUMMED_ATTRIBUTES = ("/parameters", "/parameters/units", "/analysis/engine",
+                          "/analysis/msd_single_origin", "/analysis/results")
+
+#: Groups every dataset of which the checksums cover.
+CHECKSUMMED_DATASETS = ("/observables", "/analysis")
+
+
+def _dataset_digest(data: np.ndarray) -> str:
+    """SHA-256 (hex) of an array's dtype, shape and bytes (C order; strings by their repr)."""
+    a = np.asarray(data)
+    h = hashlib.sha256(f"{a.dtype.str}{a.shape}".encode())
+    h.update(repr(a.tolist()).encode() if a.dtype.kind in "OSUV" else np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+def _attrs_digest(g) -> str:
+    """SHA-256 (hex) of a group's attributes (names, dtypes, values), VOLATILE_ATTRIBUTES aside."""
+    h = hashlib.sha256()
+    for k in sorted(g.attrs):
+        if k in VOLATILE_ATTRIBUTES:
+            continue
+        v = g.attrs[k]
+        a = np.asarray(v)
+        h.update(k.encode() + b"\0")
+        if a.dtype.kind in "OSUV":
+            h.update(repr(_py(v)).encode())
+        else:
+            h.update(f"{a.dtype.str}{a.shape}".encode() + np.ascontiguousarray(a).tobytes())
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+def checksums(f: h5py.File) -> Dict[str, str]:
+    """SHA-256 of what ``granular analyze`` reads: the parameters, the observables and the pools.
+
+    One entry per group of :data:`CHECKSUMMED_ATTRIBUTES` present (its attributes) and per
+    dataset under :data:`CHECKSUMMED_DATASETS` (its dtype, shape and bytes), by path.
+    """
+    out = {}
+    for name in CHECKSUMMED_ATTRIBUTES:
+        if name in f:
+            out[name + "@"] = _attrs_digest(f[name])
+    for top in CHECKSUMMED_DATASETS:
+        if top not in f:
+            continue
+
+        def visit(name, obj, top=top):
+            if isinstance(obj, h5py.Dataset):
+                out[f"{top}/{name}"] = _dataset_digest(obj[()])
+
+        f[top].visititems(visit)
+    return out
+
+
+def write_checksums(f: h5py.File) -> None:
+    """Store :func:`checksums` of ``f`` (open for writing, its data final) in its root attributes."""
+    f.attrs[CHECKSUMS_ATTRIBUTE] = json.dumps(checksums(f), sort_keys=True)
+
+
+def verify_checksums(f: h5py.File) -> tuple:
+    """(problems, datasets read) of the checksums a finished file stores; ``problems`` None without any.
+
+    Every entry is checked: a group or dataset that is gone is named as missing, one
+    whose contents differ is named as changed since the file was finished.
+    """
+    if CHECKSUMS_ATTRIBUTE not in f.attrs:
+        return None, set()
+    try:
+        stored = json.loads(_py(f.attrs[CHECKSUMS_ATTRIBUTE]))
+        assert isinstance(stored, dict)
+    except (ValueError, TypeError, AssertionError, OSError, RuntimeError) as exc:
+        return [f"its stored checksums are unreadable ({type(exc).__name__})"], set()
+    problems, read = [], set()
+    for key in sorted(stored):
+        name, attrs = (key[:-1], True) if key.endswith("@") else (key, False)
+        obj = f.get(name)
+        if obj is None or isinstance(obj, h5py.Dataset) == attrs:
+            problems.append(f"{name} is missing")
+            continue
+        try:
+            got = _attrs_digest(obj) if attrs else _dataset_digest(obj[()])
+        except (OSError, RuntimeError, ValueError) as exc:
+            problems.append(f"{name} cannot be read ({str(exc).strip().splitlines()[0]})")
+            continue
+        read.add(name)
+        if got != stored[key]:
+            what = "the attributes of " + name if attrs else name
+            problems.append(f"{what} changed after the file was finished (SHA-256 mismatch)")
+    return problems, read
 
 
 def check_analyzable(path) -> None:
@@ -451,7 +553,10 @@ def file_state(path) -> dict:
 
     ``state`` is one of ``complete`` (and :func:`validate` finds nothing wrong),
     ``damaged`` (``problems`` says why), ``running`` (a live writer holds the
-    HDF5 lock), ``interrupted-resumable`` or ``incomplete``.
+    HDF5 lock), ``interrupted-resumable`` or ``incomplete``. ``checksum`` is
+    ``stored`` where the finished file carries :func:`checksums` (verified by
+    :func:`validate`: a mismatch is a problem) and ``none`` for files written
+    without them (read as before, not called damaged).
     """
     locked = _locked_by_writer(path) if os.path.isfile(os.fspath(path)) else False
     with open_run_file(path) as f:
@@ -472,6 +577,7 @@ def file_state(path) -> dict:
         except (OSError, RuntimeError):
             par = {}
         info["problems"] = [] if locked else validate(f, complete=info["complete"])
+        info["checksum"] = "stored" if CHECKSUMS_ATTRIBUTE in f.attrs else "none"
     ck = checkpoint_path(path)
     info["checkpoint"] = None
     info["resumable"] = False
@@ -676,6 +782,14 @@ def repair_truncated(path) -> bool:
     except OSError:
         os.truncate(p, eof)
         return False
+
+
+def rows_crc32(ds: h5py.Dataset, start: int, stop: int, crc: int = 0) -> int:
+    """Return ``zlib.crc32`` of the bytes (C order) of rows ``[start, stop)`` of ``ds``, continuing ``crc``."""
+    step = max(1, (1 << 24) // _row_bytes(ds)) if ds.size else 1
+    for i in range(int(start), int(stop), step):
+        crc = zlib.crc32(np.ascontiguousarray(ds[i:min(int(stop), i + step)]).tobytes(), crc)
+    return int(crc)
 
 
 def _is_repacked(f: h5py.File) -> bool:
@@ -997,6 +1111,66 @@ class RunFile:
 
         self.f.visititems(visit)
         return out
+
+    def digests(self, positions: Dict[str, int]) -> Dict[str, int]:
+        """CRC-32 of the rows ``[0, n)`` of every resizable dataset of ``positions``, read back from the file.
+
+        Incremental: the rows read at an earlier call are not read again (the running CRC
+        of each dataset is kept, :meth:`seed_digests`). A checkpoint stores these, and a
+        resume (:meth:`verify_digests`) continues only from rows that still match them.
+
+        Parameters
+        ----------
+        positions : dict of str to int
+            Dataset path -> rows (as :meth:`positions` returns them; written first).
+
+        Returns
+        -------
+        dict of str to int
+            Dataset path -> CRC-32 (``zlib.crc32``) of the bytes of its first ``n`` rows, C order.
+        """
+        state = self.__dict__.setdefault("_digests", {})
+        out = {}
+        for name, n in positions.items():
+            rows, crc = state.get(name, (0, 0))
+            if rows > n:
+                rows, crc = 0, 0
+            if n > rows:
+                crc = rows_crc32(self.f[name], rows, n, crc)
+            state[name] = (n, crc)
+            out[name] = crc
+        return out
+
+    def seed_digests(self, positions: Dict[str, int], crcs: Dict[str, int]) -> None:
+        """Start the running CRCs of :meth:`digests` from verified values (a resume)."""
+        self.__dict__["_digests"] = {name: (int(positions[name]), int(crcs[name])) for name in crcs}
+
+    def verify_digests(self, positions: Dict[str, int], crcs: Dict[str, int]) -> None:
+        """Raise DamagedFileError (one line, naming the dataset) unless the checkpoint's rows are intact.
+
+        Every dataset of ``positions`` must exist, hold at least its rows, and those rows
+        must match their CRC-32 in ``crcs`` (rows past them are not read: a resume cuts them).
+        """
+        for name, n in sorted(positions.items()):
+            ds = self.f.get(name)
+            if not isinstance(ds, h5py.Dataset):
+                raise DamagedFileError(f"{self.path}: damaged run file: {name} is missing "
+                                       f"(the checkpoint holds {n} rows of it)")
+            if ds.shape[0] < n:
+                raise DamagedFileError(f"{self.path}: damaged run file: {name} holds {ds.shape[0]} rows, "
+                                       f"fewer than the checkpoint's {n}")
+            if name in crcs:
+                try:
+                    got = rows_crc32(ds, 0, n)
+                except (OSError, RuntimeError) as exc:
+                    raise DamagedFileError(f"{self.path}: damaged run file: {name} cannot be read "
+                                           f"({str(exc).strip().splitlines()[0]})") from None
+                if got != int(crcs[name]):
+                    raise DamagedFileError(
+                        f"{self.path}: damaged run file: the first {n} rows of {name} differ from their "
+                        "checksum in the checkpoint; the data before the checkpoint are lost "
+                        "(`granular run --force` starts the run again)")
+        self.seed_digests(positions, crcs)
 
     def trim(self, positions: Dict[str, int], drop: Iterable[str] = ()) -> int:
         """Cut every resizable dataset back to ``positions`` and return the rows removed.

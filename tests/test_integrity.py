@@ -1,0 +1,224 @@
+"""Data integrity: what a resume continues from, what ``info`` calls complete, what a repack publishes.
+
+Each case is a way a file can be silently wrong or lose data (a truncated or byte-flipped run
+file before ``--resume``, a finished file with a flipped bit in its parameters or a deleted pool,
+a repack whose writes fail on a full disk, a damaged compile cache). The guarantees tested here
+are the ones docs/reliability.md states.
+"""
+import os
+import shutil
+
+import h5py
+import pytest
+from typer.testing import CliRunner
+
+from granular import run as R
+from granular import storage
+from granular.cli import app
+from granular_runs import tiny_params
+
+#: ~3500 samples in 54 blocks of 64; a production checkpoint every 2 blocks (as tests/test_faults.py).
+OPTS = dict(trajectory_every=7, checkpoint_every=2)
+
+
+@pytest.fixture()
+def runner():
+    return CliRunner()
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The uninterrupted run every resumed one must equal, bit for bit."""
+    path = tmp_path_factory.mktemp("ref") / "ref.h5md"
+    R.run(tiny_params(), path, R.RunOptions(progress=False, **OPTS))
+    return path
+
+
+@pytest.fixture(scope="module")
+def stopped(tmp_path_factory):
+    """A run stopped (KeyboardInterrupt) after a few production checkpoints: (file, checkpoint)."""
+    path = tmp_path_factory.mktemp("stopped") / "stopped.h5md"
+    real = storage.RunFile.append_samples
+    count = {"n": 0}
+
+    def append(self, *a, **k):
+        count["n"] += 1
+        if count["n"] == 8:
+            raise KeyboardInterrupt
+        return real(self, *a, **k)
+
+    storage.RunFile.append_samples = append
+    os.environ["GRANULAR_WRITE_SECONDS"] = "0"  # every block on disk at once: rows past the checkpoint
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            R.run(tiny_params(), path, R.RunOptions(progress=False, **OPTS))
+    finally:
+        storage.RunFile.append_samples = real
+        del os.environ["GRANULAR_WRITE_SECONDS"]
+    return path, storage.checkpoint_path(path)
+
+
+def _copy_run(stopped, dst):
+    shutil.copy(stopped[0], dst)
+    shutil.copy(stopped[1], storage.checkpoint_path(dst))
+    return dst
+
+
+def _one_line(res, *words, code=2):
+    assert res.exit_code == code, (res.exit_code, res.output)
+    lines = [ln for ln in res.stderr.strip().splitlines() if ln.strip()]
+    assert len(lines) == 1, res.stderr
+    assert "Traceback" not in res.output
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    return lines[0]
+
+
+def _flip(path, dataset, row, nbytes=64):
+    """Invert ``nbytes`` bytes of ``dataset`` on disk, from its row ``row`` (contiguous chunk storage)."""
+    with h5py.File(path, "r") as f:
+        ds = f[dataset]
+        chunk = row // ds.chunks[0]
+        info = ds.id.get_chunk_info(chunk)
+        offset = info.byte_offset + (row - chunk * ds.chunks[0]) * storage._row_bytes(ds)
+    with open(path, "r+b") as fh:
+        fh.seek(offset)
+        b = fh.read(nbytes)
+        fh.seek(offset)
+        fh.write(bytes(x ^ 0xFF for x in b))
+
+
+# ============================================================== resume continues only from intact data
+def test_checkpoint_records_a_crc_of_every_growing_dataset(stopped):
+    """The checkpoint's CRC-32 of each dataset is that of the rows the file holds up to it."""
+    tree, _ = storage.read_checkpoint(stopped[0])
+    pos = tree["positions"]
+    assert len(pos["crc32"]) == len(pos["names"]) > 10
+    with h5py.File(stopped[0], "r") as f:
+        for name, n, crc in zip(pos["names"], pos["lengths"], pos["crc32"], strict=True):
+            assert storage.rows_crc32(f[name.decode()], 0, int(n)) == int(crc), name
+
+
+def test_flipped_bytes_before_the_checkpoint_are_lost_not_resumed(runner, tmp_path, stopped):
+    """64 inverted bytes in rows the checkpoint holds: the resume refuses, naming the dataset;
+    they never end up under the repacked file's fresh Fletcher-32 checksum."""
+    path = _copy_run(stopped, tmp_path / "flip.h5md")
+    _flip(path, "/observables/temperature/value", 100)
+    res = runner.invoke(app, ["run", "--resume", "--output", str(path), "--no-progress"])
+    _one_line(res, "damaged run file", "/observables/temperature/value", "lost")
+    with pytest.raises(storage.DamagedFileError, match="differ from their checksum"):
+        R.resume(path, progress=False)
+    assert not storage.file_state(path)["complete"]
+
+
+def test_flipped_bytes_after_the_checkpoint_are_cut_and_recomputed(tmp_path, stopped, reference):
+    """Rows past the checkpoint are not trusted: they are cut, and the resume is bit-identical."""
+    path = _copy_run(stopped, tmp_path / "tail.h5md")
+    tree, _ = storage.read_checkpoint(path)
+    names = [n.decode() for n in tree["positions"]["names"]]
+    n = int(tree["positions"]["lengths"][names.index("/observables/temperature/value")])
+    with h5py.File(path, "r") as f:
+        held = f["/observables/temperature/value"].shape[0]
+    assert held > n + 8  # the stopped run wrote rows after its last checkpoint
+    _flip(path, "/observables/temperature/value", n, nbytes=8 * (held - n))
+    R.resume(path, progress=False)
+    assert storage.compare_files(reference, path) == []
+
+
+@pytest.mark.parametrize("keep", [0.97, 0.6, 0.1])
+def test_a_truncated_file_is_never_resumed_from_zeros(runner, tmp_path, stopped, reference, keep):
+    """A run file cut short (its last writes never reached the disk) is either resumed from rows
+    proven intact, bit-identical to the uninterrupted run, or refused in one line; the zeros
+    that make HDF5 open it again never become data."""
+    path = _copy_run(stopped, tmp_path / "cut.h5md")
+    os.truncate(path, int(os.path.getsize(path) * keep))
+    res = runner.invoke(app, ["run", "--resume", "--output", str(path), "--no-progress"])
+    if res.exit_code == 0:
+        assert storage.compare_files(reference, path) == []
+    else:
+        _one_line(res, "damaged", code=res.exit_code)
+        with pytest.raises(storage.RunFileError):
+            storage.check_analyzable(path)
+
+
+def test_truncation_into_the_checkpoint_s_rows_is_reported_lost(tmp_path, stopped):
+    """Zero padding over rows the checkpoint holds (the case of the issue: 18.0 of 18.5 MB) is caught
+    by their checksum, whatever HDF5's metadata says."""
+    path = _copy_run(stopped, tmp_path / "zeros.h5md")
+    with h5py.File(path, "r") as f:
+        info = f["/observables/temperature/value"].id.get_chunk_info(0)
+    with open(path, "r+b") as fh:  # what repair_truncated's padding leaves where the data were
+        fh.seek(info.byte_offset + 800)
+        fh.write(bytes(800))
+    with pytest.raises(storage.DamagedFileError, match="/observables/temperature/value"):
+        R.resume(path, progress=False)
+
+
+@pytest.mark.parametrize("group", ["/observables/temperature", "/analysis/vacf_raw"])
+def test_a_deleted_dataset_on_resume_is_one_line_naming_it(runner, tmp_path, stopped, group):
+    path = _copy_run(stopped, tmp_path / "deleted.h5md")
+    with h5py.File(path, "r+") as f:
+        del f[group]
+    res = runner.invoke(app, ["run", "--resume", "--output", str(path), "--no-progress"])
+    _one_line(res, "damaged run file", group)
+
+
+# ============================================================== finished files carry checksums
+def _edited(reference, dst, edit):
+    shutil.copy(reference, dst)
+    with h5py.File(dst, "r+") as f:
+        edit(f)
+    return dst
+
+
+def _scale(name, factor):
+    def edit(f):
+        f["parameters"].attrs[name] = f["parameters"].attrs[name] * factor
+    return edit
+
+
+def _delete(name):
+    def edit(f):
+        del f[name]
+    return edit
+
+
+EDITS = {
+    "density-bit": (_scale("density", 0.5), "the attributes of /parameters changed"),  # 0.5 -> 0.25: one bit
+    "sample-interval-x2": (_scale("sample_interval", 2.0), "the attributes of /parameters changed"),
+    "no-vacf-pool": (_delete("analysis/vacf_raw/pool_components"), "/analysis/vacf_raw/pool_components is missing"),
+    "no-currents": (_delete("analysis/currents"), "/analysis/currents/"),
+    "no-moments": (_delete("analysis/moments"), "/analysis/moments/"),
+    "pool-value": (lambda f: f["analysis/vacf_raw/pool_components"].__setitem__((0, 0, 0), 1e300),
+                   "/analysis/vacf_raw/pool_components changed"),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(EDITS))
+def test_a_finished_file_changed_afterwards_is_damaged_with_the_reason(runner, tmp_path, reference, kind):
+    edit, words = EDITS[kind]
+    path = _edited(reference, tmp_path / f"{kind}.h5md", edit)
+    for args in (["info", str(path)], ["analyze", str(path)], ["analyze", "--recompute", str(path)]):
+        res = runner.invoke(app, args)
+        line = _one_line(res, "damaged run file")
+        assert words in line, line
+    st = storage.file_state(path)
+    assert st["state"] == "damaged" and not st["complete"] and words in st["problems"][0]
+
+
+def test_info_says_a_file_s_checksum_is_verified(runner, reference):
+    res = runner.invoke(app, ["info", str(reference)])
+    assert res.exit_code == 0 and "checksum: SHA-256" in res.stdout and "verified" in res.stdout
+    assert storage.file_state(reference)["checksum"] == "stored"
+    with h5py.File(reference, "r") as f:
+        assert storage.verify_checksums(f)[0] == []
+
+
+def test_a_file_without_checksums_still_reads_and_says_so(runner, tmp_path, reference):
+    """Files written before the checksums: complete, "no checksum", analyze reads them."""
+    path = _edited(reference, tmp_path / "old.h5md", lambda f: f.attrs.__delitem__(storage.CHECKSUMS_ATTRIBUTE))
+    res = runner.invoke(app, ["info", str(path)])
+    assert res.exit_code == 0, res.output
+    assert "complete" in res.stdout and "no checksum" in res.stdout
+    res = runner.invoke(app, ["analyze", "--json", str(path)])
+    assert res.exit_code == 0, res.output
