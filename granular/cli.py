@@ -254,6 +254,13 @@ def run_command(
     _emit(res, as_json, path)
 
 
+def _warn_tidy(done: list) -> None:
+    """The clean-up steps of storage.tidy that did not succeed (a repack left undone), one line each."""
+    for step in done:
+        if step.startswith("left "):
+            _warn(step)
+
+
 def _warn_results(res: dict) -> None:
     """Each of the report's plain-English warnings as one stderr line (exit status unchanged)."""
     for note in res.get("warnings", []) or []:
@@ -315,7 +322,7 @@ def _analyze_one(path, recompute: bool = False) -> dict:
     from . import results_cache, storage
 
     if os.path.isfile(path):
-        storage.tidy(path)
+        _warn_tidy(storage.tidy(path))
     st = storage.file_state(path)
     if st["state"] == "damaged":
         raise storage.DamagedFileError(f"{path}: damaged run file: {st['problems'][0]}")
@@ -349,7 +356,7 @@ def info_command(
 
     try:
         if os.path.isfile(file):
-            storage.tidy(file)
+            _warn_tidy(storage.tidy(file))
         info = storage.file_state(file)
     except storage.RunFileError as exc:
         _fail(str(exc))

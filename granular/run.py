@@ -1103,11 +1103,16 @@ class _Run:
             if beside is not None:
                 beside.abandon()  # the file stays uncompressed and incomplete, resumable as before
             raise
+        why = None
         if beside is not None:
-            beside.finish(groups=("analysis/results",))
+            why = beside.finish(groups=("analysis/results",))
         elif self.options.compress:
-            storage.repack(self.path)
+            why = storage.repack(self.path)
         storage.remove_checkpoint(self.path)
+        if why is not None:  # the file is complete and verified by its checksums, only not compressed
+            res = {**res, "warnings": [*res.get("warnings", []),
+                                       f"{self.path} is left uncompressed, without Fletcher-32 checksums: its repack "
+                                       f"{why}; the next `granular info {self.path}` with room on the disk redoes it"]}
         return res
 
 

@@ -188,7 +188,7 @@ NO_SPACE_ERRNOS = frozenset({errno.ENOSPC, errno.EFBIG, errno.EDQUOT})
 
 def is_no_space(exc: BaseException) -> bool:
     """Return True if ``exc`` (an OSError, or the RuntimeError/OSError HDF5 raises) is a disk-full error."""
-    if isinstance(exc, OSError) and exc.errno in NO_SPACE_ERRNOS:
+    if isinstance(exc, OSError) and exc.errno in NO_SPACE_ERRNOS or isinstance(exc, DiskFullError):
         return True
     text = str(exc).lower()
     return any(w in text for w in ("no space left", "file too large", "disk quota",
@@ -560,14 +560,17 @@ def file_state(path) -> dict:
     """
     locked = _locked_by_writer(path) if os.path.isfile(os.fspath(path)) else False
     with open_run_file(path) as f:
-        info = {
-            "path": os.fspath(path),
-            "complete": is_complete(f),
-            "status": str(_py(f.attrs.get("status", "unknown"))),
-            "samples": 0,
-            "run_id": str(_py(f.attrs.get("run_id", ""))),
-            "error": str(_py(f.attrs.get("error", ""))) or None,
-        }
+        info = {"path": os.fspath(path), "complete": False, "status": "unknown", "samples": 0, "run_id": "",
+                "error": None, "checksum": "none"}
+        root_problem = None
+        try:
+            info.update(complete=is_complete(f), status=str(_py(f.attrs.get("status", "unknown"))),
+                        run_id=str(_py(f.attrs.get("run_id", ""))),
+                        error=str(_py(f.attrs.get("error", ""))) or None,
+                        checksum="stored" if CHECKSUMS_ATTRIBUTE in f.attrs else "none")
+        except (OSError, RuntimeError, TypeError, ValueError) as exc:  # a damaged root object header
+            info["complete"] = False
+            root_problem = f"the attributes of / cannot be read ({str(exc).strip().splitlines()[0]})"
         try:
             info["samples"] = int(f["observables/temperature/value"].shape[0])
         except (KeyError, OSError, RuntimeError):
@@ -576,8 +579,8 @@ def file_state(path) -> dict:
             par = {k: _py(v) for k, v in f["parameters"].attrs.items()}
         except (OSError, RuntimeError):
             par = {}
-        info["problems"] = [] if locked else validate(f, complete=info["complete"])
-        info["checksum"] = "stored" if CHECKSUMS_ATTRIBUTE in f.attrs else "none"
+        info["problems"] = [] if locked else [root_problem] if root_problem else \
+            validate(f, complete=info["complete"])
     ck = checkpoint_path(path)
     info["checkpoint"] = None
     info["resumable"] = False
@@ -741,8 +744,9 @@ def tidy(path) -> list:
         done.append(f"removed {tmp}")
     if complete:
         if compress and not repacked:
-            repack(p)
-            done.append(f"finished the repack of {p}")
+            why = repack(p)
+            done.append(f"finished the repack of {p}" if why is None else
+                        f"left {p} uncompressed: its repack {why}")
         ck = checkpoint_path(p)
         if os.path.exists(ck):
             os.remove(ck)
@@ -1482,7 +1486,7 @@ def remove_checkpoint(path) -> None:
 
 
 # ------------------------------------------------------------------ repacking
-def repack(path, compression: str = "gzip", level: int = 4) -> None:
+def repack(path, compression: str = "gzip", level: int = 4) -> Optional[str]:
     """Rewrite a finished run file with its chunked datasets compressed (gzip + shuffle) where that pays.
 
     Contents (datasets, attributes, hard links between step/time datasets) are
@@ -1490,28 +1494,161 @@ def repack(path, compression: str = "gzip", level: int = 4) -> None:
     :data:`COMPRESSION_MIN_SAVING` of a sample of it (:func:`compression_pays`);
     every chunked dataset, compressed or not, gets a Fletcher-32 checksum, so that a
     flipped byte is an error on reading, not a wrong number. The copy is written
-    to :func:`repack_path`, fsync'ed and moved over ``path`` with os.replace, so a
+    to :func:`repack_path`, fsync'ed, read back and compared with ``path``
+    (:func:`copy_differs`), and only then moved over ``path`` with os.replace, so a
     crash leaves the old or the new file (and :func:`tidy` redoes the repack).
-    A full disk leaves the uncompressed file as it was.
+    A write that fails (a full disk; also one that HDF5 reports only from a
+    destructor) or a copy that does not read back the same leaves ``path`` as it was.
+
+    Returns
+    -------
+    str or None
+        None once the repacked file is in place; otherwise why ``path`` was left as it was
+        (one clause, for a warning).
     """
     src_path = os.fspath(path)
     tmp = repack_path(src_path)
+    why = _checked_copy(src_path, tmp, compression, level)
+    if why is not None:
+        return why
+    os.replace(tmp, src_path)
+    _fsync_dir(src_path)
+    return None
+
+
+def _checked_copy(src_path, tmp, compression, level) -> Optional[str]:
+    """Write the repacked copy ``tmp`` of ``src_path`` and verify it; None if it is good, else why not.
+
+    A copy that fails is removed. Errors other than failed writes and a copy that differs are raised.
+    """
     try:
-        _repack_copy(src_path, tmp, compression, level)
+        with write_errors_raised(tmp):
+            _repack_copy(src_path, tmp, compression, level)
         fsync_path(tmp)
+        diffs = copy_differs(src_path, tmp)
     except (OSError, RuntimeError) as exc:
         discard(tmp)
         if is_no_space(exc):
-            return
+            return "could not be written (disk full)"
         raise
-    os.replace(tmp, src_path)
-    _fsync_dir(src_path)
+    if diffs:
+        discard(tmp)
+        return f"did not read back as written ({diffs[0]})"
+    return None
+
+
+def copy_differs(a, b) -> list:
+    """Return how the HDF5 file ``b`` differs from ``a``, read back in full; [] for the same contents.
+
+    Every group, dataset (shape, dtype, bytes, read in pieces of at most 64 MiB) and
+    attribute is compared, volatile ones included, and so is the set of names. A
+    dataset of ``b`` that cannot be read (a hole where a write was lost fails its
+    Fletcher-32 checksum or its decompression) is a difference.
+    """
+    budget = 1 << 26
+    diffs = []
+    with h5py.File(a, "r", locking=False) as fa, h5py.File(b, "r", locking=False) as fb:
+        def names(f):
+            out = {"/": f}
+            f.visititems(lambda n, o: out.__setitem__("/" + n, o))
+            return out
+
+        na, nb = names(fa), names(fb)
+        if set(na) != set(nb):
+            return [f"{sorted(set(na) ^ set(nb))[0]} is in one file only"]
+        for name in sorted(na):
+            oa, ob = na[name], nb[name]
+            if type(oa) is not type(ob):
+                return [f"{name} is a dataset in one file only"]
+            if sorted(oa.attrs) != sorted(ob.attrs) or any(
+                    not _same(oa.attrs[k], ob.attrs[k]) for k in oa.attrs):
+                return [f"the attributes of {name} differ"]
+            if not isinstance(oa, h5py.Dataset):
+                continue
+            if oa.shape != ob.shape or oa.dtype != ob.dtype:
+                return [f"{name} differs in shape or type"]
+            try:
+                if not oa.shape or not oa.size:
+                    same = _same(oa[()], ob[()])
+                else:
+                    step = max(1, budget // _row_bytes(oa))
+                    same = all(_same(oa[i:i + step], ob[i:i + step]) for i in range(0, oa.shape[0], step))
+            except (OSError, RuntimeError) as exc:
+                return [f"{name} cannot be read back ({str(exc).strip().splitlines()[0]})"]
+            if not same:
+                diffs.append(f"{name} differs")
+                break
+    return diffs
+
+
+def _same(x, y) -> bool:
+    x, y = np.asarray(x), np.asarray(y)
+    if x.shape != y.shape or x.dtype != y.dtype:
+        return False
+    if x.dtype.kind in "OSUV":
+        return x.tolist() == y.tolist()
+    return x.tobytes() == y.tobytes()
+
+
+def _repack_room(path) -> int:
+    """Bytes reserved for a repacked copy of the file ``path``: its size and an eighth, plus 1 MiB.
+
+    The copy holds the same data, compressed where that pays, with a Fletcher-32 checksum
+    (4 bytes) per chunk and new chunk indexes; it is never larger than the source by as much.
+    """
+    size = os.path.getsize(path)
+    return size + size // 8 + CHECKPOINT_SLACK_BYTES
+
+
+@contextlib.contextmanager
+def _reserved_hdf5(path, mode: str, room: int):
+    """An h5py.File on ``path`` (mode ``"w"`` or ``"r+"``) with ``room`` more bytes allocated first.
+
+    HDF5 then writes through :class:`_ReservedFile` into blocks the file system has already
+    given, so a disk that fills meanwhile cannot fail one of HDF5's writes (a write failing
+    inside HDF5 can crash the process when the file is closed: h5py issue #914); a disk
+    without the room is an OSError (ENOSPC, EFBIG) before HDF5 writes a byte. Where the file
+    system cannot allocate ahead, the file is opened by name, as before.
+    """
+    raw = open(path, "w+b" if mode == "w" else "r+b")
+    try:
+        size = os.fstat(raw.fileno()).st_size
+        reserved = _reserve(raw.fileno(), size + int(room))
+    except BaseException:
+        raw.close()
+        raise
+    if not reserved:
+        raw.close()
+        with h5py.File(path, mode) as f:
+            yield f
+        return
+    target = _ReservedFile(raw)
+    target.size = size
+    try:
+        with h5py.File(target, mode) as f:
+            yield f
+        target.close_to_size()
+    finally:
+        raw.close()
 
 
 def _repack_copy(src_path, tmp, compression, level) -> None:
-    with h5py.File(src_path, "r", locking=False) as src, h5py.File(tmp, "w") as dst:
+    with h5py.File(src_path, "r", locking=False) as src, \
+            _reserved_hdf5(tmp, "w", _repack_room(src_path)) as dst:
         _copy_attrs(src, dst)
         _copy_group(src, dst, compression, level, {})
+
+
+def _repack_child(src_path, tmp, compression, level) -> int:
+    """The copy of :class:`RepackBeside`'s child: 0 when written, else 1 and one line on stderr."""
+    try:
+        with write_errors_raised(tmp):
+            _repack_copy(src_path, tmp, compression, level)
+    except (OSError, RuntimeError) as exc:
+        discard(tmp)
+        print(str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__, file=sys.stderr)
+        return 1
+    return 0
 
 
 #: gzip must save at least this fraction of a dataset's sample for the dataset to be compressed.
@@ -1613,8 +1750,8 @@ class RepackBeside:
             return self
         # `python -c` puts the working folder first on sys.path: drop it, so that this granular is imported
         # even from a folder holding another one
-        code = ("import sys; del sys.path[0]; from granular.storage import _repack_copy; "
-                "sys.stdin.readline().strip() == 'go' and _repack_copy(*sys.argv[1:4], int(sys.argv[4]))")
+        code = ("import sys; del sys.path[0]; from granular.storage import _repack_child; "
+                "sys.exit(sys.stdin.readline().strip() == 'go' and _repack_child(*sys.argv[1:4], int(sys.argv[4])))")
         here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # this granular, wherever it runs from
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (here, os.environ.get("PYTHONPATH")) if p)}
         self._child = subprocess.Popen([sys.executable, "-c", code, self.path, self.tmp, self.compression,
@@ -1653,39 +1790,47 @@ class RepackBeside:
             self._child = None
         discard(self.tmp)
 
-    def finish(self, groups=("analysis/results",)) -> None:
-        """Bring the copy up to date with the closed file, then move it over the file.
+    def finish(self, groups=("analysis/results",)) -> Optional[str]:
+        """Bring the copy up to date with the closed file, verify it, then move it over the file.
 
         ``groups`` (written after :meth:`start`) replace theirs in the copy, and the
-        root attributes are the file's. Without a good copy (the child failed) the
-        file is repacked here instead, as :func:`repack` does (a full disk leaves it
-        uncompressed).
+        root attributes are the file's. The copy is then read back and compared with
+        the file (:func:`copy_differs`): only a copy with the same contents replaces it.
+        Without a good copy (the child failed) the file is repacked here instead, as
+        :func:`repack` does. Returns None once the repacked file is in place, otherwise
+        why the file was left as it was (as :func:`repack`).
         """
         if not os.path.exists(self.tmp):
-            repack(self.path, self.compression, self.level)
-            return
+            return repack(self.path, self.compression, self.level)
         try:
-            with h5py.File(self.path, "r", locking=False) as src, h5py.File(self.tmp, "r+") as dst:
-                for k in list(dst.attrs):
-                    if k not in src.attrs:
-                        del dst.attrs[k]
-                _copy_attrs(src, dst)
-                for name in groups:
-                    if name in dst:
-                        del dst[name]
-                    if name in src:
-                        parent = dst.require_group(posixpath.dirname(name) or "/")
-                        g = parent.create_group(posixpath.basename(name))
-                        _copy_attrs(src[name], g)
-                        _copy_group(src[name], g, self.compression, self.level, {})
+            with write_errors_raised(self.tmp):
+                with h5py.File(self.path, "r", locking=False) as src, \
+                        _reserved_hdf5(self.tmp, "r+", CHECKPOINT_SLACK_BYTES + _repack_room(self.path) // 8) as dst:
+                    for k in list(dst.attrs):
+                        if k not in src.attrs:
+                            del dst.attrs[k]
+                    _copy_attrs(src, dst)
+                    for name in groups:
+                        if name in dst:
+                            del dst[name]
+                        if name in src:
+                            parent = dst.require_group(posixpath.dirname(name) or "/")
+                            g = parent.create_group(posixpath.basename(name))
+                            _copy_attrs(src[name], g)
+                            _copy_group(src[name], g, self.compression, self.level, {})
             fsync_path(self.tmp)
+            diffs = copy_differs(self.path, self.tmp)
         except (OSError, RuntimeError) as exc:
             discard(self.tmp)
             if is_no_space(exc):
-                return
+                return "could not be written (disk full)"
             raise
+        if diffs:
+            discard(self.tmp)
+            return f"did not read back as written ({diffs[0]})"
         os.replace(self.tmp, self.path)
         _fsync_dir(self.path)
+        return None
 
 
 # ------------------------------------------------------------------ comparison

@@ -7,6 +7,8 @@ are the ones docs/reliability.md states.
 """
 import os
 import shutil
+import subprocess
+import sys
 
 import h5py
 import pytest
@@ -222,3 +224,118 @@ def test_a_file_without_checksums_still_reads_and_says_so(runner, tmp_path, refe
     assert "complete" in res.stdout and "no checksum" in res.stdout
     res = runner.invoke(app, ["analyze", "--json", str(path)])
     assert res.exit_code == 0, res.output
+
+
+# ============================================================== the final repack is published only verified
+@pytest.fixture(scope="module")
+def unpacked(tmp_path_factory):
+    """A finished tiny run stored without compression (what a repack starts from)."""
+    path = tmp_path_factory.mktemp("unpacked") / "plain.h5md"
+    R.run(tiny_params(), path, R.RunOptions(progress=False, compress=False, **OPTS))
+    with h5py.File(path, "r+") as f:
+        f["parameters"].attrs["compress"] = True  # as a run whose repack did not happen
+        storage.write_checksums(f)
+    return path
+
+
+def _digest(path):
+    import hashlib
+
+    with open(path, "rb") as fh:
+        return hashlib.sha256(fh.read()).hexdigest()
+
+
+def _losing_writes(real):
+    """A repack copy some of whose writes never reached the disk (zeros where a chunk should be)."""
+    def copy(src, tmp, *a):
+        real(src, tmp, *a)
+        with h5py.File(tmp, "r") as f:
+            info = f["analysis/vacf_raw/pool_components"].id.get_chunk_info(0)
+        with open(tmp, "r+b") as fh:
+            fh.seek(info.byte_offset)
+            fh.write(bytes(info.size))
+    return copy
+
+
+def _file_size_limit(real, limit=64 << 10):
+    """A repack copy written while the disk is full (the file-size limit reached: EFBIG)."""
+    import resource
+
+    def copy(src, tmp, *a):
+        soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, hard))
+        try:
+            real(src, tmp, *a)
+        finally:
+            resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
+    return copy
+
+
+@pytest.mark.parametrize("fault", [_losing_writes, _file_size_limit], ids=["lost-writes", "disk-full"])
+def test_a_repack_that_does_not_verify_leaves_the_file_as_it_was(tmp_path, unpacked, monkeypatch, capfd, fault):
+    path = tmp_path / "r.h5md"
+    shutil.copy(unpacked, path)
+    before = _digest(path)
+    monkeypatch.setattr(storage, "_repack_copy", fault(storage._repack_copy))
+    why = storage.repack(path)
+    assert why is not None and ("disk full" in why or "read back" in why), why
+    assert _digest(path) == before and not os.path.exists(storage.repack_path(path))
+    err = capfd.readouterr().err
+    assert "Traceback" not in err and "Exception ignored" not in err, err
+    st = storage.file_state(path)
+    assert st["state"] == "complete" and st["checksum"] == "stored"
+    monkeypatch.undo()
+    assert storage.repack(path) is None  # with room again the repack is done, and verified
+    with h5py.File(path, "r") as f:
+        assert f["observables/temperature/value"].fletcher32
+    assert storage.file_state(path)["state"] == "complete"
+
+
+def test_copy_differs_finds_a_hole_and_a_changed_attribute(tmp_path, unpacked):
+    path = tmp_path / "c.h5md"
+    storage._repack_copy(unpacked, path, "gzip", 4)
+    assert storage.copy_differs(unpacked, path) == []
+    with h5py.File(path, "r+") as f:
+        f["analysis/engine"].attrs["temperature"] = 2.0
+    assert "attributes of /analysis/engine" in storage.copy_differs(unpacked, path)[0]
+
+
+def test_run_whose_repack_fails_says_so_in_one_line_and_exits_0(runner, tmp_path, monkeypatch):
+    """The final repack of `granular run` fails (lost writes): the file stays uncompressed and
+    complete, one warning says so, no traceback; the next `info` redoes the repack."""
+    path = tmp_path / "run.h5md"
+    monkeypatch.setattr(storage, "_repack_copy", _losing_writes(storage._repack_copy))
+    monkeypatch.setenv("GRANULAR_ANALYSIS_THREAD", "0")  # the repack in this process
+    res = runner.invoke(app, ["run", "--n", "32", "--density", "0.5", "--restitution", "0.8", "--melt", "5000",
+                              "--equilibration", "20000", "--production", "30000", "--block", "64",
+                              "--no-progress", "--output", str(path)])
+    assert res.exit_code == 0, res.output
+    lines = [ln for ln in res.stderr.splitlines() if "left uncompressed" in ln]
+    assert len(lines) == 1 and "Traceback" not in res.output, res.stderr
+    with h5py.File(path, "r") as f:
+        assert not f["observables/temperature/value"].fletcher32
+    assert storage.file_state(path)["state"] == "complete"
+    monkeypatch.undo()
+    res = runner.invoke(app, ["info", str(path)])
+    assert res.exit_code == 0 and "left uncompressed" not in res.stderr
+    with h5py.File(path, "r") as f:
+        assert f["observables/temperature/value"].fletcher32
+
+
+# ============================================================== damaged metadata: one line, bounded
+GRANULAR = [sys.executable, "-c", "from granular.cli import main; main()"]
+
+
+def test_inverted_bytes_in_the_root_attributes_are_one_line_damaged(tmp_path, reference):
+    """64 inverted bytes over the root group's attribute messages: info and analyze say "damaged"
+    in one line, exit 2, within a bounded time (no traceback, no spin)."""
+    path = tmp_path / "root.h5md"
+    data = bytearray(reference.read_bytes())
+    at = data.index(storage.CHECKSUMS_ATTRIBUTE.encode() + b"\0") - 16
+    data[at:at + 64] = bytes(x ^ 0xFF for x in data[at:at + 64])
+    path.write_bytes(bytes(data))
+    env = {**os.environ, "JAX_ENABLE_X64": "1"}
+    for cmd in ("info", "analyze"):
+        res = subprocess.run([*GRANULAR, cmd, str(path)], capture_output=True, text=True, timeout=120, env=env)
+        lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+        assert res.returncode == 2 and len(lines) == 1 and "damaged" in lines[0], res.stderr
