@@ -255,7 +255,7 @@ def run_command(
 
 
 def _warn_tidy(done: list) -> None:
-    """The clean-up steps of storage.tidy that did not succeed (a repack left undone), one line each."""
+    """Print the clean-up steps of storage.tidy that did not succeed (a repack left undone), one line each."""
     for step in done:
         if step.startswith("left "):
             _warn(step)
@@ -322,6 +322,9 @@ def _analyze_one(path, recompute: bool = False) -> dict:
     from . import results_cache, storage
 
     if os.path.isfile(path):
+        hang = storage.probe_metadata(path)
+        if hang:
+            raise storage.DamagedFileError(f"{path}: damaged run file: {hang}")
         _warn_tidy(storage.tidy(path))
     st = storage.file_state(path)
     if st["state"] == "damaged":
@@ -356,6 +359,9 @@ def info_command(
 
     try:
         if os.path.isfile(file):
+            hang = storage.probe_metadata(file)
+            if hang:
+                raise storage.DamagedFileError(f"{file}: damaged run file: {hang}")
             _warn_tidy(storage.tidy(file))
         info = storage.file_state(file)
     except storage.RunFileError as exc:

@@ -302,6 +302,57 @@ def open_run_file(path) -> h5py.File:
     return f
 
 
+#: Seconds a child process may take to read a run file's metadata (:func:`probe_metadata`);
+#: ``GRANULAR_METADATA_SECONDS`` overrides it.
+METADATA_SECONDS = 30.0
+METADATA_SECONDS_ENV = "GRANULAR_METADATA_SECONDS"
+
+# every object's attributes, in a child that the parent can kill: some damaged HDF5 metadata (an
+# inverted size in the global heap that holds string attributes) makes HDF5 spin forever
+_METADATA_PROBE = ("import sys; del sys.path[0]; import h5py\n"
+                   "f = h5py.File(sys.argv[1], 'r', locking=False)\n"
+                   "def attrs(name, o=None):\n"
+                   "    o = f if o is None else o\n"
+                   "    [o.attrs[k] for k in o.attrs]\n"
+                   "attrs('/')\n"
+                   "f.visititems(attrs)\n")
+
+
+def probe_metadata(path, timeout: Optional[float] = None) -> Optional[str]:
+    """Read every attribute of the file ``path`` in a child process; return why that did not finish, or None.
+
+    HDF5 can spin forever on damaged metadata, inside a call that no signal or thread of
+    this process can interrupt; the child is killed after ``timeout`` seconds
+    (:data:`METADATA_SECONDS`). Errors the child meets are left to the caller's own
+    reading, which reports them in one line; only a read that does not finish is reported.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A file that exists.
+    timeout : float, optional
+        Seconds (default ``$GRANULAR_METADATA_SECONDS`` or :data:`METADATA_SECONDS`).
+
+    Returns
+    -------
+    str or None
+        One clause (for "damaged run file: ..."), or None when the child finished.
+    """
+    if timeout is None:
+        try:
+            timeout = float(os.environ.get(METADATA_SECONDS_ENV, METADATA_SECONDS))
+        except ValueError:
+            timeout = METADATA_SECONDS
+    try:
+        subprocess.run([sys.executable, "-c", _METADATA_PROBE, os.fspath(path)], stdin=subprocess.DEVNULL,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return f"reading its HDF5 metadata did not finish in {timeout:g} s (damaged metadata)"
+    except OSError:
+        pass
+    return None
+
+
 def is_complete(f: h5py.File) -> bool:
     """Return the file's ``complete`` flag (set only at the very end of a run)."""
     return bool(f.attrs.get("complete", False))
@@ -1602,7 +1653,7 @@ def _repack_room(path) -> int:
 
 @contextlib.contextmanager
 def _reserved_hdf5(path, mode: str, room: int):
-    """An h5py.File on ``path`` (mode ``"w"`` or ``"r+"``) with ``room`` more bytes allocated first.
+    """Open an h5py.File on ``path`` (mode ``"w"`` or ``"r+"``) with ``room`` more bytes allocated first.
 
     HDF5 then writes through :class:`_ReservedFile` into blocks the file system has already
     given, so a disk that fills meanwhile cannot fail one of HDF5's writes (a write failing
@@ -1640,7 +1691,7 @@ def _repack_copy(src_path, tmp, compression, level) -> None:
 
 
 def _repack_child(src_path, tmp, compression, level) -> int:
-    """The copy of :class:`RepackBeside`'s child: 0 when written, else 1 and one line on stderr."""
+    """Make the copy of :class:`RepackBeside`'s child; return 0 when written, else 1 (one line on stderr)."""
     try:
         with write_errors_raised(tmp):
             _repack_copy(src_path, tmp, compression, level)

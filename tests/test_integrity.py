@@ -339,3 +339,24 @@ def test_inverted_bytes_in_the_root_attributes_are_one_line_damaged(tmp_path, re
         res = subprocess.run([*GRANULAR, cmd, str(path)], capture_output=True, text=True, timeout=120, env=env)
         lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
         assert res.returncode == 2 and len(lines) == 1 and "damaged" in lines[0], res.stderr
+
+
+def test_metadata_that_makes_hdf5_spin_is_bounded_and_one_line(tmp_path, reference):
+    """An inverted size in the global heap that holds the root's string attributes makes HDF5's
+    attribute read spin forever: info and analyze read the metadata in a child they kill after
+    $GRANULAR_METADATA_SECONDS, and say "damaged" in one line, exit 2."""
+    path = tmp_path / "spin.h5md"
+    data = bytearray(reference.read_bytes())
+    with h5py.File(reference, "r") as f:
+        completed = f.attrs["completed"]
+    at = data.index(completed.encode()) - 8  # the size field of its heap object, then the string
+    data[at:at + 64] = bytes(x ^ 0xFF for x in data[at:at + 64])
+    path.write_bytes(bytes(data))
+    env = {**os.environ, "JAX_ENABLE_X64": "1", storage.METADATA_SECONDS_ENV: "3"}
+    with pytest.raises(subprocess.TimeoutExpired):  # the fault is real: HDF5 does not come back
+        subprocess.run([sys.executable, "-c", storage._METADATA_PROBE, str(path)], timeout=4)
+    for cmd in ("info", "analyze"):
+        res = subprocess.run([*GRANULAR, cmd, str(path)], capture_output=True, text=True, timeout=120, env=env)
+        lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+        assert res.returncode == 2 and len(lines) == 1, res.stderr
+        assert "damaged run file" in lines[0] and "did not finish in 3 s" in lines[0], lines[0]
