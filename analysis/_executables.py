@@ -17,6 +17,12 @@ under a trace (inside another jit, vmap, grad) is the plain jitted function. The
 first run of an executable read from a file is waited for; one that cannot run is
 compiled again. ``prepare(*args)`` reads or builds a program without running it.
 
+Each file starts with the SHA-256 of its contents (:data:`ENTRY_MAGIC`), checked before
+anything of it is unpickled or loaded: a file that fails it (a changed byte, a file cut
+short) is removed and built again, with one warning line on stderr. Files are written to
+a temporary name and renamed, so processes filling the same folder at once never read
+half a file; a folder that cannot be written to leaves every program built in memory.
+
 The folder is ``<compilation cache>/executables/<fingerprint>``; the fingerprint
 covers the source of every module of ``analysis``, the versions of Python, JAX,
 jaxlib, NumPy, SciPy and optax, the backend, the CPU's model and feature flags,
@@ -141,14 +147,54 @@ def _signature(x) -> tuple:
     return tuple(a.shape), str(a.dtype), bool(getattr(a, "weak_type", False))
 
 
+#: First bytes of a stored executable: then the SHA-256 (hex) of the rest, a newline, and the rest.
+ENTRY_MAGIC = b"granular-executable sha256="
+_DIGEST_HEX = 64
+
+
+def _seal(data: bytes) -> bytes:
+    """Return ``data`` behind its header (:data:`ENTRY_MAGIC`, its SHA-256, a newline)."""
+    return ENTRY_MAGIC + hashlib.sha256(data).hexdigest().encode() + b"\n" + data
+
+
+def _unseal(blob: bytes) -> Optional[bytes]:
+    """Return the data of a sealed entry whose SHA-256 matches, else None (flipped bytes, truncation)."""
+    head = len(ENTRY_MAGIC) + _DIGEST_HEX + 1
+    if len(blob) < head or not blob.startswith(ENTRY_MAGIC) or blob[head - 1:head] != b"\n":
+        return None
+    data = blob[head:]
+    return data if hashlib.sha256(data).hexdigest().encode() == blob[len(ENTRY_MAGIC):head - 1] else None
+
+
+def _drop(path: str, why: str) -> None:
+    """Remove a bad entry and say so in one line (it is built again)."""
+    with contextlib.suppress(OSError):
+        os.remove(path)
+    sys.stderr.write(f"granular: warning: the stored executable {path} {why}; it is dropped and built again\n")
+
+
 def _load(path: str):
+    """Return the executable stored at ``path``, or None (absent, or dropped: :func:`_drop`).
+
+    The entry's SHA-256 is checked before a byte of it is unpickled or handed to XLA: a
+    changed byte in a stored executable made the process crash when it ran.
+    """
     from jax.experimental import serialize_executable
 
     try:
         with open(path, "rb") as fh:
-            payload, in_tree, out_tree = pickle.load(fh)
+            blob = fh.read()
+    except OSError:  # absent (or unreadable): built, and stored where the folder allows
+        return None
+    data = _unseal(blob)
+    if data is None:
+        _drop(path, "fails its checksum (damaged or cut short)")
+        return None
+    try:
+        payload, in_tree, out_tree = pickle.loads(data)
         return serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
-    except Exception:  # noqa: BLE001 - absent, half-written by a killed process, or of a broken build
+    except Exception:  # noqa: BLE001 - of a broken build: the checksum holds, the program does not load
+        _drop(path, "cannot be loaded")
         return None
 
 
@@ -213,7 +259,7 @@ def _store(compiled, path: str) -> None:
             prune(here)
         tmp = f"{path}.{os.getpid()}.{threading.get_ident()}.tmp"
         with open(tmp, "wb") as fh:
-            pickle.dump(data, fh, protocol=pickle.HIGHEST_PROTOCOL)
+            fh.write(_seal(pickle.dumps(data, protocol=pickle.HIGHEST_PROTOCOL)))
         os.replace(tmp, path)  # atomic: a concurrent process never reads half a file
     except Exception:  # noqa: BLE001 - not stored: the next process builds it again
         pass

@@ -16,13 +16,19 @@ are set through ``jax.config`` instead.
   ``granular run`` or ``granular analyze`` does not compile again. Folder:
   ``$GRANULAR_JAX_CACHE`` if set, else ``$XDG_CACHE_HOME/granular/jax``, else
   ``~/.cache/granular/jax``. Opt out with ``GRANULAR_JAX_CACHE=0`` (or ``off``,
-  ``none``, ``false``, or an empty string). A folder that cannot be created
-  disables the cache silently: it is a speed-up, never a requirement.
+  ``none``, ``false``, or an empty string). A folder that cannot be written to
+  (read-only, or not a folder) is replaced by the per-user temporary folder
+  ``<tmp>/granular-<uid>/jax``, and the cache is off where that cannot be written
+  either: it is a speed-up, never a requirement.
+* Numba's cache of the engine: where neither ``granular/engine/__pycache__`` nor
+  Numba's per-user folder can be written to, ``NUMBA_CACHE_DIR`` is set to
+  ``<tmp>/granular-<uid>/numba`` (unless the user set it).
 """
 from __future__ import annotations
 
 import os
 import sys
+import tempfile
 
 __all__ = ["configure", "cache_dir", "CACHE_ENV"]
 
@@ -48,6 +54,52 @@ def cache_dir():
     return os.path.join(base, "granular", "jax")
 
 
+def writable(folder: str) -> bool:
+    """Return whether ``folder`` exists or can be made, and a file can be created in it."""
+    try:
+        os.makedirs(folder, exist_ok=True)
+        tempfile.TemporaryFile(dir=folder).close()
+        return True
+    except OSError:
+        return False
+
+
+def fallback_cache_dir(kind: str) -> str:
+    """Return the per-user temporary cache folder ``<tmp>/granular-<uid>/<kind>`` (made, mode 0700).
+
+    Used where the usual cache folder cannot be written to; a folder of that name that
+    another user owns is not used (the name of a folder of this user's is returned then
+    all the same, and :func:`writable` decides).
+    """
+    base = os.path.join(tempfile.gettempdir(), f"granular-{os.getuid() if hasattr(os, 'getuid') else 'user'}")
+    try:
+        os.makedirs(base, mode=0o700, exist_ok=True)
+        if hasattr(os, "getuid") and os.stat(base).st_uid != os.getuid():
+            base = tempfile.mkdtemp(prefix="granular-")
+    except OSError:
+        pass
+    return os.path.join(base, kind)
+
+
+def _numba_cache_fallback() -> None:
+    """Point Numba at a per-user temporary cache where neither of its own folders can be written.
+
+    Numba caches the engine's kernels next to their source (``granular/engine/__pycache__``)
+    or, where that is read-only, in ``$XDG_CACHE_HOME/numba`` (``~/.cache/numba``); with both
+    read-only every process compiled the engine again (minutes), without a word.
+    """
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return
+    in_tree = os.path.join(os.path.dirname(os.path.abspath(__file__)), "engine", "__pycache__")
+    user_wide = os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"),
+                             "numba")
+    if writable(in_tree) or writable(user_wide):
+        return
+    folder = fallback_cache_dir("numba")
+    if writable(folder):
+        os.environ["NUMBA_CACHE_DIR"] = folder
+
+
 def configure() -> None:
     """Set float64 and the persistent compilation cache for JAX (see the module docstring).
 
@@ -61,11 +113,12 @@ def configure() -> None:
     _done = True
     settings = {"JAX_ENABLE_X64": "1"}
     folder = cache_dir()
-    if folder is not None:
-        try:
-            os.makedirs(folder, exist_ok=True)
-        except OSError:
+    if folder is not None and not writable(folder):
+        # a read-only cache would make JAX warn on every command and compile every time
+        folder = fallback_cache_dir("jax")
+        if not writable(folder):
             folder = None
+    _numba_cache_fallback()
     if folder is not None:
         # Cache every program: the analysis programs compile in 0.05-1 s each, below
         # JAX's default 1 s threshold, and there are dozens of them.

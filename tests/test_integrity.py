@@ -11,6 +11,7 @@ import subprocess
 import sys
 
 import h5py
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -360,3 +361,111 @@ def test_metadata_that_makes_hdf5_spin_is_bounded_and_one_line(tmp_path, referen
         lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
         assert res.returncode == 2 and len(lines) == 1, res.stderr
         assert "damaged run file" in lines[0] and "did not finish in 3 s" in lines[0], lines[0]
+
+
+# ============================================================== compile caches: verified, never a requirement
+@pytest.fixture()
+def exe_store(tmp_path, monkeypatch):
+    """A fresh store of executables in ``tmp_path`` (as tests/test_executables.py)."""
+    from analysis import _executables
+
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(tmp_path))
+    monkeypatch.delenv(_executables.EXECUTABLES_ENV, raising=False)
+    monkeypatch.setattr(_executables, "_state", {})
+    monkeypatch.setattr(_executables, "_memo", {})
+    return tmp_path
+
+
+def _sums(x, power):
+    import jax.numpy as jnp
+
+    return jnp.sum(x ** power) + jnp.cos(x) @ x
+
+
+def _programs():
+    import jax
+
+    from analysis import _executables
+
+    return jax.jit(_sums, static_argnames=("power",)), _executables.jit(_sums, static_argnames=("power",))
+
+
+def _entries(folder):
+    import glob
+
+    return sorted(glob.glob(os.path.join(folder, "executables", "*", "*.exe")))
+
+
+@pytest.mark.parametrize("damage", ["flipped", "truncated"])
+def test_a_damaged_stored_executable_is_dropped_and_rebuilt_with_one_line(exe_store, capfd, damage):
+    from analysis import _executables
+
+    plain, stored = _programs()
+    x = np.linspace(0.0, 1.0, 9)
+    stored(x, 3)
+    (path,) = _entries(exe_store)
+    blob = open(path, "rb").read()
+    if damage == "flipped":  # one byte in the middle of the executable
+        mid = len(blob) // 2
+        blob = blob[:mid] + bytes([blob[mid] ^ 0x01]) + blob[mid + 1:]
+    else:
+        blob = blob[:len(blob) // 3]
+    open(path, "wb").write(blob)
+    capfd.readouterr()
+    _executables._memo.clear()  # as a new process
+    assert np.asarray(stored(x, 3)).tobytes() == np.asarray(plain(x, 3)).tobytes()
+    lines = [ln for ln in capfd.readouterr().err.splitlines() if "stored executable" in ln]
+    assert len(lines) == 1 and "checksum" in lines[0] and "built again" in lines[0], lines
+    assert _executables._unseal(open(path, "rb").read()) is not None  # stored again, sound
+
+
+def test_an_unwritable_executables_folder_is_not_a_requirement(tmp_path, monkeypatch):
+    """A cache "folder" that is a file (nothing can be made in it): the programs run, nothing is stored."""
+    from analysis import _executables
+
+    not_a_folder = tmp_path / "cache"
+    not_a_folder.write_text("a file")
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(not_a_folder))
+    monkeypatch.delenv(_executables.EXECUTABLES_ENV, raising=False)
+    monkeypatch.setattr(_executables, "_state", {})
+    monkeypatch.setattr(_executables, "_memo", {})
+    plain, stored = _programs()
+    x = np.linspace(0.0, 2.0, 5)
+    assert np.asarray(stored(x, 2)).tobytes() == np.asarray(plain(x, 2)).tobytes()
+    assert not_a_folder.read_text() == "a file"
+
+
+def test_two_processes_filling_the_same_store_at_once_leave_sound_entries(exe_store):
+    code = ("import sys; sys.path.insert(0, 'tests'); import numpy as np\n"
+            "from test_integrity import _programs\n"
+            "_, stored = _programs()\n"
+            "for p in range(2, 6):\n"
+            "    stored(np.linspace(0.0, 1.0, 9), p)\n")
+    env = {**os.environ, "JAX_ENABLE_X64": "1", "JAX_COMPILATION_CACHE_DIR": str(exe_store),
+           "GRANULAR_JAX_EXECUTABLES": "1"}
+    procs = [subprocess.Popen([sys.executable, "-c", code], env=env, stderr=subprocess.PIPE, text=True)
+             for _ in range(2)]
+    errs = [p.communicate(timeout=300)[1] for p in procs]
+    assert all(p.returncode == 0 for p in procs), errs
+    assert not any("stored executable" in e for e in errs), errs
+    from analysis import _executables
+
+    entries = _entries(exe_store)
+    assert len(entries) == 4 and all(_executables._unseal(open(e, "rb").read()) for e in entries)
+    assert not [f for f in os.listdir(os.path.dirname(entries[0])) if f.endswith(".tmp")]
+
+
+def test_an_unwritable_jax_cache_falls_back_to_a_per_user_temporary_folder(tmp_path):
+    """GRANULAR_JAX_CACHE names a place where nothing can be written (a file): the cache moves to
+    <tmp>/granular-<uid>/jax instead of JAX warning on every command."""
+    not_a_folder = tmp_path / "ro"
+    not_a_folder.write_text("a file")
+    code = ("import os, granular; print(os.environ.get('JAX_COMPILATION_CACHE_DIR'))")
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    env.update(GRANULAR_JAX_CACHE=str(not_a_folder / "jax"), TMPDIR=str(tmp_path))
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == os.path.join(str(tmp_path), f"granular-{os.getuid()}", "jax")
+    from granular import _jax
+
+    assert _jax.writable(out.stdout.strip()) and not _jax.writable(str(not_a_folder / "jax"))
