@@ -7,7 +7,8 @@ Units everywhere are the paper's reduced units (``/parameters/units``).
 
 Layout (S samples, F trajectory frames, B analysis blocks, N particles, d dims)::
 
-    /                                 attrs: granular_format, status, complete, run_id (+ wall clock)
+    /                                 attrs: granular_format, status, complete, run_id (+ wall clock),
+                                      checksums (finished files: JSON, SHA-256 by path, :func:`checksums`)
     /h5md                             attrs: version = [1, 1]
     /h5md/author                      attrs: name
     /h5md/creator                     attrs: name = "granular", version
@@ -54,7 +55,10 @@ flushed), so it can be read at any time, a few seconds behind the run (open it w
 ``locking=False`` while a run writes it). ``complete`` is set only at the very end.
 
 Checkpoints (:func:`write_checkpoint`) are separate HDF5 files, ``<run>.ckpt``,
-written to a temporary name, fsync'ed and moved into place with os.replace.
+written to a temporary name, fsync'ed and moved into place with os.replace. A
+checkpoint records the length and the CRC-32 of every growing dataset
+(:meth:`RunFile.digests`); a resume continues only from rows that still match
+(:meth:`RunFile.verify_digests`).
 
 Crash safety (docs/reliability.md): a new run file is written under a temporary
 name and renamed into place once its header is complete (:func:`publish`), never
