@@ -353,14 +353,14 @@ def test_metadata_that_makes_hdf5_spin_is_bounded_and_one_line(tmp_path, referen
     at = data.index(completed.encode()) - 8  # the size field of its heap object, then the string
     data[at:at + 64] = bytes(x ^ 0xFF for x in data[at:at + 64])
     path.write_bytes(bytes(data))
-    env = {**os.environ, "JAX_ENABLE_X64": "1", storage.METADATA_SECONDS_ENV: "3"}
+    env = {**os.environ, "JAX_ENABLE_X64": "1", storage.METADATA_SECONDS_ENV: "2"}
     with pytest.raises(subprocess.TimeoutExpired):  # the fault is real: HDF5 does not come back
-        subprocess.run([sys.executable, "-c", storage._METADATA_PROBE, str(path)], timeout=4)
+        subprocess.run([sys.executable, "-c", storage._METADATA_PROBE, str(path)], timeout=3)
     for cmd in ("info", "analyze"):
         res = subprocess.run([*GRANULAR, cmd, str(path)], capture_output=True, text=True, timeout=120, env=env)
         lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
         assert res.returncode == 2 and len(lines) == 1, res.stderr
-        assert "damaged run file" in lines[0] and "did not finish in 3 s" in lines[0], lines[0]
+        assert "damaged run file" in lines[0] and "did not finish in 2 s" in lines[0], lines[0]
 
 
 # ============================================================== compile caches: verified, never a requirement
@@ -436,9 +436,11 @@ def test_an_unwritable_executables_folder_is_not_a_requirement(tmp_path, monkeyp
 
 
 def test_two_processes_filling_the_same_store_at_once_leave_sound_entries(exe_store):
-    code = ("import sys; sys.path.insert(0, 'tests'); import numpy as np\n"
-            "from test_integrity import _programs\n"
-            "_, stored = _programs()\n"
+    code = ("import numpy as np, jax.numpy as jnp\n"
+            "from analysis import _executables\n"
+            "def sums(x, power):\n"
+            "    return jnp.sum(x ** power) + jnp.cos(x) @ x\n"
+            "stored = _executables.jit(sums, static_argnames=('power',))\n"
             "for p in range(2, 6):\n"
             "    stored(np.linspace(0.0, 1.0, 9), p)\n")
     env = {**os.environ, "JAX_ENABLE_X64": "1", "JAX_COMPILATION_CACHE_DIR": str(exe_store),
