@@ -471,3 +471,38 @@ def test_an_unwritable_jax_cache_falls_back_to_a_per_user_temporary_folder(tmp_p
     from granular import _jax
 
     assert _jax.writable(out.stdout.strip()) and not _jax.writable(str(not_a_folder / "jax"))
+
+
+@pytest.mark.slow
+def test_a_tmpfs_full_during_the_repack_leaves_the_file_and_one_line(tmp_path, unpacked):
+    """A real full disk at the repack: an 8 MiB tmpfs holding the finished uncompressed file, filled by
+    another file but for 64 KiB (skipped where this process may not mount one). The repack is refused
+    before HDF5 writes a byte; with the space back it is done."""
+    mnt = tmp_path / "mnt"
+    mnt.mkdir()
+    try:
+        ok = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=8m", "tmpfs", str(mnt)],
+                            capture_output=True, timeout=30).returncode == 0
+    except (OSError, subprocess.SubprocessError):
+        ok = False
+    if not ok:
+        pytest.skip("cannot mount a tmpfs here")
+    try:
+        path = mnt / "r.h5md"
+        shutil.copy(unpacked, path)
+        before = _digest(path)
+        with open(mnt / "filler", "wb", buffering=0) as fh:
+            try:
+                while os.statvfs(mnt).f_bavail * os.statvfs(mnt).f_frsize > 64 << 10:
+                    fh.write(b"\0" * 4096)
+            except OSError:
+                pass
+        code = "import sys; from granular import storage; print(storage.repack(sys.argv[1]))"
+        res = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True, text=True, timeout=120,
+                             env={**os.environ, "JAX_ENABLE_X64": "1"})
+        assert res.returncode == 0 and "disk full" in res.stdout and not res.stderr.strip(), res.stderr
+        assert _digest(path) == before and not os.path.exists(storage.repack_path(path))
+        os.remove(mnt / "filler")
+        assert storage.repack(path) is None and storage.file_state(path)["state"] == "complete"
+    finally:
+        subprocess.run(["umount", str(mnt)], capture_output=True, timeout=30)
