@@ -506,3 +506,24 @@ def test_a_tmpfs_full_during_the_repack_leaves_the_file_and_one_line(tmp_path, u
         assert storage.repack(path) is None and storage.file_state(path)["state"] == "complete"
     finally:
         subprocess.run(["umount", str(mnt)], capture_output=True, timeout=30)
+
+
+def test_an_unwritable_numba_cache_falls_back_to_a_per_user_temporary_folder(tmp_path, monkeypatch):
+    """Neither the engine's __pycache__ nor Numba's per-user folder can be written to (as a read-only
+    install and home): NUMBA_CACHE_DIR goes to <tmp>/granular-<uid>/numba; with either writable it is
+    left unset, and a value of the user's is kept."""
+    from granular import _jax
+
+    monkeypatch.setattr(_jax.tempfile, "tempdir", str(tmp_path))
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    real = _jax.writable
+    monkeypatch.setattr(_jax, "writable", lambda folder: str(tmp_path) in folder and real(folder))
+    _jax._numba_cache_fallback()
+    assert os.environ["NUMBA_CACHE_DIR"] == os.path.join(str(tmp_path), f"granular-{os.getuid()}", "numba")
+    monkeypatch.setenv("NUMBA_CACHE_DIR", "/somewhere/of/the/user")
+    _jax._numba_cache_fallback()
+    assert os.environ["NUMBA_CACHE_DIR"] == "/somewhere/of/the/user"
+    monkeypatch.delenv("NUMBA_CACHE_DIR")
+    monkeypatch.setattr(_jax, "writable", real)
+    _jax._numba_cache_fallback()
+    assert "NUMBA_CACHE_DIR" not in os.environ
