@@ -817,11 +817,12 @@ def repair_truncated(path) -> bool:
 
     When a write fails half-way (disk full), HDF5 may already have recorded a file
     end beyond the bytes that reached the disk ("truncated file: eof < stored_eof").
-    The space between is what the failed writes would have filled, all of it
-    written after the last checkpoint: extending the file with zeros up to the
-    stored end makes it openable, and the resume then cuts everything after the
-    checkpoint away (and :func:`validate` reads every dataset). Returns True if the
-    file was extended; a file that still cannot be opened is put back as it was.
+    The space between is what the failed writes would have filled: extending the file
+    with zeros up to the stored end makes it openable. The zeros never become data: the
+    resume verifies the rows the checkpoint holds against their CRC-32
+    (:meth:`RunFile.verify_digests`), refuses the file where the zeros reach them, and
+    cuts everything after the checkpoint away. Returns True if the file was extended; a
+    file that still cannot be opened is put back as it was.
     """
     p = os.fspath(path)
     try:
