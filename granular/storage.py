@@ -648,6 +648,11 @@ def file_state(path) -> dict:
                 info["resumable"] = True
         except (OSError, RuntimeError):
             info["checkpoint"] = "unreadable"
+    if info["resumable"] and not locked:
+        lost = checkpoint_rows_problem(path)
+        if lost:  # the resume would refuse it: what the checkpoint points to is not there as it was
+            info["problems"] = [lost, *info["problems"]]
+            info["resumable"] = False
     info["locked"] = locked
     if locked:
         info["state"] = "running"  # another process holds the HDF5 write lock
@@ -662,6 +667,33 @@ def file_state(path) -> dict:
         info["state"] = "incomplete"
     info["parameters"] = par
     return info
+
+
+def checkpoint_rows_problem(path) -> Optional[str]:
+    """Return why the rows that the checkpoint of ``path`` holds do not verify, or None.
+
+    The checkpoint's CRC-32 of every growing dataset (:meth:`RunFile.digests`) is checked
+    against the file as :meth:`RunFile.verify_digests` does before a resume. None also
+    for a checkpoint without CRCs or one that cannot be read (reported elsewhere).
+    """
+    try:
+        with h5py.File(checkpoint_path(path), "r", locking=False) as c:
+            pos = c.get("positions")
+            if not isinstance(pos, h5py.Group) or "crc32" not in pos:
+                return None
+            names = [n.decode() if isinstance(n, bytes) else str(n) for n in pos["names"][()]]
+            positions = dict(zip(names, (int(k) for k in pos["lengths"][()]), strict=True))
+            crcs = dict(zip(names, (int(k) for k in pos["crc32"][()]), strict=True))
+    except (OSError, RuntimeError, KeyError, ValueError):
+        return None
+    with open_run_file(path) as f:
+        try:
+            RunFile(f).verify_digests(positions, crcs)
+        except DamagedFileError as exc:
+            return str(exc).split("damaged run file: ", 1)[-1]
+        except (OSError, RuntimeError) as exc:
+            return f"the rows of the checkpoint cannot be read ({str(exc).strip().splitlines()[0]})"
+    return None
 
 
 def locked_by_writer(path) -> bool:

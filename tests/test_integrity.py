@@ -111,7 +111,9 @@ def test_flipped_bytes_before_the_checkpoint_are_lost_not_resumed(runner, tmp_pa
     _one_line(res, "damaged run file", "/observables/temperature/value", "lost")
     with pytest.raises(storage.DamagedFileError, match="differ from their checksum"):
         R.resume(path, progress=False)
-    assert not storage.file_state(path)["complete"]
+    st = storage.file_state(path)  # info says what the resume would: not resumable, damaged
+    assert st["state"] == "damaged" and not st["resumable"] and "/observables/temperature/value" in st["problems"][0]
+    _one_line(runner.invoke(app, ["info", str(path)]), "damaged run file", "lost")
 
 
 def test_flipped_bytes_after_the_checkpoint_are_cut_and_recomputed(tmp_path, stopped, reference):
@@ -124,6 +126,7 @@ def test_flipped_bytes_after_the_checkpoint_are_cut_and_recomputed(tmp_path, sto
         held = f["/observables/temperature/value"].shape[0]
     assert held > n + 8  # the stopped run wrote rows after its last checkpoint
     _flip(path, "/observables/temperature/value", n, nbytes=8 * (held - n))
+    assert storage.file_state(path)["state"] == "interrupted-resumable"
     R.resume(path, progress=False)
     assert storage.compare_files(reference, path) == []
 
