@@ -530,3 +530,23 @@ def test_an_unwritable_numba_cache_falls_back_to_a_per_user_temporary_folder(tmp
     monkeypatch.setattr(_jax, "writable", real)
     _jax._numba_cache_fallback()
     assert "NUMBA_CACHE_DIR" not in os.environ
+
+
+def test_the_repack_beside_the_results_is_published_only_verified(tmp_path, unpacked, monkeypatch):
+    """RepackBeside's copy (made by its child) is compared with the file before it replaces it."""
+    path = tmp_path / "b.h5md"
+    shutil.copy(unpacked, path)
+    before = _digest(path)
+    beside = storage.RepackBeside(path).start()
+    assert beside.wait()
+    real = storage.copy_differs
+    monkeypatch.setattr(storage, "copy_differs", lambda a, b: real(a, b) or ["/observables/temperature/value differs"])
+    why = beside.finish()
+    assert why == "did not read back as written (/observables/temperature/value differs)"
+    assert _digest(path) == before and not os.path.exists(storage.repack_path(path))
+    monkeypatch.undo()
+    beside = storage.RepackBeside(path).start()
+    assert beside.wait() and beside.finish() is None
+    with h5py.File(path, "r") as f:
+        assert f["observables/temperature/value"].fletcher32
+    assert storage.copy_differs(unpacked, path) == [] and storage.file_state(path)["state"] == "complete"
