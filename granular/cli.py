@@ -296,6 +296,13 @@ def _check_name_length(path: Path, parent: Path) -> None:
               "run writes FILE.<pid>.new and FILE.ckpt.tmp beside FILE")
 
 
+def _warn_tidy(done: list) -> None:
+    """Print the clean-up steps of storage.tidy that did not succeed (a repack left undone), one line each."""
+    for step in done:
+        if step.startswith("left "):
+            _warn(step)
+
+
 def _warn_results(res: dict, said=()) -> None:
     """Each of the report's plain-English warnings as one stderr line (exit status unchanged).
 
@@ -376,7 +383,10 @@ def _analyze_one(path, recompute: bool = False) -> dict:
     from . import results_cache, storage
 
     if os.path.isfile(path):
-        storage.tidy(path)
+        hang = storage.probe_metadata(path)
+        if hang:
+            raise storage.DamagedFileError(f"{path}: damaged run file: {hang}")
+        _warn_tidy(storage.tidy(path))
     st = storage.file_state(path)
     if st["state"] == "damaged":
         raise storage.DamagedFileError(f"{path}: damaged run file: {st['problems'][0]}")
@@ -410,7 +420,10 @@ def info_command(
 
     try:
         if os.path.isfile(file):
-            storage.tidy(file)
+            hang = storage.probe_metadata(file)
+            if hang:
+                raise storage.DamagedFileError(f"{file}: damaged run file: {hang}")
+            _warn_tidy(storage.tidy(file))
         info = storage.file_state(file)
     except storage.RunFileError as exc:
         _fail(str(exc))
@@ -426,6 +439,10 @@ def info_command(
         if info["error"]:
             typer.echo(f"  last error: {info['error']}")
         ck = info["checkpoint"]
+        if info["state"] == "complete":
+            typer.echo("  checksum: SHA-256 of the parameters, observables and pools verified"
+                       if info.get("checksum") == "stored" else
+                       "  checksum: no checksum (a file written before they were stored; not verified)")
         if isinstance(ck, dict):
             typer.echo(f"  checkpoint: phase {ck.get('phase')}, {ck.get('collisions', 0):,} collisions in all, "
                        f"{ck.get('production_collisions', 0):,} in production, written {ck.get('written')}")

@@ -11,6 +11,7 @@ Layout (S samples, F trajectory frames, B analysis blocks, N particles, d dims):
 
     /                                 attrs: granular_format, status, complete, run_id (+ wall clock),
                                       preflight_warnings (the checks' warnings before the run)
+                                      checksums (finished files: JSON, SHA-256 by path, :func:`checksums`)
     /h5md                             attrs: version = [1, 1]
     /h5md/author                      attrs: name
     /h5md/creator                     attrs: name = "granular", version
@@ -57,7 +58,10 @@ flushed), so it can be read at any time, a few seconds behind the run (open it w
 ``locking=False`` while a run writes it). ``complete`` is set only at the very end.
 
 Checkpoints (:func:`write_checkpoint`) are separate HDF5 files, ``<run>.ckpt``,
-written to a temporary name, fsync'ed and moved into place with os.replace.
+written to a temporary name, fsync'ed and moved into place with os.replace. A
+checkpoint records the length and the CRC-32 of every growing dataset
+(:meth:`RunFile.digests`); a resume continues only from rows that still match
+(:meth:`RunFile.verify_digests`).
 
 Crash safety (docs/reliability.md): a new run file is written under a temporary
 name and renamed into place once its header is complete (:func:`publish`), never
@@ -74,6 +78,7 @@ import contextlib
 import datetime as _dt
 import errno
 import glob
+import hashlib
 import json
 import math
 import os
@@ -232,7 +237,7 @@ NO_SPACE_ERRNOS = frozenset({errno.ENOSPC, errno.EFBIG, errno.EDQUOT})
 
 def is_no_space(exc: BaseException) -> bool:
     """Return True if ``exc`` (an OSError, or the RuntimeError/OSError HDF5 raises) is a disk-full error."""
-    if isinstance(exc, OSError) and exc.errno in NO_SPACE_ERRNOS:
+    if isinstance(exc, OSError) and exc.errno in NO_SPACE_ERRNOS or isinstance(exc, DiskFullError):
         return True
     text = str(exc).lower()
     return any(w in text for w in ("no space left", "file too large", "disk quota",
@@ -346,6 +351,57 @@ def open_run_file(path) -> h5py.File:
     return f
 
 
+#: Seconds a child process may take to read a run file's metadata (:func:`probe_metadata`);
+#: ``GRANULAR_METADATA_SECONDS`` overrides it.
+METADATA_SECONDS = 30.0
+METADATA_SECONDS_ENV = "GRANULAR_METADATA_SECONDS"
+
+# every object's attributes, in a child that the parent can kill: some damaged HDF5 metadata (an
+# inverted size in the global heap that holds string attributes) makes HDF5 spin forever
+_METADATA_PROBE = ("import sys; del sys.path[0]; import h5py\n"
+                   "f = h5py.File(sys.argv[1], 'r', locking=False)\n"
+                   "def attrs(name, o=None):\n"
+                   "    o = f if o is None else o\n"
+                   "    [o.attrs[k] for k in o.attrs]\n"
+                   "attrs('/')\n"
+                   "f.visititems(attrs)\n")
+
+
+def probe_metadata(path, timeout: Optional[float] = None) -> Optional[str]:
+    """Read every attribute of the file ``path`` in a child process; return why that did not finish, or None.
+
+    HDF5 can spin forever on damaged metadata, inside a call that no signal or thread of
+    this process can interrupt; the child is killed after ``timeout`` seconds
+    (:data:`METADATA_SECONDS`). Errors the child meets are left to the caller's own
+    reading, which reports them in one line; only a read that does not finish is reported.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A file that exists.
+    timeout : float, optional
+        Seconds (default ``$GRANULAR_METADATA_SECONDS`` or :data:`METADATA_SECONDS`).
+
+    Returns
+    -------
+    str or None
+        One clause (for "damaged run file: ..."), or None when the child finished.
+    """
+    if timeout is None:
+        try:
+            timeout = float(os.environ.get(METADATA_SECONDS_ENV, METADATA_SECONDS))
+        except ValueError:
+            timeout = METADATA_SECONDS
+    try:
+        subprocess.run([sys.executable, "-c", _METADATA_PROBE, os.fspath(path)], stdin=subprocess.DEVNULL,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return f"reading its HDF5 metadata did not finish in {timeout:g} s (damaged metadata)"
+    except OSError:
+        pass
+    return None
+
+
 def is_complete(f: h5py.File) -> bool:
     """Return the file's ``complete`` flag (set only at the very end of a run)."""
     return bool(f.attrs.get("complete", False))
@@ -408,6 +464,12 @@ def validate(f: h5py.File, complete: Optional[bool] = None) -> list:
     problems = []
     complete = is_complete(f) if complete is None else complete
     try:
+        summed, read_already = verify_checksums(f)
+    except (OSError, RuntimeError) as exc:
+        summed, read_already = [f"damaged HDF5 metadata ({str(exc).strip().splitlines()[0]})"], set()
+    if summed:
+        return summed
+    try:
         params = read_params(f)
     except DamagedFileError as exc:
         return [str(exc).split("damaged run file: ", 1)[-1]]
@@ -461,7 +523,7 @@ def validate(f: h5py.File, complete: Optional[bool] = None) -> list:
         return problems
 
     def read(name, obj):
-        if isinstance(obj, h5py.Dataset):
+        if isinstance(obj, h5py.Dataset) and obj.name not in read_already:
             try:
                 obj[()]
             except (OSError, RuntimeError, ValueError) as exc:
@@ -473,6 +535,101 @@ def validate(f: h5py.File, complete: Optional[bool] = None) -> list:
     except (OSError, RuntimeError) as exc:
         problems.append(f"damaged HDF5 metadata ({str(exc).splitlines()[0]})")
     return problems
+
+
+#: Root attribute holding the SHA-256 of the finished file's parameters, observables and pools (JSON).
+CHECKSUMS_ATTRIBUTE = "checksums"
+
+#: Groups whose attributes the checksums cover (wall-clock ones, VOLATILE_ATTRIBUTES, aside).
+CHECKSUMMED_ATTRIBUTES = ("/parameters", "/parameters/units", "/analysis/engine",
+                          "/analysis/msd_single_origin", "/analysis/results")
+
+#: Groups every dataset of which the checksums cover.
+CHECKSUMMED_DATASETS = ("/observables", "/analysis")
+
+
+def _dataset_digest(data: np.ndarray) -> str:
+    """SHA-256 (hex) of an array's dtype, shape and bytes (C order; strings by their repr)."""
+    a = np.asarray(data)
+    h = hashlib.sha256(f"{a.dtype.str}{a.shape}".encode())
+    h.update(repr(a.tolist()).encode() if a.dtype.kind in "OSUV" else np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+def _attrs_digest(g) -> str:
+    """SHA-256 (hex) of a group's attributes (names, dtypes, values), VOLATILE_ATTRIBUTES aside."""
+    h = hashlib.sha256()
+    for k in sorted(g.attrs):
+        if k in VOLATILE_ATTRIBUTES:
+            continue
+        v = g.attrs[k]
+        a = np.asarray(v)
+        h.update(k.encode() + b"\0")
+        if a.dtype.kind in "OSUV":
+            h.update(repr(_py(v)).encode())
+        else:
+            h.update(f"{a.dtype.str}{a.shape}".encode() + np.ascontiguousarray(a).tobytes())
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+def checksums(f: h5py.File) -> Dict[str, str]:
+    """SHA-256 of what ``granular analyze`` reads: the parameters, the observables and the pools.
+
+    One entry per group of :data:`CHECKSUMMED_ATTRIBUTES` present (its attributes) and per
+    dataset under :data:`CHECKSUMMED_DATASETS` (its dtype, shape and bytes), by path.
+    """
+    out = {}
+    for name in CHECKSUMMED_ATTRIBUTES:
+        if name in f:
+            out[name + "@"] = _attrs_digest(f[name])
+    for top in CHECKSUMMED_DATASETS:
+        if top not in f:
+            continue
+
+        def visit(name, obj, top=top):
+            if isinstance(obj, h5py.Dataset):
+                out[f"{top}/{name}"] = _dataset_digest(obj[()])
+
+        f[top].visititems(visit)
+    return out
+
+
+def write_checksums(f: h5py.File) -> None:
+    """Store :func:`checksums` of ``f`` (open for writing, its data final) in its root attributes."""
+    f.attrs[CHECKSUMS_ATTRIBUTE] = json.dumps(checksums(f), sort_keys=True)
+
+
+def verify_checksums(f: h5py.File) -> tuple:
+    """(problems, datasets read) of the checksums a finished file stores; ``problems`` None without any.
+
+    Every entry is checked: a group or dataset that is gone is named as missing, one
+    whose contents differ is named as changed since the file was finished.
+    """
+    if CHECKSUMS_ATTRIBUTE not in f.attrs:
+        return None, set()
+    try:
+        stored = json.loads(_py(f.attrs[CHECKSUMS_ATTRIBUTE]))
+        assert isinstance(stored, dict)
+    except (ValueError, TypeError, AssertionError, OSError, RuntimeError) as exc:
+        return [f"its stored checksums are unreadable ({type(exc).__name__})"], set()
+    problems, read = [], set()
+    for key in sorted(stored):
+        name, attrs = (key[:-1], True) if key.endswith("@") else (key, False)
+        obj = f.get(name)
+        if obj is None or isinstance(obj, h5py.Dataset) == attrs:
+            problems.append(f"{name} is missing")
+            continue
+        try:
+            got = _attrs_digest(obj) if attrs else _dataset_digest(obj[()])
+        except (OSError, RuntimeError, ValueError) as exc:
+            problems.append(f"{name} cannot be read ({str(exc).strip().splitlines()[0]})")
+            continue
+        read.add(name)
+        if got != stored[key]:
+            what = "the attributes of " + name if attrs else name
+            problems.append(f"{what} changed after the file was finished (SHA-256 mismatch)")
+    return problems, read
 
 
 def check_analyzable(path) -> None:
@@ -496,18 +653,24 @@ def file_state(path) -> dict:
 
     ``state`` is one of ``complete`` (and :func:`validate` finds nothing wrong),
     ``damaged`` (``problems`` says why), ``running`` (a live writer holds the
-    HDF5 lock), ``interrupted-resumable`` or ``incomplete``.
+    HDF5 lock), ``interrupted-resumable`` or ``incomplete``. ``checksum`` is
+    ``stored`` where the finished file carries :func:`checksums` (verified by
+    :func:`validate`: a mismatch is a problem) and ``none`` for files written
+    without them (read as before, not called damaged).
     """
     locked = _locked_by_writer(path) if os.path.isfile(os.fspath(path)) else False
     with open_run_file(path) as f:
-        info = {
-            "path": os.fspath(path),
-            "complete": is_complete(f),
-            "status": str(_py(f.attrs.get("status", "unknown"))),
-            "samples": 0,
-            "run_id": str(_py(f.attrs.get("run_id", ""))),
-            "error": str(_py(f.attrs.get("error", ""))) or None,
-        }
+        info = {"path": os.fspath(path), "complete": False, "status": "unknown", "samples": 0, "run_id": "",
+                "error": None, "checksum": "none"}
+        root_problem = None
+        try:
+            info.update(complete=is_complete(f), status=str(_py(f.attrs.get("status", "unknown"))),
+                        run_id=str(_py(f.attrs.get("run_id", ""))),
+                        error=str(_py(f.attrs.get("error", ""))) or None,
+                        checksum="stored" if CHECKSUMS_ATTRIBUTE in f.attrs else "none")
+        except (OSError, RuntimeError, TypeError, ValueError) as exc:  # a damaged root object header
+            info["complete"] = False
+            root_problem = f"the attributes of / cannot be read ({str(exc).strip().splitlines()[0]})"
         try:
             info["samples"] = int(f["observables/temperature/value"].shape[0])
         except (KeyError, OSError, RuntimeError):
@@ -516,7 +679,8 @@ def file_state(path) -> dict:
             par = {k: _py(v) for k, v in f["parameters"].attrs.items()}
         except (OSError, RuntimeError):
             par = {}
-        info["problems"] = [] if locked else validate(f, complete=info["complete"])
+        info["problems"] = [] if locked else [root_problem] if root_problem else \
+            validate(f, complete=info["complete"])
         info["warnings"] = stored_warnings(f)
     ck = checkpoint_path(path)
     info["checkpoint"] = None
@@ -530,6 +694,11 @@ def file_state(path) -> dict:
                 info["resumable"] = True
         except (OSError, RuntimeError):
             info["checkpoint"] = "unreadable"
+    if info["resumable"] and not locked:
+        lost = checkpoint_rows_problem(path)
+        if lost:  # the resume would refuse it: what the checkpoint points to is not there as it was
+            info["problems"] = [lost, *info["problems"]]
+            info["resumable"] = False
     info["locked"] = locked
     if locked:
         info["state"] = "running"  # another process holds the HDF5 write lock
@@ -544,6 +713,33 @@ def file_state(path) -> dict:
         info["state"] = "incomplete"
     info["parameters"] = par
     return info
+
+
+def checkpoint_rows_problem(path) -> Optional[str]:
+    """Return why the rows that the checkpoint of ``path`` holds do not verify, or None.
+
+    The checkpoint's CRC-32 of every growing dataset (:meth:`RunFile.digests`) is checked
+    against the file as :meth:`RunFile.verify_digests` does before a resume. None also
+    for a checkpoint without CRCs or one that cannot be read (reported elsewhere).
+    """
+    try:
+        with h5py.File(checkpoint_path(path), "r", locking=False) as c:
+            pos = c.get("positions")
+            if not isinstance(pos, h5py.Group) or "crc32" not in pos:
+                return None
+            names = [n.decode() if isinstance(n, bytes) else str(n) for n in pos["names"][()]]
+            positions = dict(zip(names, (int(k) for k in pos["lengths"][()]), strict=True))
+            crcs = dict(zip(names, (int(k) for k in pos["crc32"][()]), strict=True))
+    except (OSError, RuntimeError, KeyError, ValueError):
+        return None
+    with open_run_file(path) as f:
+        try:
+            RunFile(f).verify_digests(positions, crcs)
+        except DamagedFileError as exc:
+            return str(exc).split("damaged run file: ", 1)[-1]
+        except (OSError, RuntimeError) as exc:
+            return f"the rows of the checkpoint cannot be read ({str(exc).strip().splitlines()[0]})"
+    return None
 
 
 def locked_by_writer(path) -> bool:
@@ -681,8 +877,9 @@ def tidy(path) -> list:
         done.append(f"removed {tmp}")
     if complete:
         if compress and not repacked:
-            repack(p)
-            done.append(f"finished the repack of {p}")
+            why = repack(p)
+            done.append(f"finished the repack of {p}" if why is None else
+                        f"left {p} uncompressed: its repack {why}")
         ck = checkpoint_path(p)
         if os.path.exists(ck):
             os.remove(ck)
@@ -698,11 +895,12 @@ def repair_truncated(path) -> bool:
 
     When a write fails half-way (disk full), HDF5 may already have recorded a file
     end beyond the bytes that reached the disk ("truncated file: eof < stored_eof").
-    The space between is what the failed writes would have filled, all of it
-    written after the last checkpoint: extending the file with zeros up to the
-    stored end makes it openable, and the resume then cuts everything after the
-    checkpoint away (and :func:`validate` reads every dataset). Returns True if the
-    file was extended; a file that still cannot be opened is put back as it was.
+    The space between is what the failed writes would have filled: extending the file
+    with zeros up to the stored end makes it openable. The zeros never become data: the
+    resume verifies the rows the checkpoint holds against their CRC-32
+    (:meth:`RunFile.verify_digests`), refuses the file where the zeros reach them, and
+    cuts everything after the checkpoint away. Returns True if the file was extended; a
+    file that still cannot be opened is put back as it was.
     """
     p = os.fspath(path)
     try:
@@ -722,6 +920,14 @@ def repair_truncated(path) -> bool:
     except OSError:
         os.truncate(p, eof)
         return False
+
+
+def rows_crc32(ds: h5py.Dataset, start: int, stop: int, crc: int = 0) -> int:
+    """Return ``zlib.crc32`` of the bytes (C order) of rows ``[start, stop)`` of ``ds``, continuing ``crc``."""
+    step = max(1, (1 << 24) // _row_bytes(ds)) if ds.size else 1
+    for i in range(int(start), int(stop), step):
+        crc = zlib.crc32(np.ascontiguousarray(ds[i:min(int(stop), i + step)]).tobytes(), crc)
+    return int(crc)
 
 
 def _is_repacked(f: h5py.File) -> bool:
@@ -1051,6 +1257,66 @@ class RunFile:
         self.f.visititems(visit)
         return out
 
+    def digests(self, positions: Dict[str, int]) -> Dict[str, int]:
+        """CRC-32 of the rows ``[0, n)`` of every resizable dataset of ``positions``, read back from the file.
+
+        Incremental: the rows read at an earlier call are not read again (the running CRC
+        of each dataset is kept, :meth:`seed_digests`). A checkpoint stores these, and a
+        resume (:meth:`verify_digests`) continues only from rows that still match them.
+
+        Parameters
+        ----------
+        positions : dict of str to int
+            Dataset path -> rows (as :meth:`positions` returns them; written first).
+
+        Returns
+        -------
+        dict of str to int
+            Dataset path -> CRC-32 (``zlib.crc32``) of the bytes of its first ``n`` rows, C order.
+        """
+        state = self.__dict__.setdefault("_digests", {})
+        out = {}
+        for name, n in positions.items():
+            rows, crc = state.get(name, (0, 0))
+            if rows > n:
+                rows, crc = 0, 0
+            if n > rows:
+                crc = rows_crc32(self.f[name], rows, n, crc)
+            state[name] = (n, crc)
+            out[name] = crc
+        return out
+
+    def seed_digests(self, positions: Dict[str, int], crcs: Dict[str, int]) -> None:
+        """Start the running CRCs of :meth:`digests` from verified values (a resume)."""
+        self.__dict__["_digests"] = {name: (int(positions[name]), int(crcs[name])) for name in crcs}
+
+    def verify_digests(self, positions: Dict[str, int], crcs: Dict[str, int]) -> None:
+        """Raise DamagedFileError (one line, naming the dataset) unless the checkpoint's rows are intact.
+
+        Every dataset of ``positions`` must exist, hold at least its rows, and those rows
+        must match their CRC-32 in ``crcs`` (rows past them are not read: a resume cuts them).
+        """
+        for name, n in sorted(positions.items()):
+            ds = self.f.get(name)
+            if not isinstance(ds, h5py.Dataset):
+                raise DamagedFileError(f"{self.path}: damaged run file: {name} is missing "
+                                       f"(the checkpoint holds {n} rows of it)")
+            if ds.shape[0] < n:
+                raise DamagedFileError(f"{self.path}: damaged run file: {name} holds {ds.shape[0]} rows, "
+                                       f"fewer than the checkpoint's {n}")
+            if name in crcs:
+                try:
+                    got = rows_crc32(ds, 0, n)
+                except (OSError, RuntimeError) as exc:
+                    raise DamagedFileError(f"{self.path}: damaged run file: {name} cannot be read "
+                                           f"({str(exc).strip().splitlines()[0]})") from None
+                if got != int(crcs[name]):
+                    raise DamagedFileError(
+                        f"{self.path}: damaged run file: the first {n} rows of {name} differ from their "
+                        "checksum in the checkpoint; the data before the checkpoint are lost "
+                        "(`granular run --force` starts the run again)")
+        self.seed_digests(positions, crcs)
+
     def trim(self, positions: Dict[str, int], drop: Iterable[str] = ()) -> int:
         """Cut every resizable dataset back to ``positions`` and return the rows removed.
 
@@ -1361,7 +1627,7 @@ def remove_checkpoint(path) -> None:
 
 
 # ------------------------------------------------------------------ repacking
-def repack(path, compression: str = "gzip", level: int = 4) -> None:
+def repack(path, compression: str = "gzip", level: int = 4) -> Optional[str]:
     """Rewrite a finished run file with its chunked datasets compressed (gzip + shuffle) where that pays.
 
     Contents (datasets, attributes, hard links between step/time datasets) are
@@ -1369,28 +1635,161 @@ def repack(path, compression: str = "gzip", level: int = 4) -> None:
     :data:`COMPRESSION_MIN_SAVING` of a sample of it (:func:`compression_pays`);
     every chunked dataset, compressed or not, gets a Fletcher-32 checksum, so that a
     flipped byte is an error on reading, not a wrong number. The copy is written
-    to :func:`repack_path`, fsync'ed and moved over ``path`` with os.replace, so a
+    to :func:`repack_path`, fsync'ed, read back and compared with ``path``
+    (:func:`copy_differs`), and only then moved over ``path`` with os.replace, so a
     crash leaves the old or the new file (and :func:`tidy` redoes the repack).
-    A full disk leaves the uncompressed file as it was.
+    A write that fails (a full disk; also one that HDF5 reports only from a
+    destructor) or a copy that does not read back the same leaves ``path`` as it was.
+
+    Returns
+    -------
+    str or None
+        None once the repacked file is in place; otherwise why ``path`` was left as it was
+        (one clause, for a warning).
     """
     src_path = os.fspath(path)
     tmp = repack_path(src_path)
+    why = _checked_copy(src_path, tmp, compression, level)
+    if why is not None:
+        return why
+    os.replace(tmp, src_path)
+    _fsync_dir(src_path)
+    return None
+
+
+def _checked_copy(src_path, tmp, compression, level) -> Optional[str]:
+    """Write the repacked copy ``tmp`` of ``src_path`` and verify it; None if it is good, else why not.
+
+    A copy that fails is removed. Errors other than failed writes and a copy that differs are raised.
+    """
     try:
-        _repack_copy(src_path, tmp, compression, level)
+        with write_errors_raised(tmp):
+            _repack_copy(src_path, tmp, compression, level)
         fsync_path(tmp)
+        diffs = copy_differs(src_path, tmp)
     except (OSError, RuntimeError) as exc:
         discard(tmp)
         if is_no_space(exc):
-            return
+            return "could not be written (disk full)"
         raise
-    os.replace(tmp, src_path)
-    _fsync_dir(src_path)
+    if diffs:
+        discard(tmp)
+        return f"did not read back as written ({diffs[0]})"
+    return None
+
+
+def copy_differs(a, b) -> list:
+    """Return how the HDF5 file ``b`` differs from ``a``, read back in full; [] for the same contents.
+
+    Every group, dataset (shape, dtype, bytes, read in pieces of at most 64 MiB) and
+    attribute is compared, volatile ones included, and so is the set of names. A
+    dataset of ``b`` that cannot be read (a hole where a write was lost fails its
+    Fletcher-32 checksum or its decompression) is a difference.
+    """
+    budget = 1 << 26
+    diffs = []
+    with h5py.File(a, "r", locking=False) as fa, h5py.File(b, "r", locking=False) as fb:
+        def names(f):
+            out = {"/": f}
+            f.visititems(lambda n, o: out.__setitem__("/" + n, o))
+            return out
+
+        na, nb = names(fa), names(fb)
+        if set(na) != set(nb):
+            return [f"{sorted(set(na) ^ set(nb))[0]} is in one file only"]
+        for name in sorted(na):
+            oa, ob = na[name], nb[name]
+            if type(oa) is not type(ob):
+                return [f"{name} is a dataset in one file only"]
+            if sorted(oa.attrs) != sorted(ob.attrs) or any(
+                    not _same(oa.attrs[k], ob.attrs[k]) for k in oa.attrs):
+                return [f"the attributes of {name} differ"]
+            if not isinstance(oa, h5py.Dataset):
+                continue
+            if oa.shape != ob.shape or oa.dtype != ob.dtype:
+                return [f"{name} differs in shape or type"]
+            try:
+                if not oa.shape or not oa.size:
+                    same = _same(oa[()], ob[()])
+                else:
+                    step = max(1, budget // _row_bytes(oa))
+                    same = all(_same(oa[i:i + step], ob[i:i + step]) for i in range(0, oa.shape[0], step))
+            except (OSError, RuntimeError) as exc:
+                return [f"{name} cannot be read back ({str(exc).strip().splitlines()[0]})"]
+            if not same:
+                diffs.append(f"{name} differs")
+                break
+    return diffs
+
+
+def _same(x, y) -> bool:
+    x, y = np.asarray(x), np.asarray(y)
+    if x.shape != y.shape or x.dtype != y.dtype:
+        return False
+    if x.dtype.kind in "OSUV":
+        return x.tolist() == y.tolist()
+    return x.tobytes() == y.tobytes()
+
+
+def _repack_room(path) -> int:
+    """Bytes reserved for a repacked copy of the file ``path``: its size and an eighth, plus 1 MiB.
+
+    The copy holds the same data, compressed where that pays, with a Fletcher-32 checksum
+    (4 bytes) per chunk and new chunk indexes; it is never larger than the source by as much.
+    """
+    size = os.path.getsize(path)
+    return size + size // 8 + CHECKPOINT_SLACK_BYTES
+
+
+@contextlib.contextmanager
+def _reserved_hdf5(path, mode: str, room: int):
+    """Open an h5py.File on ``path`` (mode ``"w"`` or ``"r+"``) with ``room`` more bytes allocated first.
+
+    HDF5 then writes through :class:`_ReservedFile` into blocks the file system has already
+    given, so a disk that fills meanwhile cannot fail one of HDF5's writes (a write failing
+    inside HDF5 can crash the process when the file is closed: h5py issue #914); a disk
+    without the room is an OSError (ENOSPC, EFBIG) before HDF5 writes a byte. Where the file
+    system cannot allocate ahead, the file is opened by name, as before.
+    """
+    raw = open(path, "w+b" if mode == "w" else "r+b")
+    try:
+        size = os.fstat(raw.fileno()).st_size
+        reserved = _reserve(raw.fileno(), size + int(room))
+    except BaseException:
+        raw.close()
+        raise
+    if not reserved:
+        raw.close()
+        with h5py.File(path, mode) as f:
+            yield f
+        return
+    target = _ReservedFile(raw)
+    target.size = size
+    try:
+        with h5py.File(target, mode) as f:
+            yield f
+        target.close_to_size()
+    finally:
+        raw.close()
 
 
 def _repack_copy(src_path, tmp, compression, level) -> None:
-    with h5py.File(src_path, "r", locking=False) as src, h5py.File(tmp, "w") as dst:
+    with h5py.File(src_path, "r", locking=False) as src, \
+            _reserved_hdf5(tmp, "w", _repack_room(src_path)) as dst:
         _copy_attrs(src, dst)
         _copy_group(src, dst, compression, level, {})
+
+
+def _repack_child(src_path, tmp, compression, level) -> int:
+    """Make the copy of :class:`RepackBeside`'s child; return 0 when written, else 1 (one line on stderr)."""
+    try:
+        with write_errors_raised(tmp):
+            _repack_copy(src_path, tmp, compression, level)
+    except (OSError, RuntimeError) as exc:
+        discard(tmp)
+        print(str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__, file=sys.stderr)
+        return 1
+    return 0
 
 
 #: gzip must save at least this fraction of a dataset's sample for the dataset to be compressed.
@@ -1492,8 +1891,8 @@ class RepackBeside:
             return self
         # `python -c` puts the working folder first on sys.path: drop it, so that this granular is imported
         # even from a folder holding another one
-        code = ("import sys; del sys.path[0]; from granular.storage import _repack_copy; "
-                "sys.stdin.readline().strip() == 'go' and _repack_copy(*sys.argv[1:4], int(sys.argv[4]))")
+        code = ("import sys; del sys.path[0]; from granular.storage import _repack_child; "
+                "sys.exit(sys.stdin.readline().strip() == 'go' and _repack_child(*sys.argv[1:4], int(sys.argv[4])))")
         here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # this granular, wherever it runs from
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (here, os.environ.get("PYTHONPATH")) if p)}
         self._child = subprocess.Popen([sys.executable, "-c", code, self.path, self.tmp, self.compression,
@@ -1532,39 +1931,47 @@ class RepackBeside:
             self._child = None
         discard(self.tmp)
 
-    def finish(self, groups=("analysis/results",)) -> None:
-        """Bring the copy up to date with the closed file, then move it over the file.
+    def finish(self, groups=("analysis/results",)) -> Optional[str]:
+        """Bring the copy up to date with the closed file, verify it, then move it over the file.
 
         ``groups`` (written after :meth:`start`) replace theirs in the copy, and the
-        root attributes are the file's. Without a good copy (the child failed) the
-        file is repacked here instead, as :func:`repack` does (a full disk leaves it
-        uncompressed).
+        root attributes are the file's. The copy is then read back and compared with
+        the file (:func:`copy_differs`): only a copy with the same contents replaces it.
+        Without a good copy (the child failed) the file is repacked here instead, as
+        :func:`repack` does. Returns None once the repacked file is in place, otherwise
+        why the file was left as it was (as :func:`repack`).
         """
         if not os.path.exists(self.tmp):
-            repack(self.path, self.compression, self.level)
-            return
+            return repack(self.path, self.compression, self.level)
         try:
-            with h5py.File(self.path, "r", locking=False) as src, h5py.File(self.tmp, "r+") as dst:
-                for k in list(dst.attrs):
-                    if k not in src.attrs:
-                        del dst.attrs[k]
-                _copy_attrs(src, dst)
-                for name in groups:
-                    if name in dst:
-                        del dst[name]
-                    if name in src:
-                        parent = dst.require_group(posixpath.dirname(name) or "/")
-                        g = parent.create_group(posixpath.basename(name))
-                        _copy_attrs(src[name], g)
-                        _copy_group(src[name], g, self.compression, self.level, {})
+            with write_errors_raised(self.tmp):
+                with h5py.File(self.path, "r", locking=False) as src, \
+                        _reserved_hdf5(self.tmp, "r+", CHECKPOINT_SLACK_BYTES + _repack_room(self.path) // 8) as dst:
+                    for k in list(dst.attrs):
+                        if k not in src.attrs:
+                            del dst.attrs[k]
+                    _copy_attrs(src, dst)
+                    for name in groups:
+                        if name in dst:
+                            del dst[name]
+                        if name in src:
+                            parent = dst.require_group(posixpath.dirname(name) or "/")
+                            g = parent.create_group(posixpath.basename(name))
+                            _copy_attrs(src[name], g)
+                            _copy_group(src[name], g, self.compression, self.level, {})
             fsync_path(self.tmp)
+            diffs = copy_differs(self.path, self.tmp)
         except (OSError, RuntimeError) as exc:
             discard(self.tmp)
             if is_no_space(exc):
-                return
+                return "could not be written (disk full)"
             raise
+        if diffs:
+            discard(self.tmp)
+            return f"did not read back as written ({diffs[0]})"
         os.replace(self.tmp, self.path)
         _fsync_dir(self.path)
+        return None
 
 
 # ------------------------------------------------------------------ comparison
