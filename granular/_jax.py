@@ -119,6 +119,11 @@ def configure() -> None:
         if not writable(folder):
             folder = None
     _numba_cache_fallback()
+    if folder is not None and "jax" in sys.modules and os.environ.get("TF_CPP_MIN_LOG_LEVEL") not in ("2", "3"):
+        # JAX loaded before this call: XLA's C++ log level is fixed, and a cache turned on now
+        # would print two E-level lines for every program read back (below). Left off: the
+        # programs compile as without granular. Call granular.configure() before JAX loads.
+        folder = None
     if folder is not None:
         # Cache every program: the analysis programs compile in 0.05-1 s each, below
         # JAX's default 1 s threshold, and there are dozens of them.

@@ -32,10 +32,12 @@ def test_import_changes_nothing_and_configure_sets_x64_and_cache_folder(tmp_path
     assert _py(code, XDG_CACHE_HOME=str(tmp_path)) == f"True {tmp_path / 'granular' / 'jax'} 0.0"
     assert (tmp_path / "granular" / "jax").is_dir()
     assert _py(code, GRANULAR_JAX_CACHE="0").split()[:2] == ["True", "None"]  # opt-out
-    # JAX imported first: configure() still configures it (through jax.config)
+    # JAX imported first: configure() still sets float64 (through jax.config); the cache only where XLA's
+    # C++ log was quiet when JAX loaded (else every program read back would print two E-level lines)
     code2 = ("import jax; import granular; granular.configure(); "
              "print(jax.config.jax_enable_x64, jax.config.jax_compilation_cache_dir)")
-    assert _py(code2, GRANULAR_JAX_CACHE=str(tmp_path / "c")) == f"True {tmp_path / 'c'}"
+    assert _py(code2, GRANULAR_JAX_CACHE=str(tmp_path / "c")) == "True None"
+    assert _py(code2, GRANULAR_JAX_CACHE=str(tmp_path / "c"), TF_CPP_MIN_LOG_LEVEL="3") == f"True {tmp_path / 'c'}"
 
 
 def test_the_analysis_turns_float64_on_unless_the_user_turned_it_off():

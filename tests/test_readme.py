@@ -66,13 +66,11 @@ def test_tour_has_the_engine_and_the_report_blocks():
         assert hasattr(importlib.import_module(module), name), f"{module}.{name}"
 
 
-def test_every_python_block_sets_float64_before_it_imports_the_analysis():
+def test_no_python_block_needs_a_float64_line():
+    # the analysis turns JAX's float64 on itself (analysis.require_x64): the snippets do not repeat it,
+    # and the shear-mode snippet below runs in a process without JAX_ENABLE_X64
     for code in _blocks("python"):
-        first = re.search(r"^(from|import) (granular|analysis)\b", code, re.M)
-        if first is None:
-            continue  # imports neither (the MDAnalysis recipe)
-        head = code[:first.start()]
-        assert 'jax.config.update("jax_enable_x64", True)' in head or 'JAX_ENABLE_X64"] = "1"' in head, code
+        assert "jax_enable_x64" not in code and "JAX_ENABLE_X64" not in code, code
 
 
 def test_engine_block_runs(capsys):
@@ -169,7 +167,7 @@ def test_the_main_jobs_file_commands_run_as_printed(tmp_path, monkeypatch):
     res = runner.invoke(app, ["run", "--quick", "--no-progress"])
     assert res.exit_code == 0, res.output
     made = sorted(x for x in os.listdir(tmp_path) if x.endswith(".h5md"))
-    assert made == ["hcs_N108_n0.5_a0.9_d3_seed1_eq2e5_pr2e5.h5md"]
+    assert made == ["hcs_N108_n0.5_a0.9_d3_seed1_eq2e5_pr4e5.h5md"]
     file_lines = [w for w in _granular_lines() if w[0] in ("analyze", "info", "run") and len(w) > 1
                   and any(x.endswith(".h5md") for x in w)]
     assert {w[0] for w in file_lines} == {"analyze", "info", "run"}
@@ -230,3 +228,69 @@ def test_the_table_flags_are_explained_in_the_readme():
     text = _section("The main job")
     for mark in FLAGS:
         assert f"`{mark}`" in text, mark
+
+
+def _more_blocks():
+    return _blocks("python", _section("More from Python"))
+
+
+def test_more_from_python_has_the_table_the_plots_and_a_protocol():
+    blocks = _more_blocks()
+    assert len(blocks) == 3
+    assert "sweep.load(" in blocks[0] and "plots.run_summary(" in blocks[1] and "run_protocol(" in blocks[2]
+
+
+def test_the_sweep_table_block_runs_on_a_sweep(tmp_path, monkeypatch, capsys):
+    pytest.importorskip("pandas")
+    from granular import sweep as S
+
+    config = S.parse_config("""
+[sweep]
+name = "readme"
+base_seed = 3
+
+[protocol]
+melt = 1000
+equilibration = 1000
+production = 2000
+block = 64
+
+[[grid]]
+n = [32]
+density = [0.25]
+restitution = [0.9, 1.0]
+""")
+
+    def point(params, path, resume=True, **kw):
+        Path(path).write_text("run file")
+        return {"n": params.n, "density": params.density, "restitution": params.restitution,
+                "seed": params.seed, "D_over_D_enskog": 1.0 + params.restitution / 10,
+                "D_over_D_enskog_error": 0.01, "warnings": []}
+
+    monkeypatch.chdir(tmp_path)
+    S.run_sweep(config, tmp_path / "sweeps" / "paper-quick", serial=True, progress=False, point_function=point)
+    exec(compile(_more_blocks()[0], "README.md", "exec"), {})
+    out = capsys.readouterr().out
+    assert "D_over_D_enskog" in out and "1.09" in out and "1.1" in out
+
+
+def test_the_plot_block_runs_on_a_run(tmp_path, monkeypatch, tmp_path_factory):
+    from granular_runs import completed_run
+
+    path, _ = completed_run(tmp_path_factory)
+    monkeypatch.chdir(tmp_path)
+    code = _more_blocks()[1].replace('"tour.h5md"', repr(path))
+    exec(compile(code, "README.md", "exec"), {})
+    assert (tmp_path / "log_vacf.png").stat().st_size > 10_000
+
+
+def test_the_protocol_block_runs_as_written_with_fewer_collisions(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    code = _more_blocks()[2]
+    code = (code.replace("n=108", "n=32").replace("20_000", "2_000").replace("100_000", "5_000")
+            .replace("200_000", "5_000").replace("block=256", "block=64"))
+    exec(compile(code, "README.md", "exec"), {})
+    quenched, cooled = (float(x) for x in capsys.readouterr().out.split())
+    # the quench relaxes towards the colder steady state of alpha = 0.7; free cooling falls below T**(0) = 1/2
+    assert 0 < quenched and 0 < cooled < 0.5
+    assert (tmp_path / "quench.h5md").exists() and (tmp_path / "cooling.h5md").exists()
