@@ -64,6 +64,8 @@ from .streaming import (BLOCK_PROGRAM_FIELDS, FOURIER_PROJECTION, LOCAL_FLOW_CEL
 
 #: Collisions between checkpoint opportunities during melt and equilibration.
 PIECE = 1_000_000
+#: Seconds of a first engine piece, without cached code, before the run says that it compiles.
+COMPILE_NOTICE_SECONDS = 2.0
 #: Default: a checkpoint every this many production blocks.
 DEFAULT_CHECKPOINT_EVERY = 20
 #: Seconds between writes of the finished blocks' rows to the run file, besides every
@@ -714,6 +716,45 @@ def preflight(params: RunParams, options: Optional["RunOptions"] = None, path=No
 
 
 # ====================================================================== the run
+def engine_needs_compiling() -> bool:
+    """Return whether the engine's event loop lacks cached machine code for its current source.
+
+    Reads the modification times of Numba's cache index of ``kernel.advance`` and of the
+    kernel's source (Numba recompiles when the source is newer); True where that cannot be told.
+    """
+    try:
+        index = K.advance._cache._cache_file._index_path
+        return not os.path.exists(index) or os.path.getmtime(index) < os.path.getmtime(K.__file__)
+    except Exception:  # noqa: BLE001 - Numba's internals: the notice's timer decides alone
+        return True
+
+
+class _CompileNotice:
+    """One status line on stderr while a first run compiles the engine (Numba) and the analysis (XLA).
+
+    Shown where the engine has no cached code (:func:`engine_needs_compiling`) and its first
+    piece has not returned after :data:`COMPILE_NOTICE_SECONDS`; :meth:`done` at the first
+    piece's end stops it. A warm start never shows it.
+    """
+
+    def __init__(self, enabled: bool):
+        self._timer = None
+        if enabled and engine_needs_compiling():
+            self._timer = threading.Timer(COMPILE_NOTICE_SECONDS, self._say)
+            self._timer.daemon = True
+            self._timer.start()
+
+    @staticmethod
+    def _say() -> None:
+        print("granular: compiling the engine and the analysis (once after an install or an update; "
+              "later runs start in seconds) ...", file=sys.stderr, flush=True)
+
+    def done(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+
+
 class _Progress:
     def __init__(self, enabled: bool, total: int, initial: int, phase: str = ""):
         self.bar = None
@@ -777,6 +818,7 @@ class _Run:
         self._beside: Optional[storage.RepackBeside] = None  # the repack's child, spawned ahead
         self._deferred: deque = deque()  # _EngineSnapshot of checkpoints waiting for their blocks
         self._stop = _StopRequest()  # replaced by the one of SIGTERM while execute() runs
+        self._notice = _CompileNotice(False)  # fresh() and resumed() set the run's own
 
     # ----------------------------------------------------------- construction
     @classmethod
@@ -811,6 +853,7 @@ class _Run:
         rf.path = path
         storage.remove_checkpoint(path)  # the replaced run's, if any
         stream = StreamingAnalysis(params)
+        notice = _CompileNotice(options.progress)
         try:
             eng = Engine(params)
         except BaseException:
@@ -819,7 +862,9 @@ class _Run:
         # after the engine's kernels are loaded: both hold the GIL, and the warm-ups have the melt and
         # the equilibration, where the engine's loop releases it, to run in
         stream.start_worker(_results_warmup(params, w_star, source, settings, stream))
-        return cls(params, path, options, rf, eng, stream, w_star, "melt", {})
+        run = cls(params, path, options, rf, eng, stream, w_star, "melt", {})
+        run._notice = notice
+        return run
 
     @classmethod
     def resumed(cls, path, progress: bool = True) -> "_Run":
@@ -969,6 +1014,7 @@ class _Run:
             t0 = time.perf_counter()
             c0 = self.eng.collisions
             self.eng.run(piece, progress=lambda k: bar.update(k, self.eng.temperature()))
+            self._notice.done()
             self.engine_seconds += time.perf_counter() - t0
             self.engine_collisions += self.eng.collisions - c0
             if self.eng.collisions < target_total:

@@ -179,3 +179,33 @@ def test_buffered_writes_give_the_file_that_writing_every_block_gives(tmp_path, 
     assert storage.compare_files(tmp_path / "every.h5", tmp_path / "held.h5") == []
     with h5py.File(tmp_path / "held.h5", "r") as f:
         assert f["observables/temperature/value"].shape[0] == f["analysis/engine"].attrs["samples"] > 0
+
+
+def test_a_first_run_without_cached_engine_code_says_that_it_compiles(tmp_path, monkeypatch, capfd):
+    # the notice's rule, with the compile simulated by a slow first piece: one line, only then
+    import time as _time
+
+    from granular.engine import Engine
+
+    slow_run = Engine.run
+
+    def first_piece_slow(self, collisions, progress=None):
+        _time.sleep(0.3)
+        return slow_run(self, collisions, progress)
+
+    monkeypatch.setattr(Engine, "run", first_piece_slow)
+    monkeypatch.setattr(R, "COMPILE_NOTICE_SECONDS", 0.05)
+    for cold, name in ((True, "cold.h5md"), (False, "warm.h5md")):
+        monkeypatch.setattr(R, "engine_needs_compiling", lambda cold=cold: cold)
+        R.run(tiny_params(), tmp_path / name, R.RunOptions(progress=True))
+        said = capfd.readouterr().err
+        assert ("compiling the engine" in said) == cold, said
+    # with no progress (sweeps, the Python API's quiet runs) it says nothing, cold or not
+    monkeypatch.setattr(R, "engine_needs_compiling", lambda: True)
+    R.run(tiny_params(), tmp_path / "quiet.h5md", R.RunOptions(progress=False))
+    assert "compiling" not in capfd.readouterr().err
+
+
+def test_the_engine_code_is_cached_after_a_run(tmp_path):
+    R.run(tiny_params(), tmp_path / "x.h5md", R.RunOptions(progress=False))
+    assert not R.engine_needs_compiling()
