@@ -107,7 +107,7 @@ def folder() -> Optional[str]:
         off = os.environ.get(EXECUTABLES_ENV, "").strip().lower() in _OFF
         try:
             _state["folder"] = None if (off or not base) else os.path.join(base, "executables", _fingerprint())
-        except Exception:  # noqa: BLE001 - a speed-up, never a requirement
+        except Exception:
             _state["folder"] = None
         if _state["folder"]:
             with contextlib.suppress(OSError):
@@ -193,7 +193,7 @@ def _load(path: str):
     try:
         payload, in_tree, out_tree = pickle.loads(data)
         return serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
-    except Exception:  # noqa: BLE001 - of a broken build: the checksum holds, the program does not load
+    except Exception:
         _drop(path, "cannot be loaded")
         return None
 
@@ -261,7 +261,7 @@ def _store(compiled, path: str) -> None:
         with open(tmp, "wb") as fh:
             fh.write(_seal(pickle.dumps(data, protocol=pickle.HIGHEST_PROTOCOL)))
         os.replace(tmp, path)  # atomic: a concurrent process never reads half a file
-    except Exception:  # noqa: BLE001 - not stored: the next process builds it again
+    except Exception:
         pass
 
 
@@ -335,7 +335,7 @@ class _Program:
         # here fails now (not in a later transfer) and is compiled again
         try:
             out = jax.block_until_ready(entry[0](*dynamic_args, **dynamic_kwargs))
-        except Exception:  # noqa: BLE001
+        except Exception:
             with contextlib.suppress(OSError):
                 os.remove(self._path(key))
             with _lock:

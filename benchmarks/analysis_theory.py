@@ -20,12 +20,12 @@ import time
 os.environ.setdefault("JAX_ENABLE_X64", "1")
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
+import jax
+import jax.numpy as jnp
+import numpy as np
 
-from analysis import memory_kernel as mk  # noqa: E402
-from analysis import theory as th  # noqa: E402
+from analysis import memory_kernel as mk
+from analysis import theory as th
 
 
 @jax.jit

@@ -30,7 +30,7 @@ import time
 os.environ.setdefault("JAX_ENABLE_X64", "1")
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
 #: (name in the table, value key, error key) of each estimator with an error bar.
 ESTIMATORS = (

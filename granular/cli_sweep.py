@@ -15,9 +15,9 @@ from typing import List, Optional
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-import typer  # noqa: E402
+import typer
 
-from .cli_messages import fail  # noqa: E402
+from .cli_messages import fail
 
 __all__ = ["register", "sweep_command", "table_command", "figures_command", "report_md_command"]
 

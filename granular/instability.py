@@ -31,7 +31,7 @@ from typing import Iterable, NamedTuple, Optional, Sequence
 
 import numpy as np
 
-from .shear_states import (  # noqa: F401 (the public names of the classification, re-exported)
+from .shear_states import (
     ENHANCED_MAX_ENERGY,
     FLOW_HEATED_COOLING_RATIO,
     HOMOGENEOUS_MAX_ENERGY,

@@ -28,13 +28,13 @@ import numpy as np
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-from analysis.constants import INITIAL_TEMPERATURE  # noqa: E402
+from analysis.constants import INITIAL_TEMPERATURE
 
-from .figures import (FIGURES, MissingData, SweepData, enskog_alpha_dependence,  # noqa: E402
+from .figures import (FIGURES, MissingData, SweepData, enskog_alpha_dependence,
                       normalised_to_elastic, render_figures)
-from .sweep import load_errors, results_table  # noqa: E402
-from . import storage  # noqa: E402
-from .results_beyond import find_section, replace_section  # noqa: E402
+from .sweep import load_errors, results_table
+from . import storage
+from .results_beyond import find_section, replace_section
 
 __all__ = ["write_results_md", "summarize", "estimate_full_sweep", "Claim", "ClaimContext", "CLAIMS", "HOLDS",
            "FAILS", "PARTLY", "NOT_TESTABLE"]

@@ -725,7 +725,7 @@ def engine_needs_compiling() -> bool:
     try:
         index = K.advance._cache._cache_file._index_path
         return not os.path.exists(index) or os.path.getmtime(index) < os.path.getmtime(K.__file__)
-    except Exception:  # noqa: BLE001 - Numba's internals: the notice's timer decides alone
+    except Exception:
         return True
 
 

@@ -8,7 +8,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 # switch on: built cold, they would make a first run of the suite twice as long.
 os.environ.setdefault("GRANULAR_JAX_EXECUTABLES", "0")
 
-import granular  # noqa: E402
+import granular
 
 # the process settings of a run (one malloc arena, the persistent cache with XLA's log quiet), made
 # before any test module loads JAX, as the command line makes them

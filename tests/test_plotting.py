@@ -2,12 +2,12 @@
 import matplotlib
 
 matplotlib.use("Agg")
-import jax.numpy as jnp  # noqa: E402
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
+import jax.numpy as jnp
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
 
-from analysis import plotting  # noqa: E402
+from analysis import plotting
 
 
 @pytest.fixture(autouse=True)

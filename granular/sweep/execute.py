@@ -134,7 +134,7 @@ def execute_point(params: dict, path: str, run_options: Optional[dict] = None,
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         result = fn(RunParams(**params), path, resume=True, **(run_options or {}))
         info.update(status="ok", result=B.to_jsonable(result))
-    except BaseException as exc:  # noqa: BLE001 - a failing point must not stop the sweep
+    except BaseException as exc:
         if isinstance(exc, KeyboardInterrupt):
             raise
         info.update(status="error", error_type=type(exc).__name__, message=str(exc),
@@ -297,7 +297,7 @@ def _run_locked(config, sweep_dir, scheduler, workers, serial, retry_failed, pro
         if write_table:
             try:
                 write_table_csv(sweep_dir)
-            except Exception as exc:  # noqa: BLE001 - never lose the sweep over the table
+            except Exception as exc:
                 print(f"warning: could not write {sweep_dir / 'results.csv'}: {exc}", file=sys.stderr)
     summary = SweepSummary(directory=str(sweep_dir), total=total, skipped=skipped,
                            ran=len(todo) + len(plan["invalid"]), failed=failed,
@@ -359,7 +359,7 @@ def _run_dask(config, todo, path_of, record, point_function, client, scheduler, 
             pt = futures[fut.key][1]
             try:
                 info = fut.result()
-            except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker
+            except Exception as exc:
                 info = {"status": "error", "error_type": type(exc).__name__, "message": str(exc),
                         "traceback": traceback.format_exc(), "finished_at": B.utc_now()}
             record(pt, info)
