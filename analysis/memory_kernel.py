@@ -246,7 +246,11 @@ def _model_from_params(params, s, omega):
     return _vacf_reduced(omega * s, half_sum, half_sum**2 - jnp.exp(params[1]))
 
 
-_START_LOG_L = np.linspace(-2.0, 3.0, 11)  # NumPy: no JAX array (and no XLA backend) at import
+#: The fit's starting grid of log(lambda/omega_1): the values of an eager ``jnp.linspace(-2.0, 3.0, 11)``
+#: to the bit (XLA's differ from NumPy's in the last bit, and the fits follow their start), written in
+#: NumPy so that importing builds no JAX array and starts no XLA backend.
+_START_LOG_L = np.array([-2.0, -1.5, -1.0, -0.4999999999999998, 2.220446049250313e-16, 0.5000000000000002,
+                         1.0000000000000004, 1.5000000000000004, 2.0000000000000004, 2.5000000000000004, 3.0])
 
 #: The fit also stops once its loss is this fraction of the loss of the zero model, i.e. once the
 #: residuals are 10⁻¹² of the data: the model is then exact to round-off, and further steps could

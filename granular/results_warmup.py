@@ -29,6 +29,8 @@ __all__ = ["synthetic_block", "prepare_results"]
 
 #: Seed of the stand-in's random numbers (fixed: the warm-up does the same work every time).
 SEED = 20020517
+#: Relative scatter of the stand-in's blocks (one factor a block, its pools and T** samples alike).
+SCATTER = 0.01
 
 
 def synthetic_block(params: RunParams, temperature: float, decay_rate: float, seed: int = SEED) -> SampleBlock:
@@ -82,11 +84,19 @@ def prepare_results(params: RunParams, w_star: float, w_star_source: str, settin
     try:
         rng = np.random.default_rng(SEED + 1)
         nb = len(block.time)
-        rf.append_samples(np.arange(nb, dtype=np.int64), block.time, **series)
+        # Every block is the synthetic one scaled by its own factor, its T** samples with it, so that the
+        # pools pass the report's physical bounds (C_b(0) = d T**_b; analysis.diffusion.vacf_pool_problem)
+        # and their block errors are not zero.
+        scale = 1.0 + SCATTER * rng.standard_normal(blocks)
+        per_sample = np.repeat(scale, nb)
+        samples = {k: (np.tile(v, (blocks,) + (1,) * (np.ndim(v) - 1))
+                       * (per_sample if k.startswith("temperature") else 1.0)) for k, v in series.items()}
+        rf.append_samples(np.arange(nb * blocks, dtype=np.int64), np.arange(nb * blocks) * params.sample_interval,
+                          **samples)
         for name, row in rows.items():
             reps = np.repeat(np.asarray(row), blocks, axis=0)
             if reps.dtype.kind == "f" and "wavenumber" not in name:
-                reps = reps * (1.0 + 0.05 * rng.standard_normal(reps.shape[:1] + (1,) * (reps.ndim - 1)))
+                reps = reps * scale.reshape((blocks,) + (1,) * (reps.ndim - 1))
             rf.append_rows(name, reps)
         rf.write_pending()
         rf.write_group("/analysis/msd_single_origin", arrays, attrs)

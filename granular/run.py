@@ -60,7 +60,8 @@ from .engine import CollapseError, Engine, State, state_from_arrays
 from .engine import kernel as K
 from .params import DEFAULT_SAMPLE_INTERVAL, INITIAL_TEMPERATURE, ParameterError, RunParams
 from .streaming import (BLOCK_PROGRAM_FIELDS, FOURIER_PROJECTION, LOCAL_FLOW_CELLS, StreamingAnalysis, block_bytes,
-                        SettingError, check_environment, choose_correlator, multitau_bytes_per_particle)
+                        SettingError, check_environment, choose_correlator, multitau_bytes_per_particle,
+                        structure_setup)
 
 #: Collisions between checkpoint opportunities during melt and equilibration.
 PIECE = 1_000_000
@@ -381,7 +382,7 @@ def file_layout(params: RunParams) -> dict:
         {path: (row bytes, rows per chunk, "sample" or "block")}: one row per sample of
         production (/observables, their step and time shared) or per full VACF block
         (/analysis pools; analysis.block_program.ROWS, the current pools of
-        analysis.currents included).
+        analysis.currents and the structure rows of granular.streaming included).
     """
     from analysis.currents import CURRENT_POOL_PATHS, current_wavevectors
 
@@ -394,6 +395,11 @@ def file_layout(params: RunParams) -> dict:
                  **{CURRENT_POOL_PATHS[k].lstrip("/"): b for k, b in (
                      ("transverse", 8 * shells * nb), ("longitudinal", 8 * shells * nb),
                      ("transverse_directions", 8 * d), ("wavenumber", 8 * shells))}}
+    structure = structure_setup(params)  # the structure rows (granular.streaming): g(r) only where it has bins
+    per_block[storage.STRUCTURE_PATHS["samples"].lstrip("/")] = 8
+    per_block[storage.STRUCTURE_PATHS["structure_factor"].lstrip("/")] = 8 * len(structure["norms"])
+    if structure["bins"]:
+        per_block[storage.STRUCTURE_PATHS["pair_histogram"].lstrip("/")] = 8 * structure["bins"]
     out = {k: (b, 4096, "sample") for k, b in per_sample.items()}
     out.update({k: (b, storage._chunk_rows(b, target=1 << 16, cap=1024), "block") for k, b in per_block.items()})
     return out

@@ -465,7 +465,7 @@ def test_an_unwritable_jax_cache_falls_back_to_a_per_user_temporary_folder(tmp_p
     <tmp>/granular-<uid>/jax instead of JAX warning on every command."""
     not_a_folder = tmp_path / "ro"
     not_a_folder.write_text("a file")
-    code = ("import os, granular; print(os.environ.get('JAX_COMPILATION_CACHE_DIR'))")
+    code = ("import os, granular; granular.configure(); print(os.environ.get('JAX_COMPILATION_CACHE_DIR'))")
     env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
     env.update(GRANULAR_JAX_CACHE=str(not_a_folder / "jax"), TMPDIR=str(tmp_path))
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)

@@ -20,6 +20,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 _CHILD = r"""
 import json, logging, sys
 del sys.path[0]
+import granular
+granular.configure()  # as the command line and a run do
 import h5py, jax
 from granular import report, results_warmup, storage
 from granular import run as R
