@@ -25,7 +25,15 @@ Every panel draws what the run file stores (read through :func:`granular.report.
   with the measured a2 and the Sonine-theory a2;
 * ``memory_kernel``: C_vv*(s*) against the exponential-memory model, Eq. (16), with the
   stored fit (``memory_fit``: gamma_+-), and the residuals in standard errors over the
-  fitted lags.
+  fitted lags;
+* ``structure``: g(r) near contact (the block mean of each block's counts over its ideal-gas
+  counts, analysis.structure.pair_distribution) with the fitted contact value chi(sigma)
+  (``chi_g`` ± its block error, analysis.structure.contact_value), the virial chi of the
+  measured Z and Carnahan-Starling (d = 3) or Henderson (d = 2) (analysis.theory.contact_value,
+  docs/theory.md §2) marked at r = sigma; and S(k) of the box's smallest shells per block
+  against s* (its growth marks clustering, docs/theory.md §7). Without structure rows (files
+  before they were streamed) it is skipped; without g(r) (N > 2048, or a box too small for the
+  contact fit) the upper panel says so.
 
 A panel whose data the file lacks (no trajectory, no current pools, a failed fit) is
 skipped with one line naming what is missing (:class:`granular.figures.MissingData`).
@@ -48,7 +56,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 __all__ = ["PANELS", "RunData", "run_summary", "render_run", "sonine_component_distribution",
            "plot_log_vacf", "plot_msd", "plot_temperature", "plot_shear_modes", "plot_velocity_distribution",
-           "plot_memory_kernel"]
+           "plot_memory_kernel", "plot_structure"]
 
 #: Size of the two-panel figures (inches): a column wide, panels stacked.
 TALL_FIGSIZE = (COLUMN_WIDTH, 1.35 * COLUMN_WIDTH)
@@ -453,6 +461,80 @@ def plot_memory_kernel(run: RunData, ax=None):
     bottom.set_ylabel(r"$(C - C_{fit})/\sigma_C$")
     return axes
 
+def plot_structure(run: RunData, ax=None):
+    """Draw g(r) near contact with chi(sigma) marked, and S(k) of the smallest shells per block against s*.
+
+    Parameters
+    ----------
+    run : RunData
+        The run.
+    ax : (matplotlib.axes.Axes, matplotlib.axes.Axes), optional
+        Two Axes (default: a new two-panel figure).
+
+    Returns
+    -------
+    numpy.ndarray of matplotlib.axes.Axes
+        [0]: lines [0] g(r) against r/sigma (block mean), [1] the fitted contact value
+        ``chi_g`` at r = sigma (one point; its block error bar a vertical segment), [2] the virial chi (one point),
+        [3] Carnahan-Starling (d = 3) or Henderson (d = 2) (a horizontal segment over the
+        contact-fit range); or a line of text where the file has no g(r).
+        [1]: per shell i, ``lines[i]`` S(k) of each block at the block's mid time
+        (s* from the start of production).
+
+    Raises
+    ------
+    granular.figures.MissingData
+        Where the file has no structure rows (storage.STRUCTURE_PATHS).
+    """
+    from analysis import structure
+
+    from . import storage, structure_report
+    from .streaming import STRUCTURE_MAX_N, structure_setup
+
+    paths = storage.STRUCTURE_PATHS
+    with storage.open_run_file(run.path) as f:
+        if paths["structure_factor"] not in f:
+            raise MissingData(f"no structure rows ({paths['structure_factor']}): a file written before they were")
+        params = storage.read_params(f)
+        sk = f[paths["structure_factor"]][()]
+        counts = f[paths["pair_histogram"]][()] if paths["pair_histogram"] in f else None
+        samples = f[paths["samples"]][()]
+        summary = structure_report.stored_structure(f) or structure_report.structure_results(f)
+    setup = structure_setup(params)
+    axes = _axes(ax, TALL_FIGSIZE, rows=2)
+    top, bottom = axes
+    sigma = params.diameter
+    closed = "Carnahan-Starling" if params.dimension == 3 else "Henderson"
+    if counts is None or not setup["bins"] or not math.isfinite(float(summary["chi_g"])):
+        top.text(0.5, 0.5, f"no g(r) (N > {STRUCTURE_MAX_N} or box too small)", ha="center", va="center",
+                 transform=top.transAxes)
+    else:
+        r, g = structure.pair_distribution(counts, params.n, params.box, setup["r_max"], params.dimension, samples)
+        g = g.mean(axis=0)  # chi_g is the block mean of each block's fit, linear in g
+        ok = r > sigma
+        top.plot(r[ok] / sigma, g[ok], "-", label="MD (block mean)")
+        chi, chi_error = float(summary["chi_g"]), float(summary["chi_g_error"])
+        top.plot([1.0], [chi], "o", color="C1", ms=3, label=fr"$\chi(\sigma)$ fit: {chi:.3g}")
+        if math.isfinite(chi_error):  # a LineCollection, so that ax.lines stays as documented
+            top.vlines([1.0], [chi - chi_error], [chi + chi_error], color="C1", lw=0.8)
+        top.plot([1.0], [float(summary["chi_virial"])], "s", color="C2", mfc="none", ms=4,
+                 label=fr"virial $\chi$: {float(summary['chi_virial']):.3g}")
+        top.plot([1.0, 1.0 + structure.CONTACT_FIT_WIDTH], [float(summary["chi_theory"])] * 2, "k--",
+                 label=f"{closed}: {float(summary['chi_theory']):.3g}")
+        top.legend(fontsize=6)
+    top.set_xlabel(r"$r/\sigma$")
+    top.set_ylabel(r"$g(r)$")
+    top.set_title(_title(run))
+    block_time = float(params.block) * run.value("sample_interval")
+    t = (np.arange(sk.shape[0]) + 0.5) * block_time
+    for i, m2 in enumerate(summary["shell_norms"]):
+        bottom.plot(t, sk[:, i], "o-", ms=2, lw=0.6, label=fr"$k = 2\pi\sqrt{{{int(m2)}}}/L$")
+    bottom.axhline(1.0, color="0.6", lw=0.5, ls=":")
+    bottom.set_xlabel(r"$s^*$ (production, block mid-times)")
+    bottom.set_ylabel(r"$S(k)$")
+    bottom.legend(fontsize=6, ncols=3)
+    return axes
+
 
 #: The panels of :func:`run_summary`: name -> drawing function.
 PANELS: Dict[str, Callable] = {
@@ -462,9 +544,10 @@ PANELS: Dict[str, Callable] = {
     "shear_modes": plot_shear_modes,
     "velocity_distribution": plot_velocity_distribution,
     "memory_kernel": plot_memory_kernel,
+    "structure": plot_structure,
 }
 #: The two-panel figures, and whether their panels share the s* (or c_x) axis.
-_TALL = {"msd": False, "velocity_distribution": True, "memory_kernel": True}
+_TALL = {"msd": False, "velocity_distribution": True, "memory_kernel": True, "structure": False}
 
 
 def run_summary(path, log: Optional[Callable[[str], None]] = None) -> dict:

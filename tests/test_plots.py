@@ -15,6 +15,7 @@ import pytest
 
 from granular import figures as F
 from granular import plots as P
+from granular import storage
 from granular_runs import completed_run
 
 matplotlib = pytest.importorskip("matplotlib")
@@ -155,6 +156,62 @@ def test_velocity_distribution(figures, run_file):
         assert np.trapezoid(g**4 * f, g) == pytest.approx(0.75 * (1 + a), abs=1e-10)
 
 
+def test_structure_is_the_stored_numbers(figures, run_file):
+    figs, _ = figures
+    with h5py.File(run_file, "r") as f:
+        summary = dict(f["analysis/structure_summary"].attrs)
+        sk = f["analysis/structure/structure_factor"][()]
+        counts = f["analysis/structure/pair_histogram"][()]
+        samples = f["analysis/structure/samples"][()]
+        attrs = dict(f["analysis/results"].attrs)
+        p = storage.read_params(f)
+    top, bottom = figs["structure"].axes
+    g_line, chi_line, virial_line, theory_line = top.lines[:4]
+    assert chi_line.get_xydata().tolist() == [[1.0, float(summary["chi_g"])]]
+    assert virial_line.get_xydata().tolist() == [[1.0, float(summary["chi_virial"])]]
+    phi = math.pi / 6 * p.density  # Carnahan-Starling, written out (d = 3)
+    np.testing.assert_allclose(theory_line.get_ydata(), (1 - phi / 2) / (1 - phi) ** 3, rtol=1e-12)
+    # g(r) from the counts over ideal-gas pairs, bins of sigma/40 from 0 (sigma = n* ell, L = n* (N/n*)^(1/3) ell)
+    n, rho = p.n, p.density
+    sigma, L = rho, rho * (n / rho) ** (1 / 3)
+    edges = np.arange(counts.shape[1] + 1) * sigma / 40
+    ideal = 0.5 * n * (n - 1) * 4 * math.pi / 3 * np.diff(edges**3) / L**3
+    g = (counts / (samples[:, None] * ideal)).mean(axis=0)
+    x, y = g_line.get_xydata().T
+    np.testing.assert_allclose(y, g[-x.size:], rtol=1e-12)
+    assert x[0] > 1.0 and x[0] == pytest.approx(1 + 0.5 / 40)
+    # the contact value is the quadratic fit of that mean curve over [sigma, 1.25 sigma) at r = sigma
+    use = x < 1.25
+    assert np.polyval(np.polyfit(x[use] - 1, y[use], 2), 0.0) == pytest.approx(float(summary["chi_g"]), rel=1e-9)
+    assert len(bottom.lines) == sk.shape[1] + 1  # one line per shell, then the S = 1 guide
+    block_time = float(attrs["sample_interval"]) * p.block  # s* per block
+    for i in range(sk.shape[1]):
+        tx, ty = bottom.lines[i].get_xydata().T
+        np.testing.assert_array_equal(ty, sk[:, i])
+        np.testing.assert_allclose(tx, (np.arange(sk.shape[0]) + 0.5) * block_time, rtol=1e-12)
+
+
+def test_structure_without_rows_or_without_g(run_file, tmp_path):
+    old, no_g = tmp_path / "old.h5", tmp_path / "no_g.h5"
+    shutil.copy(run_file, old)
+    shutil.copy(run_file, no_g)
+    with h5py.File(old, "r+") as f:
+        del f["analysis/structure"]
+        del f["analysis/structure_summary"]
+    with h5py.File(no_g, "r+") as f:
+        del f["analysis/structure/pair_histogram"]
+    lines = []
+    figs = P.run_summary(old, log=lines.append)
+    assert "structure" not in figs and len(figs) == len(P.PANELS) - 1
+    assert lines == ["skipped structure: no structure rows (/analysis/structure/structure_factor): "
+                     "a file written before they were"]
+    run = P.RunData(no_g)
+    top, bottom = P.plot_structure(run)
+    assert len(top.lines) == 0 and "no g(r)" in top.texts[0].get_text()
+    assert len(bottom.lines) == 3 + 1  # three shells and the S = 1 guide
+    plt.close("all")
+
+
 def test_missing_data_skips_a_panel_with_one_line(run_file, tmp_path):
     bare = tmp_path / "bare.h5"
     shutil.copy(run_file, bare)
@@ -176,9 +233,9 @@ def test_plot_command(run_file, tmp_path):
     runner = CliRunner()
     r = runner.invoke(app, ["plot", run_file, "--format", "svg", "-o", str(tmp_path / "out")])
     assert r.exit_code == 0, r.output
-    assert "6 figures written" in r.output
+    assert f"{len(P.PANELS)} figures written" in r.output
     svgs = sorted((tmp_path / "out").glob("*.svg"))
-    assert len(svgs) == 6 and all(p.read_bytes().startswith(MAGIC["svg"]) for p in svgs)
+    assert len(svgs) == len(P.PANELS) and all(p.read_bytes().startswith(MAGIC["svg"]) for p in svgs)
     for args, word in ((["plot", run_file, "--format", "gif"], "--format"),
                        (["plot", str(tmp_path / "nope.h5")], "nope.h5")):
         r = runner.invoke(app, args)
