@@ -22,6 +22,17 @@ where Γ never changes sign.
 
 Mode coupling against MD: :func:`mode_coupling_rows`,
 :func:`format_mode_coupling_table`, :func:`plot_mode_coupling`.
+
+Density clustering beside the shear modes: S(k_min), the static structure factor at
+the box's smallest wavevectors |k| = 2π/L (docs/theory.md §7), at the end of the run
+(the mean of the last quarter of the blocks, ``structure_factor_last`` of the run's
+/analysis/structure_summary) is the record key :data:`STRUCTURE_FACTOR_KEY`, and its
+first-quarter value :data:`STRUCTURE_FACTOR_START_KEY` (:func:`structure_record_keys`).
+The results dict of ``granular analyze --json`` and of a sweep's records does not hold
+them: :func:`record_from_run` reads them from the run file, and
+granular.results_beyond.flat_records from the sweep's run files. The map draws each
+state's marker with an area ∝ S(k_min) (:data:`MAP_MARKER_AREA` at S = 1, the ideal
+gas), the mode-coupling table gives the state and S(k_min) in two columns.
 """
 from __future__ import annotations
 
@@ -64,7 +75,22 @@ __all__ = [
     "plot_mode_coupling",
     "measured_energy_crossover",
     "enskog_energy_crossover",
+    "STRUCTURE_FACTOR_KEY",
+    "STRUCTURE_FACTOR_START_KEY",
+    "MAP_MARKER_AREA",
+    "structure_record_keys",
+    "map_marker_area",
 ]
+
+#: Record key of S(k_min) at the end of the run (last quarter of the blocks; dimensionless).
+STRUCTURE_FACTOR_KEY = "structure_factor_kmin"
+#: Record key of S(k_min) at the start of production (first quarter of the blocks).
+STRUCTURE_FACTOR_START_KEY = "structure_factor_kmin_start"
+#: Marker area on the instability map (pt^2) of a state with S(k_min) = 1, and of one without S.
+MAP_MARKER_AREA = 36.0
+#: S(k_min) range the marker area follows (outside it, the area is that of the nearer end).
+MAP_STRUCTURE_RANGE = (0.1, 10.0)
+
 
 class AlphaC(NamedTuple):
     """Measured α_c at one (n*, N): value, error, how it was found, and the bracket."""
@@ -187,8 +213,56 @@ _STATE_STYLE = {
 }
 
 
+def structure_record_keys(summary: Optional[dict]) -> dict:
+    """Return the record keys of S(k_min) from a run's structure summary (NaN without one).
+
+    Parameters
+    ----------
+    summary : dict or None
+        granular.structure_report.stored_structure (or structure_results) of a run file:
+        ``structure_factor_first`` and ``structure_factor_last``, one entry per shell, the
+        smallest |k| = 2π/L first.
+
+    Returns
+    -------
+    dict
+        {:data:`STRUCTURE_FACTOR_KEY`: S(k_min) of the last quarter of the blocks,
+        :data:`STRUCTURE_FACTOR_START_KEY`: of the first quarter} (dimensionless).
+    """
+    def first_shell(key):
+        v = (summary or {}).get(key)
+        return float(v[0]) if v is not None and len(v) else float("nan")
+
+    return {STRUCTURE_FACTOR_KEY: first_shell("structure_factor_last"),
+            STRUCTURE_FACTOR_START_KEY: first_shell("structure_factor_first")}
+
+
+def map_marker_area(structure_factor: float) -> float:
+    """Return the map's marker area (pt^2) for S(k_min): MAP_MARKER_AREA × S, S clipped to MAP_STRUCTURE_RANGE.
+
+    Parameters
+    ----------
+    structure_factor : float
+        S(k_min) at the end of the run (dimensionless); NaN: the area of S = 1.
+
+    Returns
+    -------
+    float
+        Marker area in pt^2.
+    """
+    if not math.isfinite(structure_factor):
+        return MAP_MARKER_AREA
+    lo, hi = MAP_STRUCTURE_RANGE
+    return MAP_MARKER_AREA * min(max(float(structure_factor), lo), hi)
+
+
 def plot_instability_map(records: Sequence[dict], n: int, ax=None):
-    """Plot the (n*, α) plane for N = ``n``: states, the measured α_c (± error) and Enskog's L = L_c line."""
+    """Plot the (n*, α) plane for N = ``n``: states, the measured α_c (± error) and Enskog's L = L_c line.
+
+    Each state's marker area is :func:`map_marker_area` of its S(k_min) at the end of the run
+    (:data:`STRUCTURE_FACTOR_KEY`; records without it get the area of S = 1), with a legend
+    line for the scale where any record has S(k_min).
+    """
     from analysis import theory
 
     if ax is None:
@@ -203,9 +277,12 @@ def plot_instability_map(records: Sequence[dict], n: int, ax=None):
         st = record_state(r)
         style = dict(_STATE_STYLE[st])
         label = style.pop("label")
-        ax.scatter([float(r["density"])], [float(r["restitution"])], s=36,
-                   label=None if st in seen else label, **style)
+        ax.scatter([float(r["density"])], [float(r["restitution"])],
+                   s=map_marker_area(_field(r, STRUCTURE_FACTOR_KEY)), label=None if st in seen else label, **style)
         seen.add(st)
+    if any(math.isfinite(_field(r, STRUCTURE_FACTOR_KEY)) for r in recs):
+        ax.scatter([], [], s=MAP_MARKER_AREA, marker="o", facecolors="none", edgecolors="0.4",
+                   label="area ∝ $S(k_{min})$, end of run (this size: S = 1)")
     rho = np.linspace(0.05, 0.8, 76)
     ac = np.asarray(theory.critical_restitution(n, rho))
     ax.plot(rho, ac, "k-", lw=1.2, label="Enskog $L = L_c$")
@@ -224,21 +301,29 @@ def plot_instability_map(records: Sequence[dict], n: int, ax=None):
 
 
 def record_from_run(path) -> dict:
-    """Return a record (state point + shear-mode keys) read from a run file, without the full report."""
-    from . import storage
+    """Return a record (state point, shear-mode keys, S(k_min): :func:`structure_record_keys`) read from a run file.
+
+    Without the full report. S(k_min) is NaN where the file has no structure rows.
+    """
+    from . import storage, structure_report
     from .shear_report import shear_mode_results
 
     with storage.open_run_file(path) as f:
         p = storage.read_params(f)
         rec = {"n": p.n, "density": p.density, "restitution": p.restitution, "dimension": p.dimension}
         rec.update(shear_mode_results(f).to_json())
+        summary = structure_report.stored_structure(f)
+        if summary is None:  # a file the run did not finish summarising: from its per-block rows
+            summary = structure_report.structure_results(f)
+        rec.update(structure_record_keys(summary))
     return rec
 
 
 def records_from_sweep(results: Sequence[dict], keep: Optional[Sequence[str]] = None) -> list:
     """Return records made of report dicts (e.g. a sweep's results): the keys this module uses."""
     keys = keep or ("n", "density", "restitution", "shear_mode_decay_rate", "shear_mode_decay_rate_error",
-                    "shear_mode_decay_rate_enskog", "shear_modes", "shear_mode_dominance", "shear_state")
+                    "shear_mode_decay_rate_enskog", "shear_modes", "shear_mode_dominance", "shear_state",
+                    STRUCTURE_FACTOR_KEY)
     return [{k: r.get(k) for k in keys} for r in results]
 
 
@@ -250,10 +335,11 @@ def mode_coupling_rows(records: Sequence[dict]) -> list:
     prediction with the run's measured modes). Each row adds ``mc_enskog`` (D/D_E
     from Enskog inputs, theory.mode_coupling_enhancement), ``mc_hcs`` and
     ``mc_elastic`` (its two parts), ``mc_measured`` (D_mode_coupling/D_enskog or
-    NaN), ``L_over_Lc``, and the ratios to the α = 1 point of the same (n*, N)
-    (``md_over_elastic``, ``mc_over_elastic``, ``mc_measured_over_elastic``: the HCS
-    enhancement proper, free of the kinetic part of the elastic D/D_E that the sum
-    does not hold).
+    NaN), ``L_over_Lc``, ``state`` (:func:`record_state`), ``structure_factor``
+    (S(k_min) at the end of the run, :data:`STRUCTURE_FACTOR_KEY`, or NaN), and the
+    ratios to the α = 1 point of the same (n*, N) (``md_over_elastic``,
+    ``mc_over_elastic``, ``mc_measured_over_elastic``: the HCS enhancement proper,
+    free of the kinetic part of the elastic D/D_E that the sum does not hold).
     """
     from analysis import theory
 
@@ -265,7 +351,8 @@ def mode_coupling_rows(records: Sequence[dict]) -> list:
         rows.append({"n": n, "density": rho, "restitution": a, "md": _field(r, "D_over_D_enskog"),
                      "md_error": _field(r, "D_over_D_enskog_error"), "mc_enskog": total, "mc_hcs": hcs,
                      "mc_elastic": el, "mc_measured": meas,
-                     "L_over_Lc": float(theory.box_over_critical(n, rho, a))})
+                     "L_over_Lc": float(theory.box_over_critical(n, rho, a)),
+                     "state": record_state(r), "structure_factor": _field(r, STRUCTURE_FACTOR_KEY)})
     elastic = {(x["n"], x["density"]): x for x in rows if x["restitution"] == 1.0}
     for x in rows:
         e = elastic.get((x["n"], x["density"]))
@@ -281,12 +368,12 @@ def format_mode_coupling_table(rows: Sequence[dict]) -> str:
         return "∞" if x == float("inf") else ("–" if not math.isfinite(x) else f"{x:.{nd}f}")
 
     out = [("| N | n* | α | L/L_c | D/D_E MD | D/D_E MC (Enskog inputs) | HCS part | elastic part | "
-            "MD / MD(α=1) | MC / MC(α=1) |"), "|---|---|---|---|---|---|---|---|---|---|"]
+            "MD / MD(α=1) | MC / MC(α=1) | state | S(k_min), end |"), "|---" * 12 + "|"]
     for x in rows:
         md = f(x["md"]) + (f" ± {x['md_error']:.3f}" if math.isfinite(x["md_error"]) else "")
         out.append(f"| {x['n']} | {x['density']:g} | {x['restitution']:g} | {f(x['L_over_Lc'], 2)} | {md} | "
                    f"{f(x['mc_enskog'])} | {f(x['mc_hcs'])} | {f(x['mc_elastic'])} | {f(x['md_over_elastic'])} | "
-                   f"{f(x['mc_over_elastic'])} |")
+                   f"{f(x['mc_over_elastic'])} | {x['state']} | {f(x['structure_factor'])} |")
     return "\n".join(out)
 
 

@@ -62,15 +62,50 @@ HYDRODYNAMIC_MAX_K_XI = 0.5
 MODE_COUPLING_AGREEMENT = 0.2
 
 
-def flat_records(sweep_records: Iterable[dict]) -> List[dict]:
-    """One flat dict per finished point: the analysis results plus ``n``, ``density``, ``restitution``."""
+def flat_records(sweep_records: Iterable[dict], sweep_dir=None) -> List[dict]:
+    """One flat dict per finished point: the analysis results plus ``n``, ``density``, ``restitution``.
+
+    A sweep record's result (the ``granular analyze --json`` dict) holds no static structure;
+    with ``sweep_dir``, S(k_min) at the start and the end of the run
+    (granular.instability.structure_record_keys) is read from each point's run file
+    (``file``, relative to ``sweep_dir``; the stored /analysis/structure_summary), NaN where
+    the file or its summary is missing.
+
+    Parameters
+    ----------
+    sweep_records : iterable of dict
+        granular.sweep.load_records.
+    sweep_dir : path, optional
+        The sweep's folder, to read the structure from its run files.
+
+    Returns
+    -------
+    list of dict
+    """
+    from .instability import structure_record_keys
+
     out = []
     for rec in sweep_records:
         res = dict(rec.get("result") or {})
         p = rec.get("params") or {}
         res.update({k: p[k] for k in ("n", "density", "restitution", "dimension", "production") if k in p})
+        if sweep_dir is not None and rec.get("file"):
+            res.update(structure_record_keys(_stored_structure(Path(sweep_dir) / rec["file"])))
         out.append(res)
     return out
+
+
+def _stored_structure(path: Path) -> Optional[dict]:
+    """Return the structure summary stored in the run file at ``path``, or None (no file, no summary)."""
+    import h5py
+
+    from .structure_report import stored_structure
+
+    try:
+        with h5py.File(path, "r") as f:
+            return stored_structure(f)
+    except OSError:
+        return None
 
 
 def on_grid(records: Sequence[dict], grid: Optional[Iterable[Tuple[int, float, float]]]) -> List[dict]:
@@ -238,11 +273,12 @@ def _hydro_table(rows) -> str:
 
 def _mc_table(rows) -> str:
     out = ["| N | n* | α | L/L_c | D/D_E MD | MC, Enskog inputs | MC, measured modes | MD / MD(α=1) | "
-           "MC measured / MC measured(α=1) |", "|---|---|---|---|---|---|---|---|---|"]
+           "MC measured / MC measured(α=1) | state | S(k_min), end |", "|---" * 11 + "|"]
     for x in sorted(rows, key=lambda r: (r["n"], r["density"], -r["restitution"])):
         out.append(f"| {x['n']} | {x['density']:g} | {x['restitution']:g} | {_f(x['L_over_Lc'], 2)} | "
                    f"{_pm(x['md'], x['md_error'])} | {_f(x['mc_enskog'])} | {_f(x['mc_measured'])} | "
-                   f"{_f(x['md_over_elastic'])} | {_f(x['mc_measured_over_elastic'])} |")
+                   f"{_f(x['md_over_elastic'])} | {_f(x['mc_measured_over_elastic'])} | {x['state']} | "
+                   f"{_f(x['structure_factor'])} |")
     return "\n".join(out)
 
 
@@ -372,7 +408,9 @@ def beyond_section(records: Sequence[dict], figures_dir, rel_figures: str, grid=
              "fluctuations (1.5 ≤ R ≤ 3), vortices (R > 3, energy shared by several directions and decaying), "
              "shear flow (R > 3, one direction ≥ 60 % or Γ < 2σ), flow-heated (no mode fit: T** grew far above "
              "T_E, ζ* < ζ_E/2, or drifts, as a macroscopic flow carries the energy). The line is Enskog's "
-             "L = L_c; diamonds are the measured α_c where Γ(k_min) changes sign.\n")
+             "L = L_c; diamonds are the measured α_c where Γ(k_min) changes sign. A marker's area is ∝ S(k_min) "
+             "at the end of the run (the static structure factor at |k| = 2π/L, read from the run files; "
+             "its growth marks density clusters), the default size where a run file holds none.\n")
     L.append(_state_counts(recs) + "\n")
     for n in sorted({int(r["n"]) for r in recs}):
         L.append(figure(lambda ax, n=n: plot_instability_map(recs, n, ax=ax), f"instability_map_N{n}.png",
@@ -512,7 +550,7 @@ def write_beyond_section(sweep_dir, results_md="docs/results.md", figures_dir="d
     if not sweep_records:
         raise ValueError(f"no finished point in {sweep_dir}: run the sweep first")
     rel = os.path.relpath(Path(figures_dir), out.parent)
-    section = beyond_section(flat_records(sweep_records), figures_dir, rel, grid=grid,
+    section = beyond_section(flat_records(sweep_records, sweep_dir), figures_dir, rel, grid=grid,
                              protocol=_protocol_line(sweep_records, sweep_dir), dpi=dpi, log=log)
     text = out.read_text() if out.exists() else ""
     section = with_prediction_block(section, find_section(text))

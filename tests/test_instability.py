@@ -210,3 +210,65 @@ def test_energy_crossover_of_enskog_amplitudes_is_the_enskog_crossover():
     x = float(theory.box_over_critical(n, rho, exact))
     assert x == pytest.approx(math.sqrt(2 / 3), rel=1e-6)
     assert measured_energy_crossover(recs, n, rho, energy=1e6).method == "below range"
+
+
+def test_structure_factor_beside_the_state_on_the_map_and_in_the_table(tmp_path):
+    from granular.instability import (
+        MAP_MARKER_AREA,
+        STRUCTURE_FACTOR_KEY,
+        STRUCTURE_FACTOR_START_KEY,
+        format_mode_coupling_table,
+        map_marker_area,
+        mode_coupling_rows,
+        record_state,
+        structure_record_keys,
+    )
+
+    # the first shell (|k| = 2 pi/L) of the summary's first- and last-quarter means
+    keys = structure_record_keys({"structure_factor_first": [0.21, 0.3, 0.4], "structure_factor_last": [3.5, 1, 1]})
+    assert keys == {STRUCTURE_FACTOR_KEY: 3.5, STRUCTURE_FACTOR_START_KEY: 0.21}
+    assert all(math.isnan(v) for v in structure_record_keys(None).values())
+    # marker area: MAP_MARKER_AREA x S, clipped to [0.1, 10]; NaN gets the area of S = 1
+    s_values = [0.05, 0.5, 2.0, 20.0]
+    recs = [dict(r, **{STRUCTURE_FACTOR_KEY: s}, D_over_D_enskog=1.1, D_over_D_enskog_error=0.01)
+            for r, s in zip(enskog_records(108, 0.1, [0.5, 0.7, 0.9, 1.0]), s_values, strict=True)]
+    areas = [MAP_MARKER_AREA * x for x in (0.1, 0.5, 2.0, 10.0)]
+    assert [map_marker_area(s) for s in s_values] == pytest.approx(areas)
+    assert map_marker_area(float("nan")) == MAP_MARKER_AREA
+    import matplotlib.pyplot as plt
+
+    ax = plot_instability_map(recs, 108)
+    drawn = [float(c.get_sizes()[0]) for c in ax.collections[:len(recs)]]
+    assert drawn == pytest.approx(areas)
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert sum("S(k_{min})" in t for t in labels) == 1
+    bare = plot_instability_map([{k: v for k, v in r.items() if k != STRUCTURE_FACTOR_KEY} for r in recs], 108)
+    assert [float(c.get_sizes()[0]) for c in bare.collections[:len(recs)]] == [MAP_MARKER_AREA] * len(recs)
+    assert not any("S(k_{min})" in t.get_text() for t in bare.get_legend().get_texts())
+    plt.close("all")
+    # the mode-coupling table: the state and S(k_min) in the last two columns of each row
+    rows = mode_coupling_rows(recs)
+    assert [r["structure_factor"] for r in rows] == s_values
+    assert [r["state"] for r in rows] == [record_state(r) for r in recs] == ["homogeneous"] * 4
+    lines = format_mode_coupling_table(rows).splitlines()
+    assert lines[0].endswith("| state | S(k_min), end |") and lines[1].count("---") == lines[0].count("|") - 1
+    assert lines[2].endswith("| homogeneous | 0.050 |") and lines[5].endswith("| homogeneous | 20.000 |")
+    without = mode_coupling_rows([{k: v for k, v in recs[0].items() if k != STRUCTURE_FACTOR_KEY}])
+    assert math.isnan(without[0]["structure_factor"])
+    assert format_mode_coupling_table(without).splitlines()[2].endswith("| homogeneous | – |")
+
+
+def test_record_from_run_reads_the_structure_summary(tmp_path):
+    from granular.instability import STRUCTURE_FACTOR_KEY, STRUCTURE_FACTOR_START_KEY
+
+    p = RunParams(n=108, density=0.5, restitution=0.9, block=64)
+    path = tmp_path / "with_structure.h5"
+    synthetic_run(path, p, 0.5, [0.5, 1.0, 1.5, 2.0], [1.2, 1.1, 1.05, 1.0], n_blocks=4)
+    assert math.isnan(record_from_run(path)[STRUCTURE_FACTOR_KEY])  # no structure rows: NaN
+    with h5py.File(path, "r+") as f:
+        g = f.create_group(storage.STRUCTURE_SUMMARY.lstrip("/"))
+        g.attrs["structure_factor_first"] = np.array([0.12, 0.2, 0.3])
+        g.attrs["structure_factor_last"] = np.array([1.7, 0.4, 0.3])
+    rec = record_from_run(path)
+    assert rec[STRUCTURE_FACTOR_KEY] == 1.7 and rec[STRUCTURE_FACTOR_START_KEY] == 0.12
+    assert rec["n"] == 108 and math.isfinite(rec["shear_mode_decay_rate"])

@@ -136,6 +136,35 @@ def test_write_beyond_section_into_an_existing_report(tmp_path):
         write_beyond_section(tmp_path / "empty", md, tmp_path / "figures")
 
 
+def test_flat_records_read_s_kmin_from_the_run_files_into_the_mc_table(tmp_path):
+    import h5py
+
+    from granular import storage
+    from granular.instability import STRUCTURE_FACTOR_KEY, STRUCTURE_FACTOR_START_KEY, mode_coupling_rows
+    from granular.results_beyond import _mc_table, flat_records
+
+    (tmp_path / "runs").mkdir()
+    recs = []
+    for i, (r, s_end) in enumerate(zip(synthetic()[:3], (0.3, 2.5, None), strict=True)):
+        params = {k: r[k] for k in ("n", "density", "restitution", "dimension")}
+        recs.append({"key": f"p{i}", "status": "ok", "params": params, "file": f"runs/p{i}.h5",
+                     "result": {k: v for k, v in r.items() if k not in params}})
+        if s_end is not None:  # the third point's run file is missing
+            with h5py.File(tmp_path / "runs" / f"p{i}.h5", "w") as f:
+                g = f.create_group(storage.STRUCTURE_SUMMARY.lstrip("/"))
+                g.attrs["structure_factor_first"] = np.array([0.2, 0.25, 0.3])
+                g.attrs["structure_factor_last"] = np.array([s_end, 0.25, 0.3])
+    flat = flat_records(recs, tmp_path)
+    assert [x[STRUCTURE_FACTOR_KEY] for x in flat[:2]] == [0.3, 2.5] and math.isnan(flat[2][STRUCTURE_FACTOR_KEY])
+    assert flat[0][STRUCTURE_FACTOR_START_KEY] == 0.2
+    assert STRUCTURE_FACTOR_KEY not in flat_records(recs)[0]  # the sweep record itself holds no structure
+    lines = _mc_table(mode_coupling_rows(flat)).splitlines()
+    assert lines[0].endswith("| state | S(k_min), end |") and lines[1].count("---") == lines[0].count("|") - 1
+    by_alpha = {float(x.split("|")[3]): x for x in lines[2:]}
+    for r, s_text in zip(flat, ("0.300", "2.500", "–"), strict=True):
+        assert by_alpha[r["restitution"]].endswith(f"| {record_state(r)} | {s_text} |")
+
+
 def test_unsteady_state_is_named():
     rec = {"n": 4000, "density": 0.5, "restitution": 0.5, "shear_state": "no current pools", "shear_modes": [],
            "warnings": [f"{UNSTEADY_WARNING}: T** changes by +14.3 %"]}
