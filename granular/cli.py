@@ -466,7 +466,7 @@ def plot_command(
     dpi: Optional[int] = typer.Option(None, "--dpi", min=20, help="Resolution (dots per inch) of raster output "
                                       "(default: PNGs of one journal column, 1020 px wide)."),
 ):
-    """Draw one run's figures: ln C vs Enskog, MSD, T**(s*), C_perp(k, s), velocity distribution, memory fit.
+    """Draw one run's figures: ln C vs Enskog, MSD, T**(s*), C_perp(k, s), velocity distribution, memory fit, structure.
 
     Files RUN_<panel>.<format>; a panel whose data the file lacks is skipped with one line.
     """
