@@ -272,14 +272,17 @@ def plot_instability_map(records: Sequence[dict], n: int, ax=None):
     recs = [r for r in records if int(r["n"]) == int(n)]
     if not recs:
         raise ValueError(f"no records with n = {n}")
-    seen = set()
+    states = []
     for r in recs:
         st = record_state(r)
-        style = dict(_STATE_STYLE[st])
-        label = style.pop("label")
+        style = {k: v for k, v in _STATE_STYLE[st].items() if k != "label"}
         ax.scatter([float(r["density"])], [float(r["restitution"])],
-                   s=map_marker_area(_field(r, STRUCTURE_FACTOR_KEY)), label=None if st in seen else label, **style)
-        seen.add(st)
+                   s=map_marker_area(_field(r, STRUCTURE_FACTOR_KEY)), **style)
+        states += [st] if st not in states else []
+    for st in states:  # legend entries at the size of S = 1, whatever the first point's S
+        style = dict(_STATE_STYLE[st])
+        ax.scatter([], [], s=MAP_MARKER_AREA, **style)
+    seen = set(states)
     if any(math.isfinite(_field(r, STRUCTURE_FACTOR_KEY)) for r in recs):
         ax.scatter([], [], s=MAP_MARKER_AREA, marker="o", facecolors="none", edgecolors="0.4",
                    label="area ∝ $S(k_{min})$, end of run (this size: S = 1)")

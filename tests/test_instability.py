@@ -242,6 +242,8 @@ def test_structure_factor_beside_the_state_on_the_map_and_in_the_table(tmp_path)
     assert drawn == pytest.approx(areas)
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
     assert sum("S(k_{min})" in t for t in labels) == 1
+    assert labels[0] == "homogeneous"  # its legend marker has the area of S = 1, not that of the first point
+    assert float(ax.get_legend().legend_handles[0].get_sizes()[0]) == MAP_MARKER_AREA
     bare = plot_instability_map([{k: v for k, v in r.items() if k != STRUCTURE_FACTOR_KEY} for r in recs], 108)
     assert [float(c.get_sizes()[0]) for c in bare.collections[:len(recs)]] == [MAP_MARKER_AREA] * len(recs)
     assert not any("S(k_{min})" in t.get_text() for t in bare.get_legend().get_texts())
