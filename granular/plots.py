@@ -506,8 +506,10 @@ def plot_structure(run: RunData, ax=None):
     sigma = params.diameter
     closed = "Carnahan-Starling" if params.dimension == 3 else "Henderson"
     if counts is None or not setup["bins"] or not math.isfinite(float(summary["chi_g"])):
-        top.text(0.5, 0.5, f"no g(r) (N > {STRUCTURE_MAX_N} or box too small)", ha="center", va="center",
-                 transform=top.transAxes)
+        why = (f"N = {params.n} > {STRUCTURE_MAX_N}" if params.n > STRUCTURE_MAX_N else
+               "box too small for the contact fit" if not setup["bins"] else
+               f"no {paths['pair_histogram']}" if counts is None else "no contact fit")
+        top.text(0.5, 0.5, f"no g(r): {why}", ha="center", va="center", transform=top.transAxes)
     else:
         r, g = structure.pair_distribution(counts, params.n, params.box, setup["r_max"], params.dimension, samples)
         g = g.mean(axis=0)  # chi_g is the block mean of each block's fit, linear in g

@@ -207,7 +207,7 @@ def test_structure_without_rows_or_without_g(run_file, tmp_path):
                      "a file written before they were"]
     run = P.RunData(no_g)
     top, bottom = P.plot_structure(run)
-    assert len(top.lines) == 0 and "no g(r)" in top.texts[0].get_text()
+    assert len(top.lines) == 0 and top.texts[0].get_text() == "no g(r): no /analysis/structure/pair_histogram"
     assert len(bottom.lines) == 3 + 1  # three shells and the S = 1 guide
     plt.close("all")
 
