@@ -877,7 +877,10 @@ def tidy(path) -> list:
         done.append(f"removed {tmp}")
     if complete:
         if compress and not repacked:
-            why = repack(p)
+            try:
+                why = repack(p)
+            except (OSError, RuntimeError) as exc:  # a source HDF5 cannot read: damaged, for validate to name
+                why = f"could not read it ({type(exc).__name__}: {str(exc).strip().splitlines()[0]})"
             done.append(f"finished the repack of {p}" if why is None else
                         f"left {p} uncompressed: its repack {why}")
         ck = checkpoint_path(p)
