@@ -32,7 +32,7 @@ GRANULAR = [sys.executable, "-c", "from granular.cli import main; main()"]
 ENV = {**os.environ, "JAX_ENABLE_X64": "1"}
 #: Seconds one command may take on one file before it counts as a hang (a cold JAX start included).
 TIMEOUT_S = 240
-#: Files per ``granular analyze`` process (JAX starts once per batch; a failed batch is rerun file by file).
+#: Files per process of run_many (Python, h5py and JAX start once per batch).
 BATCH = 25
 #: Exit statuses of the CLI: 0 done, 1 a run or write error, 2 bad input or a damaged file.
 EXIT_CODES = {0, 1, 2}
@@ -168,36 +168,80 @@ def _process_fault(rc, err) -> str | None:
     return None
 
 
-def analyze_many(paths, recompute: bool) -> dict:
-    """{path: (process fault or None, JSON object of that file or None)} of ``granular analyze --json``.
+#: One process that runs a granular command on each file in turn, as the CLI would, between markers.
+LOOP = """
+import sys, traceback
+from granular.cli import main
+args, files = sys.argv[1].split(), sys.argv[2:]
+for p in files:
+    for s in (sys.stdout, sys.stderr):
+        print("@@case", p, file=s, flush=True)
+    sys.argv = ["granular", *args, p]
+    try:
+        main()
+        rc = 0
+    except SystemExit as exc:
+        rc = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
+    except BaseException:
+        traceback.print_exc()
+        rc = "exception"
+    for s in (sys.stdout, sys.stderr):
+        print("@@rc", rc, file=s, flush=True)
+"""
 
-    Files go in batches; a batch whose process fails (hang, traceback, an exit status
-    outside EXIT_CODES, a file without its JSON line) is rerun one file per process, so
-    that each fault is pinned on the file that causes it.
+
+def _segments(text: str) -> dict:
+    """{file: (exit status, text)} of the output of LOOP."""
+    out, path, lines = {}, None, []
+    for line in text.splitlines():
+        if line.startswith("@@case "):
+            path, lines = line[7:], []
+        elif line.startswith("@@rc ") and path is not None:
+            rc = line[5:]
+            out[path] = (int(rc) if rc.lstrip("-").isdigit() else rc, "\n".join(lines))
+            path = None
+        elif path is not None:
+            lines.append(line)
+    return out
+
+
+def run_many(args: list, paths: list) -> dict:
+    """{path: (exit status or 'hang', stdout, stderr)} of ``granular <args> <path>`` for each path.
+
+    The files go through one process in batches of BATCH (Python, h5py and JAX start
+    once); every file whose run there is not clean (a hang, a traceback, an exit status
+    outside EXIT_CODES, no output) is run again in a process of its own, and that result
+    is the one kept, so that each fault is the file's own.
     """
-    flags = ["analyze", "--json", *(["--recompute"] if recompute else [])]
     out = {}
     for i in range(0, len(paths), BATCH):
         batch = paths[i:i + BATCH]
-        rc, stdout, err = _cli([*flags, *batch], timeout=TIMEOUT_S + 30 * len(batch))
-        lines = {}
-        for line in stdout.splitlines():
-            try:
-                obj = json.loads(line)
-            except ValueError:
-                continue
-            if isinstance(obj, dict) and "path" in obj:
-                lines[obj["path"]] = obj
-        if _process_fault(rc, err) is None and set(lines) == set(batch):
-            out.update({p: (None, lines[p]) for p in batch})
-            continue
-        for p in batch:
-            rc, stdout, err = _cli([*flags, p])
-            fault = _process_fault(rc, err)
-            objs = [json.loads(ln) for ln in stdout.splitlines() if ln.startswith("{")]
-            if fault is None and len(objs) != 1:
-                fault = f"{len(objs)} JSON lines"
-            out[p] = (fault, objs[0] if len(objs) == 1 else None)
+        try:
+            p = subprocess.run([sys.executable, "-c", LOOP, " ".join(args), *batch], capture_output=True,
+                               text=True, timeout=TIMEOUT_S + 30 * len(batch), env=ENV)
+            stdout, stderr = p.stdout, p.stderr
+        except subprocess.TimeoutExpired as exc:
+            stdout, stderr = (x.decode() if isinstance(x, bytes) else x or "" for x in (exc.stdout, exc.stderr))
+        so, se = _segments(stdout), _segments(stderr)
+        for path in batch:
+            if path in so and path in se and so[path][0] == se[path][0] \
+                    and _process_fault(so[path][0], se[path][1]) is None:
+                out[path] = (so[path][0], so[path][1], se[path][1])
+            else:
+                out[path] = _cli([*args, path])
+    return out
+
+
+def analyze_many(paths, recompute: bool) -> dict:
+    """{path: (process fault or None, JSON object of that file or None)} of ``granular analyze --json``."""
+    out = {}
+    for path, (rc, stdout, err) in run_many(["analyze", "--json", *(["--recompute"] if recompute else [])],
+                                            paths).items():
+        fault = _process_fault(rc, err)
+        objs = [json.loads(ln) for ln in stdout.splitlines() if ln.startswith("{")]
+        if fault is None and len(objs) != 1:
+            fault = f"{len(objs)} JSON lines"
+        out[path] = (fault, objs[0] if len(objs) == 1 else None)
     return out
 
 
@@ -227,11 +271,14 @@ def verdict(original: dict, got: dict, volatile=frozenset()) -> str:
     """Judge one ``analyze --json`` object of a damaged copy against the undamaged file's.
 
     Returns ``same`` (every result equal), ``damaged`` (an error: the file is called
-    damaged or unreadable), ``null+warning`` (the results that differ are null and a
-    new warning says so) or ``silently wrong: <keys>``.
+    damaged or unreadable), ``incomplete`` (the results say the run is unfinished),
+    ``null+warning`` (the results that differ are null and a new warning says so) or
+    ``silently wrong: <keys>``.
     """
     if "error" in got:
         return "damaged"
+    if got.get("complete") is False:  # said to be the partial results of an unfinished run
+        return "incomplete"
     want, have = _numbers(original), _numbers(got)
     differ = sorted(k for k in set(want) | set(have)
                     if k.split(".")[0] not in volatile and want.get(k, "absent") != have.get(k, "absent"))
@@ -268,9 +315,6 @@ FAULTS = ("hang", "traceback", "exit", "silently wrong")
 def probe(tmp, source, n_cases: int, seed: int = SEED) -> tuple:
     """Run ``n_cases`` damaged copies of ``source``; return (counts per kind, list of failures)."""
     layout = {"objects": _objects(source), "offsets": _header_offsets(source)}
-    rc, out, err = _cli(["info", "--json", source])
-    assert rc == 0 and not err.strip(), err
-    info_ref = json.loads(out.strip().splitlines()[-1])
     rng = np.random.default_rng(seed)
     cases = []
     for i in range(n_cases):
@@ -278,17 +322,22 @@ def probe(tmp, source, n_cases: int, seed: int = SEED) -> tuple:
         path = os.path.join(tmp, f"case{i:03d}.h5md")
         shutil.copy(source, path)
         cases.append((path, kind, damage(path, kind, rng, layout)))
-    ref = {flag: analyze_many([source], flag)[source] for flag in (False, True)}
+    paths = [source, *(p for p, _, _ in cases)]  # the undamaged file first, in the same processes
+    info = run_many(["info", "--json"], paths)
+    rc, out, err = info[source]
+    assert rc == 0 and not err.strip(), err
+    info_ref = json.loads(out.strip().splitlines()[-1])
+    analyzed = {flag: analyze_many(paths, flag) for flag in (False, True)}
+    ref = {flag: analyzed[flag][source] for flag in (False, True)}
     for flag, (fault, obj) in ref.items():
         assert fault is None and "error" not in obj, (flag, fault, obj)
     # the stored results and the recomputed ones differ only in the wall-clock values
     volatile = frozenset(k for k in ref[False][1] if k in ("analysis_seconds", "analysis_seconds_per_block",
                                                           "collisions_per_second", "wall_seconds",
                                                           "engine_seconds"))
+    infos = {p: info_verdict(info_ref, *info[p]) for p, _, _ in cases}
     counts = collections.defaultdict(collections.Counter)
     failures = []
-    infos = {p: info_verdict(info_ref, *_cli(["info", "--json", p])) for p, _, _ in cases}
-    analyzed = {flag: analyze_many([p for p, _, _ in cases], flag) for flag in (False, True)}
     for path, kind, what in cases:
         outcomes = {"info": infos[path]}
         for flag, name in ((False, "analyze"), (True, "analyze --recompute")):
