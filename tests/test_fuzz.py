@@ -143,6 +143,8 @@ def damage(path, kind: str, rng: np.random.Generator, layout) -> str:
                 bit = int(rng.integers(0, 8 * len(raw)))
                 raw[bit // 8] ^= 1 << (bit % 8)
                 new = np.frombuffer(bytes(raw), dtype=a.dtype).reshape(a.shape)
+            if np.asarray(new).tobytes() == a.tobytes():  # 0 doubled or negated: change it all the same
+                new = a + 1
             g.attrs[k] = new
             return f"parameter {k}: {old!r} -> {new!r}"
     raise ValueError(f"kind must be one of {KINDS}, not {kind!r}")
