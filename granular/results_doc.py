@@ -557,9 +557,9 @@ def claim_elastic_literature(data: SweepData, ctx: ClaimContext) -> Optional[Cla
                         "J. Chem. Phys. 53, 3813 "
                         "(1970); Erpenbeck & Wood, Phys. Rev. A 43, 4254 (1991)) is reproduced in this project, "
                         "so there is "
-                        "no reference value to test against. The size correction ξkT/(6πηL) (Yeh & Hummer 2004, "
-                        "ξ = 2.837297) uses the Enskog η, which is below the MD viscosity at n* ≥ 0.5: "
-                        "an upper bound there")
+                        "no reference value to test against. The size correction ξkT/(6πn(η + D)L) (docs/theory.md "
+                        "Eq. M6; Yeh & Hummer 2004 for D -> 0, ξ = 2.837297) uses the Enskog η and D, which are "
+                        "below the MD values at n* ≥ 0.5: an estimate of its size there, not a bound")
 
 
 def claim_local_flow(data: SweepData, ctx: ClaimContext) -> Optional[Claim]:
@@ -939,14 +939,15 @@ def write_results_md(sweep_dir, out="docs/results.md", figures_dir="docs/figures
         "(1970) and Erpenbeck & Wood, Phys. Rev. A 43, 4254 (1991); their tables are not reproduced in this "
         "project, so the statement is not tested here (verdict above).\n")
     L.append("Our values are for a periodic cube of N particles. The leading finite-size effect is hydrodynamic: "
-             "D_∞ = D_N + ξkT/(6πηL), with ξ = 2.837297 (Yeh & Hummer, J. Phys. Chem. B 108, 15873 (2004), after "
+             "D_∞ = D_N + ξkT/(6πn(η + D)L), with ξ = 2.837297 (docs/theory.md Eq. M6: the box's transverse modes "
+             "relax at (η + D)k²; for D -> 0 the form of Yeh & Hummer, J. Phys. Chem. B 108, 15873 (2004), after "
              "Dünweg & Kremer 1993; `analysis.theory.finite_size_shift`, whose ξ a test recomputes by an Ewald "
-             "sum). With the Enskog η this adds to D/D_E:\n")
-    L.append(f"| n* | D/D_E (N={facts.get('n_main')}) | + ξkT/(6πηL)/D_E | corrected |\n|---|---|---|---|")
+             "sum). With the Enskog η and D this adds to D/D_E:\n")
+    L.append(f"| n* | D/D_E (N={facts.get('n_main')}) | + ξkT/(6πn(η + D)L)/D_E | corrected |\n|---|---|---|---|")
     for rho, r_, e_, fs, corr in facts.get("literature", []):
         L.append(f"| {rho:g} | {_fmt(r_, e_)} | {fs:+.3f} | {corr:.3f} |")
     L.append("\nThe size correction is as large as the Enskog deviation itself at n* ≥ 0.5 for N = 108 (and "
-             "overestimated there, since the MD viscosity exceeds Enskog's); this is why the paper's '108-particle "
+             "an estimate there, since the MD viscosity and D exceed Enskog's); this is why the paper's '108-particle "
              "α = 1' D/D_E and thermodynamic-limit values need not coincide, and why 'crossing the Enskog value "
              "near n* = 0.75' is itself a statement about N = 108.\n")
 
