@@ -461,6 +461,7 @@ def plot_memory_kernel(run: RunData, ax=None):
     bottom.set_ylabel(r"$(C - C_{fit})/\sigma_C$")
     return axes
 
+
 def plot_structure(run: RunData, ax=None):
     """Draw g(r) near contact with chi(sigma) marked, and S(k) of the smallest shells per block against s*.
 
