@@ -677,22 +677,6 @@ EXPECTED_DATASETS = {
 }
 
 
-def preflight_warnings(f: h5py.File) -> List[str]:
-    """Return the warnings of the checks before the run, as the run file stores them (storage.PREFLIGHT_WARNINGS).
-
-    Parameters
-    ----------
-    f : an open run file.
-
-    Returns
-    -------
-    list of str
-        Empty for a file written before they were stored.
-    """
-    raw = storage._py(f.attrs.get(storage.PREFLIGHT_WARNINGS, []))
-    return [str(x) for x in (raw if isinstance(raw, list) else [raw]) if str(x)]
-
-
 #: Estimators with an error bar, grouped by what they are computed from: group -> (value key,
 #: error key) pairs of the results dict ("a.b": key b of the sub-dict a).
 ERROR_BAR_GROUPS = {
@@ -1017,10 +1001,10 @@ def compute_typed_results(f: h5py.File) -> RunResults:
                       str(pa.get("software_version", "")), str(pa.get("git_commit", "")))
     modes = shear_mode_results(f)
     currents_problem = current_pool_check(f)
-    dropped = {k: v for k, v in bounds.items()}
+    dropped = dict(bounds)
     if currents_problem is not None and "is missing" not in currents_problem:
         dropped["currents"] = currents_problem
-    warns = preflight_warnings(f)
+    warns = storage.preflight_warnings(f)
     warns += [w for w in run_warnings(run, gk, pools_finite, T_series, missing=missing, bounds=dropped)
               if w not in warns]
     res = RunResults(run, temps, cooling, coll, moments, gk, D_sonine, einstein, mf, shear, prov, (), modes)
@@ -1167,4 +1151,3 @@ def curves(path) -> dict:
                          "dimension": d, "seed": params.seed, "w_star": float(f["parameters"].attrs["w_star"]),
                          "temperature": T}
     return out
-

@@ -136,6 +136,20 @@ OBSERVABLE_UNITS = {"time": "s_star", "temperature/value": "ell2 s_star-2", "tem
 PREFLIGHT_WARNINGS = "preflight_warnings"
 
 
+def _strings(raw) -> list:
+    """Return a stored attribute that holds one string or a list of them as a list of non-empty str."""
+    v = _py(raw)
+    return [str(x) for x in (v if isinstance(v, (list, tuple)) else [v]) if str(x)]
+
+
+def preflight_warnings(f: h5py.File) -> list:
+    """Return the warnings of the checks before the run, as the run file stores them (:data:`PREFLIGHT_WARNINGS`).
+
+    Empty for a file written before they were stored.
+    """
+    return _strings(f.attrs.get(PREFLIGHT_WARNINGS, []))
+
+
 def stored_warnings(f: h5py.File) -> list:
     """Return the warnings a run file holds: its results' (/analysis/results), else its preflight's.
 
@@ -144,13 +158,10 @@ def stored_warnings(f: h5py.File) -> list:
     """
     try:
         if "analysis/results" in f and "warnings" in f["analysis/results"].attrs:
-            raw = f["analysis/results"].attrs["warnings"]
-        else:
-            raw = f.attrs.get(PREFLIGHT_WARNINGS, [])
-        v = _py(raw)
+            return _strings(f["analysis/results"].attrs["warnings"])
+        return preflight_warnings(f)
     except (KeyError, OSError, RuntimeError, TypeError):
         return []
-    return [str(x) for x in (v if isinstance(v, (list, tuple)) else [v]) if str(x)]
 
 
 PER_SAMPLE = ("temperature", "temperature_cell", "temperature_fourier", "collisions",
@@ -1681,6 +1692,13 @@ def _checked_copy(src_path, tmp, compression, level) -> Optional[str]:
     return None
 
 
+def _objects(f: h5py.File) -> dict:
+    """Return every group and dataset of an open file by absolute path, the root ("/") included."""
+    out = {"/": f}
+    f.visititems(lambda n, o: out.__setitem__("/" + n, o))
+    return out
+
+
 def copy_differs(a, b) -> list:
     """Return how the HDF5 file ``b`` differs from ``a``, read back in full; [] for the same contents.
 
@@ -1692,12 +1710,7 @@ def copy_differs(a, b) -> list:
     budget = 1 << 26
     diffs = []
     with h5py.File(a, "r", locking=False) as fa, h5py.File(b, "r", locking=False) as fb:
-        def names(f):
-            out = {"/": f}
-            f.visititems(lambda n, o: out.__setitem__("/" + n, o))
-            return out
-
-        na, nb = names(fa), names(fb)
+        na, nb = _objects(fa), _objects(fb)
         if set(na) != set(nb):
             return [f"{sorted(set(na) ^ set(nb))[0]} is in one file only"]
         for name in sorted(na):
@@ -1995,12 +2008,7 @@ def compare_files(a, b, ignore_attributes=VOLATILE_ATTRIBUTES) -> list:
         return x.tobytes() == y.tobytes()
 
     with h5py.File(a, "r", locking=False) as fa, h5py.File(b, "r", locking=False) as fb:
-        def items(f):
-            out = {"/": f}
-            f.visititems(lambda n, o: out.__setitem__("/" + n, o))
-            return out
-
-        ia, ib = items(fa), items(fb)
+        ia, ib = _objects(fa), _objects(fb)
         for name in sorted(set(ia) | set(ib)):
             if name not in ia or name not in ib:
                 diffs.append(f"{name}: only in {'b' if name in ib else 'a'}")

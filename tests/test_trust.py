@@ -49,7 +49,7 @@ def test_preflight_warnings_reach_the_results_the_file_analyze_and_info(few_bloc
     assert any("full blocks" in n for n in notes)
     assert res["warnings"][:len(notes)] == notes  # the results begin with them
     with h5py.File(path, "r") as f:
-        assert report.preflight_warnings(f) == notes
+        assert storage.preflight_warnings(f) == notes
         assert storage.stored_warnings(f) == res["warnings"]
         recomputed = report.compute_results(f)["warnings"]
     assert recomputed == res["warnings"]
